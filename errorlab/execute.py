@@ -1,0 +1,130 @@
+"""The truth model: where the instrument tip really goes when the world differs from
+the planner's belief, and the two error measures.
+
+The robot docks its RCM on the *true* trocar (the instrument physically passes
+through it) with the planned initial tilt, turned by the robot-eye alignment error
+about the microscope axis and by the error of the trocar frame the robot registers to
+(roll about the ring tangent t, yaw about the sclera normal n). It then executes the
+planned joints, offset by its kinematic error and by the bend of an instrument that
+is not aligned with the trocar (seed Eq. (error2)):
+
+    theta_error = arctan(x_error / (l_instrument - l_insert)),
+
+added to theta2 for an offset along the robot's X and to theta4 for one along Y
+(the seed: "this error can occur both in theta2 and theta4").
+
+Outputs (per target):
+* joint-space error: planned (theta2, theta4, Z) minus the commands that would truly
+  reach the true target (the seed's measure);
+* tip_error_mm: distance from the true target to where the instrument's line meets
+  the true retina (the surgeon finishes the approach under OCT, seed Sec. workflow);
+* tip_gap_mm: distance along the instrument from the commanded tip to the retina,
+  positive when the tip stops short, negative when the command would pierce it.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from ._pytree import pytree_dataclass
+from .plan import Plan, angle_between, instrument_direction, joint_angles, visible_centre_body
+from .rotations import axis_angle, rotx, roty, rotz
+from .scene import tilt_matrix, trocar_frame
+
+
+@pytree_dataclass
+class Instrument:
+    """Instrument of seed Eq. (error2): length and insertion depth at the bend [mm]."""
+
+    length_mm: float = 35.0
+    insert_mm: float = 20.0
+
+
+def bend_angle_rad(offset_mm, instrument: Instrument):
+    """theta_error = arctan(x_error / (l_instrument - l_insert)), seed Eq. (error2)."""
+    return jnp.arctan(offset_mm / (instrument.length_mm - instrument.insert_mm))
+
+
+@pytree_dataclass
+class World:
+    """The true state of one trial (radians and mm)."""
+
+    radius_mm: jnp.ndarray
+    alpha: jnp.ndarray  # true eye tilt about X
+    beta: jnp.ndarray  # true eye tilt about Y
+    trocars_body: jnp.ndarray  # (N, 3)
+    targets_body: jnp.ndarray  # (T, 3)
+    centre_body: jnp.ndarray  # (3,)
+    robot_alignment_z: jnp.ndarray
+    trocar_roll: jnp.ndarray
+    trocar_yaw: jnp.ndarray
+    bend_x: jnp.ndarray
+    bend_y: jnp.ndarray
+    joint_offset_theta2: jnp.ndarray
+    joint_offset_theta4: jnp.ndarray
+    joint_offset_depth_mm: jnp.ndarray
+    microscope_level_x: jnp.ndarray
+    microscope_level_y: jnp.ndarray
+
+
+class Outcome(NamedTuple):
+    theta2_error_deg: jnp.ndarray  # (T,) planned - required
+    theta4_error_deg: jnp.ndarray
+    depth_error_mm: jnp.ndarray
+    tip_error_mm: jnp.ndarray  # (T,) on the retina
+    tip_gap_mm: jnp.ndarray  # (T,)
+    misses_retina: jnp.ndarray  # (T,) bool: the instrument's line points out of the eye
+    visible_centre_error_mm: jnp.ndarray  # scalar: true visible centre to target centre
+    outside_visible: jnp.ndarray  # (T,) bool, with the true tilt and microscope
+
+
+def true_robot_frame(plan: Plan, rcm_world, world: World):
+    """Planned frame turned by the trocar-frame error and the alignment about Z."""
+    t, _, n = trocar_frame(rcm_world)
+    r_trocar = axis_angle(n, world.trocar_yaw) @ axis_angle(t, world.trocar_roll)
+    return rotz(world.robot_alignment_z) @ r_trocar @ plan.robot_frame
+
+
+def execute(plan: Plan, world: World, visible_half_angle_rad) -> Outcome:
+    """Run the plan in the true world (see the module docstring)."""
+    rot = tilt_matrix(world.alpha, world.beta)
+    trocars_w = jnp.einsum("ij,nj->ni", rot, world.trocars_body)
+    rcm = jnp.einsum("n,ni->i", plan.trocar_weights, trocars_w)
+    targets_w = jnp.einsum("ij,tj->ti", rot, world.targets_body)
+    frame = true_robot_frame(plan, rcm, world)
+
+    t2 = jnp.radians(plan.theta2_deg) + world.joint_offset_theta2 + world.bend_x
+    t4 = jnp.radians(plan.theta4_deg) + world.joint_offset_theta4 + world.bend_y
+    depth = plan.depth_mm + world.joint_offset_depth_mm
+    u = instrument_direction(frame, t2, t4)
+    # The RCM lies on the sphere |p| = r, so the line p + s u meets it again at
+    # s = -2 p.u (the other root is s = 0).
+    s_hit = -2.0 * jnp.einsum("i,ti->t", rcm, u)
+    misses = s_hit <= 0.0
+    s_hit = jnp.where(misses, depth, s_hit)
+    hit = rcm + s_hit[:, None] * u
+    tip_error = jnp.linalg.norm(hit - targets_w, axis=-1)
+    gap = s_hit - depth
+
+    r2, r4, rz = joint_angles(targets_w - rcm, frame)
+    need2 = r2 - world.joint_offset_theta2 - world.bend_x
+    need4 = r4 - world.joint_offset_theta4 - world.bend_y
+    needz = rz - world.joint_offset_depth_mm
+
+    vis_body = visible_centre_body(world.alpha, world.beta, world.radius_mm)
+    level = rotx(world.microscope_level_x) @ roty(world.microscope_level_y)
+    vis_w = level @ (rot @ vis_body)
+    centre_w = rot @ world.centre_body
+    outside = angle_between(targets_w, vis_w[None, :]) > visible_half_angle_rad
+    return Outcome(
+        theta2_error_deg=plan.theta2_deg - jnp.degrees(need2),
+        theta4_error_deg=plan.theta4_deg - jnp.degrees(need4),
+        depth_error_mm=plan.depth_mm - needz,
+        tip_error_mm=tip_error,
+        tip_gap_mm=gap,
+        misses_retina=misses,
+        visible_centre_error_mm=jnp.linalg.norm(vis_w - centre_w),
+        outside_visible=outside,
+    )

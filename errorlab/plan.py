@@ -1,0 +1,249 @@
+"""Functions 3-5 of the seed: eye tilt, trocar and robot set-up, joint targets.
+
+All vectors here are in the world (microscope) frame after the eye is tilted, except
+where a name ends in ``_body`` (the eye's own frame, before tilting). See
+docs/model.md for the frames, the sign of every angle and the departures from the
+seed's printed equations (numbered D1...; cited below).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._checks import check_interval, check_positive
+from ._pytree import pytree_dataclass, static_field
+from .robot import RobotModel, initial_position, theta4_limit_rad, working_angle_rad
+from .rotations import rotx, roty, rotz
+from .scene import side_rotation_rad, tilt_matrix
+
+E_INSTRUMENT = (0.0, 0.0, -1.0)  # the seed's v_z-unit: the instrument points down its axis
+
+
+@pytree_dataclass
+class PlannerConfig:
+    """Limits and choices of the planner (seed Secs. strategy, Function3-5).
+
+    tilt_limit_deg : |alpha|, |beta| limit of the eye tilt (10 deg).
+    theta_ini_deg, theta_ini_range_deg : the robot's initial tilt range, 23 +- 8 deg,
+        measured from the microscope axis (D2).
+    visible_half_angle_deg : half-angle (about the eye centre) of the visible area
+        around its centre; not stated by the seed, 20 deg assumed.
+    max_depth_mm : deepest insertion from the RCM (35 mm instrument, 30 mm usable).
+    trocar_selection : "nearest" (the seed's argmin along X) or "soft" (softmax
+        weights exp(-(dx / T)^2) over trocars, smooth for autodiff).
+    selection_temperature_mm : T of the soft selection.
+    compensate_kappa : apply the fovea compensation of Function 1 (the seed's
+        experiments did not).
+    """
+
+    tilt_limit_deg: float = 10.0
+    theta_ini_deg: float = 23.0
+    theta_ini_range_deg: float = 8.0
+    visible_half_angle_deg: float = 20.0
+    max_depth_mm: float = 30.0
+    selection_temperature_mm: float = 0.3
+    trocar_selection: str = static_field(default="nearest")
+    compensate_kappa: bool = static_field(default=True)
+
+    def __post_init__(self):
+        check_interval("tilt_limit_deg", self.tilt_limit_deg, 0.0, 45.0, unit="deg")
+        check_interval("theta_ini_deg", self.theta_ini_deg, 0.0, 89.0, unit="deg")
+        check_interval("theta_ini_range_deg", self.theta_ini_range_deg, 0.0, 89.0, unit="deg")
+        check_interval("visible_half_angle_deg", self.visible_half_angle_deg, 0.0, 90.0,
+                       closed=(False, True), unit="deg")
+        check_positive("max_depth_mm", self.max_depth_mm, unit="mm")
+        check_positive("selection_temperature_mm", self.selection_temperature_mm, unit="mm")
+        if self.trocar_selection not in ("nearest", "soft"):
+            raise ValueError(f"trocar_selection = {self.trocar_selection!r} is not allowed "
+                             "(allowed: 'nearest', 'soft')")
+
+
+class EyeTilt(NamedTuple):
+    """Function 3 result (radians inside; see ``Plan`` for degrees)."""
+
+    alpha_required: jnp.ndarray  # Eq. (insertionvector), before the limit
+    beta_required: jnp.ndarray
+    alpha: jnp.ndarray  # commanded, within +-tilt_limit
+    beta: jnp.ndarray
+    limited: jnp.ndarray  # bool: the limit binds
+    visible_centre_body: jnp.ndarray  # Eq. (RCMshift) at the commanded tilt, (3,)
+
+
+def visible_centre_body(alpha, beta, radius_mm):
+    """p_fov2 = roty(-2 beta) rotx(-2 alpha) (0, 0, -r), seed Eq. (RCMshift).
+
+    Lives in the eye's body frame: it is the retinal point that appears at the centre
+    of the view once the eye is tilted by (alpha, beta) (D6).
+    """
+    r = jnp.asarray(radius_mm)
+    return r * jnp.stack([jnp.sin(2 * beta) * jnp.cos(2 * alpha), -jnp.sin(2 * alpha),
+                          -jnp.cos(2 * alpha) * jnp.cos(2 * beta)], axis=-1)
+
+
+def eye_tilt(centre_body, radius_mm, config: PlannerConfig) -> EyeTilt:
+    """Function 3: tilt (alpha, beta) that brings the visible centre onto the target.
+
+    Seed Eq. (insertionvector): alpha = 1/2 arcsin(-y / r),
+    beta = 1/2 arcsin(x / (r cos 2 alpha)), then limited to +-``tilt_limit_deg``; the
+    visible centre actually reached is returned for the limited tilt.
+    """
+    x, y = centre_body[..., 0], centre_body[..., 1]
+    a_req = 0.5 * jnp.arcsin(jnp.clip(-y / radius_mm, -1.0, 1.0))
+    b_req = 0.5 * jnp.arcsin(jnp.clip(x / (radius_mm * jnp.cos(2 * a_req)), -1.0, 1.0))
+    lim = jnp.radians(config.tilt_limit_deg)
+    a = jnp.clip(a_req, -lim, lim)
+    b = jnp.clip(b_req, -lim, lim)
+    limited = (jnp.abs(a_req) > lim) | (jnp.abs(b_req) > lim)
+    return EyeTilt(a_req, b_req, a, b, limited, visible_centre_body(a, b, radius_mm))
+
+
+def robot_frame(theta_ini, side: int):
+    """Columns are the robot's x, y, z axes in the world: rotz(psi_side) rotx(-theta_ini).
+
+    The robot's z axis points back up the instrument, so the initial instrument
+    direction is -z = rotz(psi) (0, -sin theta_ini, -cos theta_ini); the seed's
+    Eq. (reverserotate) rotx(theta_ini) v is the transpose of this for the 3 o'clock side.
+    """
+    return rotz(jnp.asarray(side_rotation_rad(side))) @ rotx(-theta_ini)
+
+
+def joint_angles(v_world, frame):
+    """(theta2, theta4, Z) with frame^T v = Z rotx(theta4) roty(theta2) (0, 0, -1).
+
+    rotx(theta4) roty(theta2) (0,0,-1) = (-sin t2, cos t2 sin t4, -cos t2 cos t4), so
+    theta2 = arcsin(-v_x / k), theta4 = atan2(v_y, -v_z), Z = k = |v|: theta2 is the
+    rotation about the robot's Y axis and theta4 about X, as the seed's Eq. (targetangle)
+    and Sec. exfunction3-5 define them (D1: its Eq. (finalangle) swaps the two).
+    """
+    v = jnp.einsum("...ji,...j->...i", frame, v_world)
+    k = jnp.linalg.norm(v, axis=-1)
+    theta2 = jnp.arcsin(jnp.clip(-v[..., 0] / k, -1.0, 1.0))
+    theta4 = jnp.arctan2(v[..., 1], -v[..., 2])
+    return theta2, theta4, k
+
+
+def instrument_direction(frame, theta2, theta4):
+    """World direction of the instrument for joint angles (theta2, theta4) [rad]."""
+    e = jnp.asarray(E_INSTRUMENT)
+    local = jnp.einsum("...ij,j->...i", rotx(theta4) @ roty(theta2), e)
+    return jnp.einsum("...ij,...j->...i", frame, local)
+
+
+class TrocarChoice(NamedTuple):
+    index: jnp.ndarray  # int: argmin trocar (also reported for the soft choice)
+    weights: jnp.ndarray  # (N,) one-hot for "nearest", softmax weights for "soft"
+    rcm_world: jnp.ndarray  # (3,) the chosen trocar after tilting, the RCM
+
+
+def select_trocar(trocars_world, centre_world, config: PlannerConfig) -> TrocarChoice:
+    """Function 4, trocar selection: the trocar closest to the target centre along X
+    after tilting (seed Eq. (trocarshift) and Sec. Trocar selection).
+
+    The argmin is a discrete switch (zero derivative, jumps at ties); "soft" replaces
+    the one-hot weights by softmax(-(dx/T)^2), whose blend of trocar positions is
+    differentiable but is not a real trocar: use it for gradients only.
+    """
+    dx = trocars_world[..., 0] - centre_world[..., None, 0]
+    index = jnp.argmin(jnp.abs(dx), axis=-1)
+    if config.trocar_selection == "soft":
+        weights = jax.nn.softmax(-((dx / config.selection_temperature_mm) ** 2), axis=-1)
+    else:
+        weights = jax.nn.one_hot(index, dx.shape[-1], dtype=trocars_world.dtype)
+    rcm = jnp.einsum("...n,...ni->...i", weights, trocars_world)
+    return TrocarChoice(index, weights, rcm)
+
+
+class Plan(NamedTuple):
+    """Everything the planner decides for one set of targets (angles in degrees)."""
+
+    alpha_deg: jnp.ndarray
+    beta_deg: jnp.ndarray
+    alpha_required_deg: jnp.ndarray
+    beta_required_deg: jnp.ndarray
+    tilt_limited: jnp.ndarray
+    visible_centre_body: jnp.ndarray
+    trocar_index: jnp.ndarray
+    trocar_weights: jnp.ndarray
+    rcm_world: jnp.ndarray
+    robot_frame: jnp.ndarray
+    theta_ini_required_deg: jnp.ndarray
+    theta_ini_deg: jnp.ndarray
+    theta_ini_limited: jnp.ndarray
+    gamma_deg: jnp.ndarray
+    initial_position_mm: jnp.ndarray
+    initial_position_at_limit: jnp.ndarray
+    theta2_min_deg: jnp.ndarray
+    theta2_max_deg: jnp.ndarray
+    theta4_limit_deg: jnp.ndarray
+    theta2_deg: jnp.ndarray  # (T,)
+    theta4_deg: jnp.ndarray  # (T,)
+    depth_mm: jnp.ndarray  # (T,)
+    outside_working_angle: jnp.ndarray  # (T,) bool
+    outside_visible: jnp.ndarray  # (T,) bool
+    depth_out_of_range: jnp.ndarray  # (T,) bool
+
+
+def angle_between(a, b):
+    """Angle [rad] between vectors, robust near 0 and pi (atan2 of |a x b| and a.b)."""
+    return jnp.arctan2(jnp.linalg.norm(jnp.cross(a, b), axis=-1), jnp.sum(a * b, axis=-1))
+
+
+def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm,
+               config: PlannerConfig, robot: RobotModel, side: int,
+               tilt_for_robot=None) -> Plan:
+    """Functions 4 and 5 for the eye tilted by ``tilt_for_robot`` (alpha, beta) [rad].
+
+    ``tilt_for_robot`` is the eye pose the planner believes after tilting (Function 2
+    detection); it defaults to the commanded tilt of ``tilt``.
+
+    Function 4: select the trocar (Eq. (trocarshift)); the robot's initial tilt
+    theta_ini from v_trocar2target projected on the robot's YZ plane, measured from the
+    microscope axis (Eq. (RCMandFOV1), D2) and limited to theta_ini_deg +-
+    theta_ini_range_deg; gamma, the signed theta2 of the target centre (Eq.
+    (RCMandFOV2), D5); the initial actuator position that centres the working angle
+    on gamma (robot.initial_position). Function 5: theta2, theta4, Z for each target
+    (Eqs. (reverserotate), (targetangle), (finalangle), (accessibility)).
+    """
+    a, b = (tilt.alpha, tilt.beta) if tilt_for_robot is None else tilt_for_robot
+    rot = tilt_matrix(a, b)
+    trocars_w = jnp.einsum("ij,nj->ni", rot, trocars_body)
+    centre_w = rot @ centre_body
+    targets_w = jnp.einsum("ij,tj->ti", rot, targets_body)
+    choice = select_trocar(trocars_w, centre_w, config)
+
+    v_c = centre_w - choice.rcm_world
+    v_side = rotz(-jnp.asarray(side_rotation_rad(side))) @ v_c
+    ini_req = jnp.arctan2(-v_side[1], -v_side[2])
+    lo = jnp.radians(config.theta_ini_deg - config.theta_ini_range_deg)
+    hi = jnp.radians(config.theta_ini_deg + config.theta_ini_range_deg)
+    ini = jnp.clip(ini_req, lo, hi)
+    frame = robot_frame(ini, side)
+
+    gamma, _, _ = joint_angles(v_c, frame)
+    init = initial_position(robot, gamma)
+    t2_lo, t2_hi = working_angle_rad(robot, init.position_mm)
+    t4_lim = theta4_limit_rad(robot)
+
+    v_t = targets_w - choice.rcm_world
+    theta2, theta4, depth = joint_angles(v_t, frame)
+    outside = (theta2 < t2_lo) | (theta2 > t2_hi) | (jnp.abs(theta4) > t4_lim)
+    half = jnp.radians(config.visible_half_angle_deg)
+    outside_visible = angle_between(targets_body, tilt.visible_centre_body) > half
+    deep = (depth > config.max_depth_mm) | (depth <= 0.0)
+    deg = jnp.degrees
+    return Plan(
+        alpha_deg=deg(tilt.alpha), beta_deg=deg(tilt.beta),
+        alpha_required_deg=deg(tilt.alpha_required), beta_required_deg=deg(tilt.beta_required),
+        tilt_limited=tilt.limited, visible_centre_body=tilt.visible_centre_body,
+        trocar_index=choice.index, trocar_weights=choice.weights, rcm_world=choice.rcm_world,
+        robot_frame=frame, theta_ini_required_deg=deg(ini_req), theta_ini_deg=deg(ini),
+        theta_ini_limited=(ini_req < lo) | (ini_req > hi), gamma_deg=deg(gamma),
+        initial_position_mm=init.position_mm, initial_position_at_limit=init.at_stroke_limit,
+        theta2_min_deg=deg(t2_lo), theta2_max_deg=deg(t2_hi), theta4_limit_deg=deg(t4_lim),
+        theta2_deg=deg(theta2), theta4_deg=deg(theta4), depth_mm=depth,
+        outside_working_angle=outside, outside_visible=outside_visible,
+        depth_out_of_range=deep,
+    )

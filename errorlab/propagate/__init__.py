@@ -1,0 +1,1 @@
+"""Monte Carlo error propagation: samplers, streaming statistics and sensitivity indices."""

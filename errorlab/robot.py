@@ -1,0 +1,191 @@
+"""The robot's working angle versus its initial actuator position (seed Sec. exfunction3-5).
+
+The seed's theta2 joint is driven by two linear actuators along the robot's X axis;
+the instrument pivots about the remote centre of motion (RCM). errorlab models the
+binding actuator as one lever: an instrument angle theta about the RCM moves it by
+``lever_mm * tan(theta)`` from its initial position ``s0``. With the stroke
+``|s| <= stroke_mm`` and a mechanical offset ``stroke_offset_mm`` of the stroke centre,
+
+    theta2_min(s0) = arctan((-S - s0 - b) / L),  theta2_max(s0) = arctan((S - s0 - b) / L),
+
+and the centre of the working angle is their mean. L and b are calibrated by least
+squares to the seed's four measured working-angle limits (``calibrate_robot``); the
+stroke S = 13.5 mm is the seed's. theta4 is assumed to use the same lever and stroke,
+centred (its initial position is not adjusted by the seed).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._checks import check_positive
+from ._pytree import pytree_dataclass, static_field
+
+# Seed Sec. exfunction3-5: working angle of theta2 measured at the default (centre)
+# initial position and after moving to 5.90 mm, in degrees.
+MEASURED_WORKING_ANGLES = (
+    # (initial position [mm], theta2 min [deg], theta2 max [deg])
+    (0.0, -9.86, 9.51),
+    (5.90, -13.88, 5.39),
+)
+
+# Seed Sec. exfunction3-5: the planner chose 5.90 mm for gamma = -4.19 deg, i.e. its
+# model put the working-angle centre at -4.19 deg (+- half a grid step) there.
+PLANNED_CENTRE = (5.90, -4.19)  # (initial position [mm], centre [deg])
+
+# Result of calibrate_robot() on the five rows above (tests recompute it).
+LEVER_MM = 79.1793
+STROKE_OFFSET_MM = 0.17213
+
+
+@pytree_dataclass
+class RobotModel:
+    """Geometry of the theta2 actuation and the search for the initial position.
+
+    lever_mm : L, distance from the RCM to the binding actuator along the instrument.
+    stroke_mm : S, half stroke of each linear actuator (seed: +-13.5 mm).
+    stroke_offset_mm : b, offset of the mechanical stroke centre (fitted).
+    grid_step_mm : step of the seed's grid search of the initial position (0.1 mm).
+    initial_position : "grid" (the seed's search, exact argmin over the grid) or
+        "exact" (continuous solve, smooth for autodiff).
+    """
+
+    lever_mm: float = LEVER_MM
+    stroke_mm: float = 13.5
+    stroke_offset_mm: float = STROKE_OFFSET_MM
+    grid_step_mm: float = 0.1
+    initial_position: str = static_field(default="grid")
+
+    def __post_init__(self):
+        check_positive("stroke_mm", self.stroke_mm, unit="mm")
+        check_positive("lever_mm", self.lever_mm, unit="mm")
+        check_positive("grid_step_mm", self.grid_step_mm, unit="mm")
+        if self.initial_position not in ("grid", "exact"):
+            raise ValueError(
+                f"initial_position = {self.initial_position!r} is not allowed "
+                "(allowed: 'grid', 'exact')"
+            )
+
+
+def working_angle_rad(robot: RobotModel, s0_mm):
+    """(theta2_min, theta2_max) [rad] reachable from the initial position s0 [mm]."""
+    u = s0_mm + robot.stroke_offset_mm
+    lo = jnp.arctan((-robot.stroke_mm - u) / robot.lever_mm)
+    hi = jnp.arctan((robot.stroke_mm - u) / robot.lever_mm)
+    return lo, hi
+
+
+def working_centre_rad(robot: RobotModel, s0_mm):
+    lo, hi = working_angle_rad(robot, s0_mm)
+    return 0.5 * (lo + hi)
+
+
+def theta4_limit_rad(robot: RobotModel):
+    """Half-range of theta4 (same lever and stroke, centred initial position)."""
+    return jnp.arctan(robot.stroke_mm / robot.lever_mm)
+
+
+def _exact_position(robot: RobotModel, gamma_rad):
+    """s0 whose working-angle centre equals gamma (unclipped).
+
+    With a = (S - u)/L and c = (-S - u)/L, tan(atan a + atan c) = (a + c)/(1 - a c)
+    = tan(2 gamma) gives t u^2 - 2 L u - t (L^2 + S^2) = 0 (t = tan 2 gamma), whose root
+    continuous through gamma = 0 is u = -t (L^2 + S^2) / (L + sqrt(L^2 + t^2 (L^2 + S^2))).
+    """
+    lev, s = robot.lever_mm, robot.stroke_mm
+    t = jnp.tan(2.0 * gamma_rad)
+    q = lev**2 + s**2
+    u = -t * q / (lev + jnp.sqrt(lev**2 + t**2 * q))
+    return u - robot.stroke_offset_mm
+
+
+def grid_positions(robot: RobotModel):
+    """The seed's search grid -S, -S + step, ..., +S (271 points for 13.5 mm / 0.1 mm)."""
+    n = int(np.floor(float(robot.stroke_mm) / float(robot.grid_step_mm) + 1e-9))
+    return jnp.arange(-n, n + 1) * robot.grid_step_mm
+
+
+def initial_position_bruteforce(robot: RobotModel, gamma_rad):
+    """The seed's grid search evaluated on every grid point (reference, O(grid) cost)."""
+    grid = grid_positions(robot)
+    err = jnp.abs(working_centre_rad(robot, grid) - gamma_rad[..., None])
+    return grid[jnp.argmin(err, axis=-1)]
+
+
+class InitialPosition(NamedTuple):
+    position_mm: jnp.ndarray
+    at_stroke_limit: jnp.ndarray  # bool: gamma is beyond what the stroke can centre
+
+
+def initial_position(robot: RobotModel, gamma_rad) -> InitialPosition:
+    """Initial actuator position whose working-angle centre is closest to gamma.
+
+    "grid": the seed's search over -13.5 ... 13.5 mm in 0.1 mm steps. The centre is
+    strictly decreasing in s0, so the grid argmin is one of the two grid points
+    bracketing the continuous solution (or the end of the grid); errorlab evaluates
+    those two instead of all 271 (``initial_position_bruteforce`` is the literal
+    search and the tests check that both agree). "exact": the continuous solution,
+    differentiable in gamma and in the robot's parameters.
+    """
+    s = robot.stroke_mm
+    exact = _exact_position(robot, gamma_rad)
+    at_limit = jnp.abs(exact) > s
+    clipped = jnp.clip(exact, -s, s)
+    if robot.initial_position == "exact":
+        return InitialPosition(clipped, at_limit)
+    step = robot.grid_step_mm
+    n = jnp.floor(s / step + 1e-9)
+    lo_i = jnp.clip(jnp.floor(clipped / step), -n, n)
+    hi_i = jnp.clip(lo_i + 1.0, -n, n)
+    lo, hi = lo_i * step, hi_i * step
+    e_lo = jnp.abs(working_centre_rad(robot, lo) - gamma_rad)
+    e_hi = jnp.abs(working_centre_rad(robot, hi) - gamma_rad)
+    # Ties go to the lower grid point, as argmin over an increasing grid does.
+    return InitialPosition(jnp.where(e_hi < e_lo, hi, lo), at_limit)
+
+
+class RobotFit(NamedTuple):
+    lever_mm: float
+    stroke_offset_mm: float
+    residuals_deg: np.ndarray  # model - measured for (min, max) at each position
+    rms_deg: float
+
+
+def calibrate_robot(measured=MEASURED_WORKING_ANGLES, planned_centre=PLANNED_CENTRE,
+                    stroke_mm: float = 13.5) -> RobotFit:
+    """Least-squares fit of (lever_mm, stroke_offset_mm), all residuals in degrees.
+
+    Rows: the four measured theta2 limits (min, max at 0 and 5.90 mm) and, if
+    ``planned_centre`` is given, the centre the seed's planner assigned to its chosen
+    position (-4.19 deg at 5.90 mm). The last row disagrees with the measured centre
+    there (-4.25 deg), so no parameters fit all five exactly; the residuals say by how
+    much. Residuals are ordered (min0, max0, min1, max1[, planned centre]).
+    """
+    from scipy.optimize import least_squares
+
+    data = np.asarray(measured, dtype=float)
+
+    def limits(p, s0):
+        lev, b = p
+        u = s0 + b
+        lo = np.degrees(np.arctan((-stroke_mm - u) / lev))
+        hi = np.degrees(np.arctan((stroke_mm - u) / lev))
+        return lo, hi
+
+    def model(p):
+        lo, hi = limits(p, data[:, 0])
+        out = [np.stack([lo, hi], axis=1).ravel()]
+        if planned_centre is not None:
+            clo, chi = limits(p, np.asarray([planned_centre[0]]))
+            out.append(0.5 * (clo + chi))
+        return np.concatenate(out)
+
+    target = data[:, 1:].ravel()
+    if planned_centre is not None:
+        target = np.append(target, planned_centre[1])
+    sol = least_squares(lambda p: model(p) - target, x0=[80.0, 0.0])
+    res = model(sol.x) - target
+    return RobotFit(float(sol.x[0]), float(sol.x[1]), res, float(np.sqrt(np.mean(res**2))))

@@ -1,0 +1,158 @@
+"""Function 2: the 6D poses of the eye and the trocars, as the world has them and as
+the planner believes them.
+
+The seed obtains these poses from detection (Sec. Function2) or, on the phantom, from
+encoders and known geometry. errorlab makes them explicit inputs so that placement
+errors (which move the world *and* what a correct detector reports) and detection
+errors (which move only the belief) can perturb them separately.
+
+* Eye pose: a tilt (alpha about X, then beta about Y) of the eye about its centre,
+  body -> world rotation R = roty(beta) rotx(alpha) (seed Eq. (trocarshift)).
+* Trocars: points on the sclera (the sphere of radius r, as the seed models it) on a
+  ring of radius rho about the optical axis, at clock offsets (default -20, 0, +20 deg)
+  from the main trocar at 3 o'clock (+Y) or 9 o'clock (-Y). rho = 3 mm / sin(20 deg)
+  = 8.77 mm makes the side trocars sit "about +-3 mm" along X from the main one (seed
+  Sec. strategy); the ring then lies 46.5 deg from the anterior pole, about 3.5 mm
+  behind the limbus (pars plana), and the nominal robot tilt toward the posterior pole
+  comes out at 23.2 deg, the centre of the seed's 23 +- 8 deg.
+* Trocar frame (for roll and yaw): n = outward normal p/|p|, t = ring tangent
+  normalize(p x ez) (+X for the 3 o'clock trocar), and b = n x t.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._checks import check_positive, is_concrete
+from ._pytree import pytree_dataclass, static_field
+from .rotations import axis_angle, rotx, roty, rotz
+
+RING_RADIUS_MM = 3.0 / np.sin(np.radians(20.0))
+SIDES = (3, 9)
+
+
+def side_azimuth_rad(side: int) -> float:
+    """Clock angle phi of the main trocar: pi/2 for 3 o'clock (+Y), 3 pi/2 for 9 (-Y)."""
+    if side not in SIDES:
+        raise ValueError(f"trocar side = {side!r} is not allowed (allowed: 3, 9 o'clock)")
+    return float(np.pi / 2) if side == 3 else float(3 * np.pi / 2)
+
+
+def side_rotation_rad(side: int) -> float:
+    """Rotation about Z that takes the 3 o'clock set-up to ``side`` (0 or pi)."""
+    return side_azimuth_rad(side) - float(np.pi / 2)
+
+
+@pytree_dataclass
+class TrocarLayout:
+    """Where the trocars are planted (seed Sec. strategy).
+
+    ring_radius_mm : rho, distance of the trocar ring from the optical axis.
+    offsets_deg : clock angle of each trocar relative to the main one [deg] (positive =
+        clockwise on the image, toward +X for the 3 o'clock side).
+    side : 3 or 9 (o'clock) - the side the robot stands on.
+    """
+
+    ring_radius_mm: float = float(RING_RADIUS_MM)
+    offsets_deg: tuple = (-20.0, 0.0, 20.0)
+    side: int = static_field(default=3)
+
+    def __post_init__(self):
+        side_azimuth_rad(self.side)
+        check_positive("ring_radius_mm", self.ring_radius_mm, unit="mm")
+        if is_concrete(self.offsets_deg):
+            off = np.atleast_1d(np.asarray(self.offsets_deg, dtype=float))
+            if off.size < 1:
+                raise ValueError("offsets_deg is empty (allowed: at least one trocar)")
+            d = np.abs(np.subtract.outer(off, off)) + np.eye(off.size) * 1e9
+            if np.any(d < 1e-6):
+                i, j = np.unravel_index(np.argmin(d), d.shape)
+                raise ValueError(
+                    f"trocars {i} and {j} coincide (offsets_deg = {off[i]:g} and {off[j]:g}); "
+                    "allowed: distinct azimuths"
+                )
+
+
+def trocar_positions(layout: TrocarLayout, radius_mm):
+    """Trocar points in the eye (body) frame, shape (N, 3) [mm]."""
+    # Offsets add to the clock angle: clockwise on the image, toward +X (6 o'clock) from
+    # the 3 o'clock trocar and toward -X (12 o'clock) from the 9 o'clock one.
+    phi = side_azimuth_rad(layout.side) + jnp.radians(jnp.asarray(layout.offsets_deg))
+    rho = layout.ring_radius_mm
+    z = jnp.sqrt(jnp.maximum(radius_mm**2 - rho**2, 0.0))
+    return jnp.stack([-rho * jnp.cos(phi), rho * jnp.sin(phi), jnp.broadcast_to(z, phi.shape)],
+                     axis=-1)
+
+
+def trocar_frame(p):
+    """(t, b, n) unit vectors of the trocar frame at sclera point(s) p (see module doc)."""
+    n = p / jnp.linalg.norm(p, axis=-1, keepdims=True)
+    t = jnp.cross(p, jnp.array([0.0, 0.0, 1.0]))
+    t = t / jnp.linalg.norm(t, axis=-1, keepdims=True)
+    b = jnp.cross(n, t)
+    return t, b, n
+
+
+def displace_on_sphere(p, ring_mm, meridian_mm):
+    """Move sclera point(s) p along the ring (about Z, arc ``ring_mm``, toward +t) and
+    along the meridian (about t, arc ``meridian_mm``, positive = away from the limbus)."""
+    rho = jnp.linalg.norm(p[..., :2], axis=-1)
+    radius = jnp.linalg.norm(p, axis=-1)
+    # A ring arc of +ring_mm moves toward +t = p x ez, i.e. by -ring_mm/rho about +Z.
+    q = jnp.einsum("...ij,...j->...i", rotz(-ring_mm / rho), p)
+    t, _, _ = trocar_frame(q)
+    # d/da of a rotation about t = p x ez is t x p = ez |p|^2 - p z, which points to +Z
+    # (anterior); the posterior (away from the limbus) direction is the negative angle.
+    return jnp.einsum("...ij,...j->...i", axis_angle(t, -meridian_mm / radius), q)
+
+
+def tilt_matrix(alpha_rad, beta_rad):
+    """Body -> world rotation of the tilted eye, roty(beta) rotx(alpha), seed Eq. (trocarshift)."""
+    return roty(beta_rad) @ rotx(alpha_rad)
+
+
+@pytree_dataclass
+class Perturbation:
+    """One value of every error source (the units are in the names).
+
+    All are zero in the nominal case. Sign convention: the value is what the world
+    (or the detector) does relative to what the planner assumes; see errorlab.sources
+    for each source's meaning and the side (world, belief, both) it acts on.
+    """
+
+    robot_alignment_z_deg: float = 0.0
+    instrument_offset_x_mm: float = 0.0
+    instrument_offset_y_mm: float = 0.0
+    joint_offset_theta2_deg: float = 0.0
+    joint_offset_theta4_deg: float = 0.0
+    joint_offset_depth_mm: float = 0.0
+    trocar_roll_deg: float = 0.0
+    trocar_yaw_deg: float = 0.0
+    trocar_placement_ring_mm: float = 0.0
+    trocar_placement_meridian_mm: float = 0.0
+    trocar_detection_ring_mm: float = 0.0
+    trocar_detection_meridian_mm: float = 0.0
+    eye_tilt_x_deg: float = 0.0
+    eye_tilt_y_deg: float = 0.0
+    eye_detection_x_deg: float = 0.0
+    eye_detection_y_deg: float = 0.0
+    kappa_deg: float = 0.0
+    eye_radius_mm: float = 0.0
+    d_pixel_percent: float = 0.0
+    microscope_level_x_deg: float = 0.0
+    microscope_level_y_deg: float = 0.0
+
+
+PERTURBATION_FIELDS = tuple(Perturbation.__dataclass_fields__)
+
+
+def perturbation_from_vector(x) -> Perturbation:
+    """Perturbation from an array whose last axis follows ``PERTURBATION_FIELDS``."""
+    x = jnp.asarray(x)
+    return Perturbation(**{name: x[..., i] for i, name in enumerate(PERTURBATION_FIELDS)})
+
+
+def perturbation_to_vector(p: Perturbation):
+    return jnp.stack([jnp.asarray(getattr(p, n), dtype=float) for n in PERTURBATION_FIELDS],
+                     axis=-1)
