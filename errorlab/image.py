@@ -66,7 +66,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage, optimize
+from scipy import ndimage, optimize, spatial
 from skimage import filters, measure, morphology, transform
 
 from .errors import InputError
@@ -141,7 +141,7 @@ def _one_line(text: str) -> str:
 
 
 def load_image(path, channel: str = "luminance") -> np.ndarray:
-    """Read a PNG/JPEG/TIFF/BMP image as float64 grayscale in [0, 1].
+    """Read a PNG/JPEG/TIFF/BMP image (first frame) as float64 grayscale in [0, 1].
 
     channel : "luminance" (ITU-R BT.709 weights, the seed's "removing the colour
         channel"), "red" or "green". For colour fundus photographs "red" gives the
@@ -159,16 +159,9 @@ def load_image(path, channel: str = "luminance") -> np.ndarray:
         raise InputError(f"{p}: no such file")
     if p.is_dir():
         raise InputError(f"{p}: is a directory, not an image file")
-    try:
-        import imageio.v3 as iio
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            raw = np.asarray(iio.imread(p))
-    except Exception as exc:  # any reader failure is a bad input file
-        raise InputError(
-            f"{p}: cannot be read as an image ({type(exc).__name__}: {_one_line(exc)[:160]})"
-        ) from None
+    if p.stat().st_size == 0:
+        raise InputError(f"{p}: empty file, not an image")
+    raw = _read_pixels(p)
     gray = _to_gray(raw, channel, p)
     if not np.all(np.isfinite(gray)):
         raise InputError(f"{p}: image contains NaN or infinite values")
@@ -179,6 +172,31 @@ def load_image(path, channel: str = "luminance") -> np.ndarray:
             f"99% range {hi - lo:.2g} < {BLANK_RANGE:g})"
         )
     return gray
+
+
+def _read_pixels(p: Path) -> np.ndarray:
+    """Pixels of the first frame via Pillow (PNG, JPEG, TIFF, BMP, GIF, WebP, ...)."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with Image.open(p) as im:
+                im.load()
+                if im.mode in ("P", "PA", "CMYK", "YCbCr", "LAB", "HSV"):
+                    im = im.convert("RGBA" if "transparency" in im.info or im.mode == "PA"
+                                    else "RGB")
+                raw = np.array(im)
+    except UnidentifiedImageError:
+        raise InputError(f"{p}: not an image file (cannot identify the format; "
+                         "PNG, JPEG, TIFF or BMP expected)") from None
+    except Exception as exc:  # truncated or corrupt files, decoder errors
+        raise InputError(f"{p}: cannot read the image ({type(exc).__name__}: "
+                         f"{_one_line(exc)[:160]})") from None
+    if raw.dtype == np.int32 or (raw.dtype.kind in "iu" and raw.dtype.itemsize > 2):
+        top = float(raw.max())
+        raw = raw.astype(float) / (65535.0 if top > 255 else 255.0)
+    return raw
 
 
 def _to_gray(raw: np.ndarray, channel: str, p: Path) -> np.ndarray:
@@ -335,6 +353,20 @@ def _prefix(name):
     return f"{name}: " if name else ""
 
 
+def _hull_area(mask):
+    """Area of the convex hull of a mask's pixels (squares), from its boundary pixels."""
+    edge = mask & ~ndimage.binary_erosion(mask)
+    pts = np.argwhere(edge).astype(float)
+    if len(pts) < 3:
+        return max(float(mask.sum()), 1.0)
+    try:
+        hull = spatial.ConvexHull(pts)
+    except spatial.QhullError:
+        return max(float(mask.sum()), 1.0)
+    # hull of the pixel centres grown by half a pixel (perimeter / 2 + 1 for the corners)
+    return float(hull.volume + 0.5 * hull.area + 1.0)
+
+
 def _coarse_regions(small, reference):
     """Candidate disc masks at low resolution: list of (area, mask, polarity)."""
     h, w = small.shape
@@ -365,13 +397,13 @@ def _coarse_regions(small, reference):
             filled = np.zeros((h, w), bool)
             filled[r0:r1, c0:c1] = ndimage.binary_fill_holes(r.image)
             area = int(filled.sum())
-            solidity = area / max(float(r.area_convex), 1.0)
+            solidity = area / _hull_area(filled[r0:r1, c0:c1])
             cands.append(dict(area=area, mask=filled, pol=pol, solidity=solidity,
                               centroid=(r.centroid[1], r.centroid[0])))
     return cands
 
 
-def _coarse_fit(small, reference, name):
+def _coarse_fit(small, reference, name, f=1):
     cands = _coarse_regions(small, reference)
     compact = [c for c in cands if c["solidity"] >= MIN_SOLIDITY]
     if not compact:
@@ -391,11 +423,13 @@ def _coarse_fit(small, reference, name):
             continue
         kept.append(c)
     if len(kept) > 1 and kept[1]["area"] >= AMBIGUOUS_AREA_RATIO * kept[0]["area"]:
-        locs = ", ".join(f"({c['centroid'][0]:.0f}, {c['centroid'][1]:.0f})" for c in kept[:3])
+        n_comp = sum(c["area"] >= AMBIGUOUS_AREA_RATIO * kept[0]["area"] for c in kept)
+        locs = ", ".join(f"({c['centroid'][0] * f + (f - 1) / 2:.0f}, "
+                         f"{c['centroid'][1] * f + (f - 1) / 2:.0f})" for c in kept[:n_comp])
         raise InputError(
-            f"{_prefix(name)}ambiguous: {len(kept)} candidate discs of comparable size "
-            f"(areas {kept[0]['area']} and {kept[1]['area']} px at low resolution, centres "
-            f"{locs}); crop the image to one disc"
+            f"{_prefix(name)}ambiguous: {n_comp} candidate discs of comparable size "
+            f"(areas {kept[0]['area'] * f * f} and {kept[1]['area'] * f * f} px, centres "
+            f"(x, y) {locs}); crop the image to one disc"
         )
     best = kept[0]
     contours = measure.find_contours(best["mask"].astype(float), 0.5)
@@ -478,14 +512,14 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
     if img.ndim != 2 or min(img.shape) < 16:
         raise InputError(f"{_prefix(name)}expected a 2-D grayscale image of at least "
                          f"16 x 16 px, got shape {img.shape}")
-    lo, hi = np.percentile(img, [0.5, 99.5])
-    if not np.isfinite([lo, hi]).all() or hi - lo < BLANK_RANGE:
-        raise InputError(f"{_prefix(name)}image is blank (99% intensity range {hi - lo:.2g})")
     f = max(1, int(math.ceil(max(img.shape) / COARSE_SIDE_PX)))
     small = transform.downscale_local_mean(img, (f, f)) if f > 1 else img
     if f > 1:  # drop the zero-padded partial blocks
         small = small[: img.shape[0] // f, : img.shape[1] // f]
-    cp, polarity = _coarse_fit(small, reference, name)
+    lo, hi = np.percentile(small, [0.5, 99.5])
+    if not np.isfinite([lo, hi]).all() or hi - lo < BLANK_RANGE:
+        raise InputError(f"{_prefix(name)}image is blank (99% intensity range {hi - lo:.2g})")
+    cp, polarity = _coarse_fit(small, reference, name, f)
     # low-res pixel i covers full-res pixels i f .. i f + f - 1
     params = np.array([cp[0] * f + (f - 1) / 2, cp[1] * f + (f - 1) / 2,
                        cp[2] * f, cp[3] * f, cp[4]])
@@ -495,15 +529,17 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
     h, w = img.shape
     inl = None
     pts = np.empty((0, 2))
-    for half_width, thr in ((3.0 * f + 6.0, max(1.5, 0.6 * f)), (max(4.0, 1.5 * f), 1.0)):
-        sigma = 1.0 if half_width < 8 else 1.5
-        pts = _edge_points(img, params, polarity, half_width, n_rays, sigma)
+    # pass 1: wide window, a quarter of the rays; pass 2: narrow window, all rays
+    passes = ((3.0 * f + 6.0, max(1.5, 0.6 * f), max(90, n_rays // 4), 1.5),
+              (max(5.0, 1.5 * f), 1.0, n_rays, 1.0))
+    for half_width, thr, rays, sigma in passes:
+        pts = _edge_points(img, params, polarity, half_width, rays, sigma)
         fit = _fit_ellipse(pts, threshold=thr, seed=1)
         if fit is None:
             raise InputError(f"{_prefix(name)}fit quality too poor: only {len(pts)} edge "
                              "points found along the disc rim")
         params, inl = fit
-        params = _polish(pts[inl], params)
+    params = _polish(pts[inl], params)
     xc, yc, a, b, th = _canonical(params)
     res = _ellipse_distance(pts, xc, yc, a, b, th)
     inl = res < 1.0 + 2.5 * float(np.sqrt(np.mean(res[inl] ** 2)))

@@ -1,0 +1,215 @@
+"""Monte Carlo and quasi-Monte Carlo propagation, streamed in chunks.
+
+Randomness. Samples come in fixed blocks of ``BLOCK`` samples. Block b of a run with
+seed s draws source j from ``normal(fold_in(fold_in(key(s), b), SOURCE_INDEX[j]))``,
+so a sample's values depend only on (seed, sample index, source) - not on the chunk
+size, and not on which other sources are active (adding a source does not shift
+the draws of the others). QMC samplers (scrambled Sobol', Latin hypercube) give row
+i of one fixed sequence (``qmc.unit_samples``), mapped through the inverse CDFs.
+
+Statistics. Each chunk is reduced on the host into mergeable accumulators
+(``stats``): per target and pooled over targets. Histogram edges come from the first
+block (a fixed pilot), so quantiles and counts are identical for any chunk size;
+means and SDs agree to floating-point rounding (about 1e-13 relative). Memory is
+O(chunk), independent of the number of samples.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..sources import SOURCE_INDEX
+from . import stats
+from .problem import FLAGS, OUTPUTS, Problem
+from .qmc import unit_samples
+
+BLOCK = 1024
+SAMPLERS = ("random", "sobol", "lhs")
+
+
+class MonteCarloResult(NamedTuple):
+    n_samples: int
+    seed: int
+    sampler: str
+    per_target: dict  # finalize() of the (T, K) accumulator
+    pooled: dict  # finalize() of the (K,) accumulator (all targets together)
+    flag_fraction: np.ndarray  # (T, F)
+    flag_fraction_pooled: np.ndarray  # (F,)
+    thresholds: dict  # {output: [thresholds]} as reported in p_within
+    samples: object = None  # pandas.DataFrame when keep_samples
+
+
+def normal_draws(problem: Problem, seed: int, block_ids):
+    """Standard normals for the given blocks, shape (len(block_ids) * BLOCK, d)."""
+    base = jax.random.key(seed)
+    ids = [SOURCE_INDEX[n] for n in problem.random_names]
+
+    def one(b):
+        kb = jax.random.fold_in(base, b)
+        cols = [jax.random.normal(jax.random.fold_in(kb, i), (BLOCK,), dtype=jnp.float64)
+                for i in ids]
+        return jnp.stack(cols, axis=-1) if cols else jnp.zeros((BLOCK, 0))
+
+    z = jax.vmap(one)(jnp.asarray(block_ids))
+    return z.reshape(-1, len(ids))
+
+
+def perturbation_samples(problem: Problem, n: int, seed: int, sampler: str = "random",
+                         start: int = 0) -> np.ndarray:
+    """The (n, 21) perturbation vectors of samples [start, start + n) of a run."""
+    if sampler == "random":
+        b0, b1 = start // BLOCK, math.ceil((start + n) / BLOCK)
+        z = normal_draws(problem, seed, np.arange(b0, b1))
+        x = problem.perturbations_from_normal(z)
+        return np.asarray(x[start - b0 * BLOCK: start - b0 * BLOCK + n])
+    u = unit_samples(sampler, n, problem.dimension, seed, start=start,
+                     n_total=start + n if sampler == "lhs" else None)
+    return np.asarray(problem.perturbations_from_unit(u))
+
+
+def _threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
+    lists = [list(thresholds.get(name, [])) for name in OUTPUTS]
+    width = max([1] + [len(t) for t in lists])
+    arr = np.empty((len(OUTPUTS), width))
+    for k, t in enumerate(lists):
+        t = t or [np.inf]
+        arr[k] = t + [t[-1]] * (width - len(t))
+    return arr, {name: lst for name, lst in zip(OUTPUTS, lists, strict=True) if lst}
+
+
+def _chunk_function(problem: Problem, sampler: str, seed: int):
+    if sampler == "random":
+        @jax.jit
+        def run(block_ids):
+            x = problem.perturbations_from_normal(normal_draws(problem, seed, block_ids))
+            ev = problem.evaluate(x)
+            return x, ev.outputs, ev.flags
+    else:
+        @jax.jit
+        def run(u):
+            x = problem.perturbations_from_unit(u)
+            ev = problem.evaluate(x)
+            return x, ev.outputs, ev.flags
+    return run
+
+
+def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
+                   sampler: str = "random", chunk_size: int = 65536,
+                   thresholds: Mapping[str, Sequence[float]] | None = None,
+                   quantiles: Sequence[float] = (0.05, 0.5, 0.95),
+                   keep_samples: bool = False, progress: bool = False) -> MonteCarloResult:
+    """Propagate the problem's sources by (quasi-)Monte Carlo.
+
+    Parameters
+    ----------
+    n_samples : number of samples (for "sobol" a power of two keeps the balance
+        properties of the sequence).
+    seed : the run's seed; the same seed gives the same samples for any chunk size.
+    sampler : "random" (jax.random), "sobol" (scrambled, scipy.stats.qmc) or "lhs".
+    chunk_size : samples per compiled call, rounded up to a multiple of BLOCK.
+    thresholds : {output: [t, ...]} for P(|error| <= t).
+    keep_samples : also return every sample as a pandas DataFrame (small runs).
+    """
+    if sampler not in SAMPLERS:
+        raise ValueError(f"sampler = {sampler!r} is not allowed (allowed: {', '.join(SAMPLERS)})")
+    if n_samples < 2:
+        raise ValueError(f"samples = {n_samples} is too small (allowed: >= 2)")
+    blocks_per_chunk = max(1, math.ceil(chunk_size / BLOCK))
+    chunk = blocks_per_chunk * BLOCK
+    run = _chunk_function(problem, sampler, seed)
+    n_targets = int(problem.scenario.targets_deg.shape[0])
+    thr, thr_report = _threshold_array(thresholds or {}, n_targets)
+
+    def chunk_at(start: int):
+        if sampler == "random":
+            b0 = start // BLOCK
+            return run(jnp.arange(b0, b0 + blocks_per_chunk))
+        u = unit_samples(sampler, chunk, problem.dimension, seed, start=start,
+                         n_total=n_samples if sampler == "lhs" else None) \
+            if sampler != "lhs" else _lhs_rows(problem, n_samples, seed, start, chunk)
+        return run(jnp.asarray(u))
+
+    acc = pooled = None
+    flag_counts = np.zeros((n_targets, len(FLAGS)), dtype=np.int64)
+    kept = []
+    bar = _progress(n_samples, progress)
+    start = 0
+    while start < n_samples:
+        x, outs, flags = chunk_at(start)
+        take = min(chunk, n_samples - start)
+        outs = np.asarray(outs)[:take]
+        flags = np.asarray(flags)[:take]
+        if not np.all(np.isfinite(outs)):
+            bad = int(np.count_nonzero(~np.isfinite(outs)))
+            raise FloatingPointError(f"{bad} non-finite outputs in samples {start}..."
+                                     f"{start + take - 1}: the model left its domain")
+        if acc is None:
+            pilot = outs[:BLOCK]
+            acc = stats.init(outs.shape[1:], stats.edges_from_pilot(pilot),
+                             thresholds=np.broadcast_to(thr, outs.shape[1:] + thr.shape[-1:]))
+            flat_pilot = pilot.reshape(-1, pilot.shape[-1])
+            pooled = stats.init(outs.shape[2:], stats.edges_from_pilot(flat_pilot),
+                                thresholds=thr)
+        acc = stats.update(acc, outs)
+        pooled = stats.update(pooled, outs.reshape(-1, outs.shape[-1]))
+        flag_counts += flags.sum(axis=0)
+        if keep_samples:
+            kept.append((start, np.asarray(x)[:take], outs))
+        start += take
+        bar.update(take)
+    bar.close()
+    per_target = stats.finalize(acc, quantiles)
+    pooled_summary = stats.finalize(pooled, quantiles)
+    frac = flag_counts / n_samples
+    samples = _to_frame(problem, kept) if keep_samples else None
+    return MonteCarloResult(n_samples, seed, sampler, per_target, pooled_summary, frac,
+                            frac.mean(axis=0), thr_report, samples)
+
+
+def _lhs_rows(problem, n_total, seed, start, chunk):
+    take = min(chunk, n_total - start)
+    u = unit_samples("lhs", take, problem.dimension, seed, start=start, n_total=n_total)
+    if take < chunk:  # pad to the compiled shape; the padding is discarded
+        u = np.concatenate([u, np.full((chunk - take, u.shape[1]), 0.5)], axis=0)
+    return u
+
+
+def _progress(total: int, enabled: bool):
+    if enabled:
+        from tqdm import tqdm
+
+        return tqdm(total=total, unit="sample", unit_scale=True, leave=False)
+
+    class _Null:
+        def update(self, n):
+            pass
+
+        def close(self):
+            pass
+
+    return _Null()
+
+
+def _to_frame(problem: Problem, kept):
+    import pandas as pd
+
+    from ..scene import PERTURBATION_FIELDS
+
+    frames = []
+    for start, x, outs in kept:
+        n, t, _ = outs.shape
+        idx = np.repeat(np.arange(start, start + n), t)
+        tgt = np.tile(np.arange(t), n)
+        data = {"sample": idx, "target": tgt}
+        for name in problem.random_names:
+            data[name] = np.repeat(x[:, PERTURBATION_FIELDS.index(name)], t)
+        for k, name in enumerate(OUTPUTS):
+            data[name] = outs[:, :, k].ravel()
+        frames.append(pd.DataFrame(data))
+    return pd.concat(frames, ignore_index=True)
