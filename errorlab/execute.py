@@ -74,9 +74,11 @@ class Outcome(NamedTuple):
     theta4_error_deg: jnp.ndarray
     depth_error_mm: jnp.ndarray
     tip_error_mm: jnp.ndarray  # (T,) on the retina
+    landing_offset_mm: jnp.ndarray  # (T, 3) landing point minus target (world frame)
     tip_gap_mm: jnp.ndarray  # (T,)
     misses_retina: jnp.ndarray  # (T,) bool: the instrument's line points out of the eye
     visible_centre_error_mm: jnp.ndarray  # scalar: true visible centre to target centre
+    visible_offset_mm: jnp.ndarray  # (3,) true visible centre minus target centre (world)
     outside_visible: jnp.ndarray  # (T,) bool, with the true tilt and microscope
 
 
@@ -105,7 +107,8 @@ def execute(plan: Plan, world: World, visible_half_angle_rad) -> Outcome:
     misses = s_hit <= 0.0
     s_hit = jnp.where(misses, depth, s_hit)
     hit = rcm + s_hit[:, None] * u
-    tip_error = jnp.linalg.norm(hit - targets_w, axis=-1)
+    offset = hit - targets_w
+    tip_error = jnp.linalg.norm(offset, axis=-1)
     gap = s_hit - depth
 
     r2, r4, rz = joint_angles(targets_w - rcm, frame)
@@ -123,8 +126,10 @@ def execute(plan: Plan, world: World, visible_half_angle_rad) -> Outcome:
         theta4_error_deg=plan.theta4_deg - jnp.degrees(need4),
         depth_error_mm=plan.depth_mm - needz,
         tip_error_mm=tip_error,
+        landing_offset_mm=offset,
         tip_gap_mm=gap,
         misses_retina=misses,
         visible_centre_error_mm=jnp.linalg.norm(vis_w - centre_w),
+        visible_offset_mm=vis_w - centre_w,
         outside_visible=outside,
     )

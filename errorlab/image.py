@@ -32,7 +32,15 @@ Method (``detect_disc``)
    clear edge (occluded or cropped parts) give no point. Two passes, the second with
    a narrow window around the first fit.
 5. **Fine ellipse**: RANSAC ``EllipseModel`` on the edge points, then a geometric
-   (orthogonal-distance) least-squares polish on the inliers (``scipy.optimize``).
+   (orthogonal-distance) least-squares polish on the inliers (``scipy.optimize``),
+   leaving out stray points (in 10-deg sectors with too few edge points to count as
+   seen) and the sector at each end of a visible arc (where an occluder's own edge
+   biases the points). A geometric circle fit on the same points replaces the
+   ellipse unless the ellipse is significantly better (F test, p <
+   ``ELLIPSE_TEST_P``, with the points' correlation allowed for): both the fundus
+   field stop and the limbus are circles up to a small foreshortening, and on a
+   partly hidden rim the two extra ellipse parameters are poorly determined.
+   Standard errors of D_pixel and of the centre come from the fit's covariance.
 
 Why not ``hough_ellipse``: it is O(N^2) or worse in the number of edge pixels and takes
 minutes on a full-size image; even on a downscaled image it gives only pixel-level
@@ -51,7 +59,9 @@ only across the tilt axis, so the major axis 2 a is the true diameter.
 
 Quality limits (``InputError`` below them): inlier fraction >= ``MIN_INLIER_FRACTION``
 (0.5) of the edge points; edge inliers in >= ``MIN_ARC_COVERAGE`` (0.4) of the 10-deg
-sectors of the ellipse; axis ratio b / a >= ``MIN_AXIS_RATIO`` (0.5).
+sectors of the ellipse; standard error of D_pixel (from the covariance of the geometric
+fit) <= ``MAX_D_SE_PCT`` (0.5 %) of D_pixel; axis ratio b / a >= ``MIN_AXIS_RATIO``
+(0.5).
 
 Pixel convention: (x, y) = (column, row), x right and y down; ``angle_deg`` is the
 direction of the major axis from +x toward +y (clockwise on screen), in [0, 180).
@@ -66,7 +76,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage, optimize, spatial
+from scipy import ndimage, optimize, spatial, stats
 from skimage import filters, measure, morphology, transform
 
 from .errors import InputError
@@ -78,6 +88,8 @@ AMBIGUOUS_AREA_RATIO = 0.5
 MIN_INLIER_FRACTION = 0.5
 MIN_ARC_COVERAGE = 0.4
 MIN_AXIS_RATIO = 0.5
+MAX_D_SE_PCT = 0.5
+ELLIPSE_TEST_P = 1e-3
 BLANK_RANGE = 0.02
 REFERENCES = ("fundus", "cornea")
 CHANNELS = ("luminance", "red", "green")
@@ -95,7 +107,11 @@ class DiscDetection:
     inlier_fraction : RANSAC inliers / edge points of the fine fit.
     residual_rms_px : RMS orthogonal distance of the inliers to the ellipse.
     n_edge_points : edge points found along the normals (rays with a clear edge).
-    arc_coverage : fraction of the 36 10-deg sectors of the ellipse holding inliers.
+    arc_coverage : fraction of the 36 10-deg sectors of the ellipse in which at least a
+        quarter of the rays gave inlier edge points.
+    d_pixel_se_px, centre_se_px : standard errors of D_pixel and of the centre from the
+        covariance of the geometric fit (inflated for the overlap of neighbouring rays);
+        they grow with noise and with the part of the rim that is hidden.
     reference : "fundus" or "cornea".
     """
 
@@ -109,11 +125,13 @@ class DiscDetection:
     residual_rms_px: float
     n_edge_points: int
     arc_coverage: float
+    d_pixel_se_px: float = float("nan")
+    centre_se_px: float = float("nan")
     reference: str = "fundus"
 
     def quality(self) -> dict:
-        """The fit-quality fields as a JSON-ready dict."""
-        return {
+        """The fit-quality fields as a JSON-ready dict (NaN becomes None)."""
+        q = {
             "reference": self.reference,
             "semi_major_px": self.semi_major_px,
             "semi_minor_px": self.semi_minor_px,
@@ -122,7 +140,11 @@ class DiscDetection:
             "residual_rms_px": self.residual_rms_px,
             "n_edge_points": self.n_edge_points,
             "arc_coverage": self.arc_coverage,
+            "d_pixel_se_px": self.d_pixel_se_px,
+            "centre_se_px": self.centre_se_px,
         }
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in q.items()}
 
     def fundus_image(self, fov_deg: float = 45.0):
         """The ``errorlab.eye.FundusImage`` of this disc for Function 1."""
@@ -263,6 +285,15 @@ def _ellipse_distance(xy, xc, yc, a, b, theta):
 class _Ellipse(measure.EllipseModel):
     """``EllipseModel`` with vectorised residuals (for ``ransac``)."""
 
+    @classmethod
+    def from_estimate(cls, data):
+        # degenerate samples can make EllipseModel fail with a TypeError (complex
+        # eigenvector) instead of returning a failed estimation
+        try:
+            return super().from_estimate(data)
+        except (TypeError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+            return None
+
     def residuals(self, data):
         xc, yc = self.center
         a, b = self.axis_lengths
@@ -301,7 +332,11 @@ def _fit_ellipse(points, threshold, seed=0, max_trials=300):
 
 
 def _polish(points, params):
-    """Orthogonal-distance least squares of the ellipse on (inlier) points."""
+    """Orthogonal-distance least squares of the ellipse on (inlier) points.
+
+    Returns (params, cov): ``cov`` is the Gauss-Newton covariance s^2 (J^T J)^-1 of
+    [xc, yc, a, b, theta] from the residual variance s^2 (NaN when singular).
+    """
     def resid(p):
         xc, yc, a, b, th = p
         c, s = math.cos(th), math.sin(th)
@@ -311,10 +346,41 @@ def _polish(points, params):
         return np.sign(rho - 1.0) * _ellipse_distance(points, xc, yc, a, b, th)
 
     res = optimize.least_squares(resid, params, method="lm", x_scale="jac", max_nfev=200)
-    p = res.x if res.success and np.all(np.isfinite(res.x)) else params
-    p = p.copy()
+    ok = res.success and np.all(np.isfinite(res.x))
+    p = (res.x if ok else params).copy()
     p[2], p[3] = abs(p[2]), abs(p[3])
-    return p
+    cov = np.full((5, 5), np.nan)
+    m = len(points)
+    if ok and m > 5:
+        s2 = float(np.sum(res.fun**2)) / (m - 5)
+        try:
+            cov = s2 * np.linalg.inv(res.jac.T @ res.jac)
+        except np.linalg.LinAlgError:
+            pass
+    return p, cov
+
+
+def _polish_circle(points, params):
+    """Geometric circle fit; returns ellipse-style params (a = b, theta = 0) and cov."""
+    def resid(p):
+        return np.hypot(points[:, 0] - p[0], points[:, 1] - p[1]) - p[2]
+
+    p0 = np.array([params[0], params[1], math.sqrt(params[2] * params[3])])
+    res = optimize.least_squares(resid, p0, method="lm", x_scale="jac", max_nfev=100)
+    ok = res.success and np.all(np.isfinite(res.x))
+    p = res.x if ok else p0
+    cov5 = np.full((5, 5), np.nan)
+    m = len(points)
+    if ok and m > 3:
+        s2 = float(np.sum(res.fun**2)) / (m - 3)
+        try:
+            cov = s2 * np.linalg.inv(res.jac.T @ res.jac)
+        except np.linalg.LinAlgError:
+            cov = np.full((3, 3), np.nan)
+        # a = b = r: the radius enters both semi-axes
+        emb = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 1], [0, 0, 0]], float)
+        cov5 = emb @ cov @ emb.T
+    return np.array([p[0], p[1], abs(p[2]), abs(p[2]), 0.0]), cov5
 
 
 def _canonical(params):
@@ -534,20 +600,70 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
               (max(5.0, 1.5 * f), 1.0, n_rays, 1.0))
     for half_width, thr, rays, sigma in passes:
         pts = _edge_points(img, params, polarity, half_width, rays, sigma)
+        if len(pts) >= 12:  # widen the inlier band to the points' own scatter
+            r0 = _ellipse_distance(pts, *params)
+            thr = max(thr, 3.0 * 1.4826 * float(np.median(np.abs(r0 - np.median(r0)))))
         fit = _fit_ellipse(pts, threshold=thr, seed=1)
         if fit is None:
             raise InputError(f"{_prefix(name)}fit quality too poor: only {len(pts)} edge "
                              "points found along the disc rim")
         params, inl = fit
-    params = _polish(pts[inl], params)
-    xc, yc, a, b, th = _canonical(params)
-    res = _ellipse_distance(pts, xc, yc, a, b, th)
-    inl = res < 1.0 + 2.5 * float(np.sqrt(np.mean(res[inl] ** 2)))
+    for _ in range(2):  # polish, re-select the inliers around the polished fit, polish
+        params, cov = _polish(pts[inl], params)
+        res = _ellipse_distance(pts, *params)
+        inl = res < 1.0 + 2.5 * float(np.sqrt(np.mean(res[inl] ** 2)))
+        if inl.sum() < 12:
+            break
+    # where the rim disappears (under an eyelid shadow, or at the sensor's edge) the
+    # occluder's own edge pulls the last few edge points inward: leave out the sector
+    # at each end of every visible arc from the final fit
+    min_count = max(2.0, 0.25 * n_rays / 36)
+    sec = np.floor(_ellipse_angle(pts, params) / (2 * np.pi / 36)).astype(int) % 36
+    seen = np.bincount(sec[inl], minlength=36) >= min_count
+    # (and points in sectors too sparse to count as seen are stray noise maxima)
+    use = inl
+    if seen.any() and not seen.all():
+        arc_end = seen & ~(np.roll(seen, 1) & np.roll(seen, -1))
+        trimmed = inl & seen[sec] & ~arc_end[sec]
+        if trimmed.sum() >= 12:
+            use = trimmed
+            params, cov = _polish(pts[use], params)
+    # neighbouring rays share pixels (7 px tangential averaging), so the points are not
+    # independent: n_eff = n / infl^2 for the test and the standard errors
+    spacing = 2 * np.pi * math.sqrt(0.5 * (params[2] ** 2 + params[3] ** 2)) / n_rays
+    infl = math.sqrt(max(1.0, 7.0 / spacing))
+    # circle unless the ellipse fits significantly better (F test at ELLIPSE_TEST_P):
+    # both discs are circles up to a small foreshortening, and the two extra
+    # parameters are poorly determined on a partly hidden rim
+    circ, ccov = _polish_circle(pts[use], params)
+    n_in = int(use.sum())
+    rss_e = float(np.sum(_ellipse_distance(pts[use], *params) ** 2))
+    rss_c = float(np.sum(_ellipse_distance(pts[use], *circ) ** 2))
+    n_eff = n_in / infl**2
+    is_ellipse = False
+    if n_eff > 8 and rss_e > 0:
+        f_stat = ((rss_c - rss_e) / 2.0) / (rss_e / (n_in - 5)) / infl**2
+        is_ellipse = bool(stats.f.sf(f_stat, 2, n_eff - 5) < ELLIPSE_TEST_P)
+    if not is_ellipse:
+        params, cov = circ, ccov
+    res = _ellipse_distance(pts, *params)
+    inl = res < 1.0 + 2.5 * float(np.sqrt(np.mean(res[use] ** 2)))
     rms = float(np.sqrt(np.mean(res[inl] ** 2))) if np.any(inl) else float("nan")
     frac = float(np.mean(inl)) if len(inl) else 0.0
-    ang = _ellipse_angle(pts[inl], params)
-    sectors = np.unique(np.floor(ang / (2 * np.pi / 36)).astype(int))
-    coverage = len(sectors) / 36.0
+    # a sector counts as seen when it holds a quarter of the rays it would get on a
+    # full rim, so that a few stray noise points do not make a short arc look complete
+    sec = np.floor(_ellipse_angle(pts[inl], params) / (2 * np.pi / 36)).astype(int) % 36
+    coverage = float(np.mean(np.bincount(sec, minlength=36) >= min_count))
+    # standard errors, inflated for the correlation of neighbouring rays
+    aa, bb = params[2], params[3]
+    if reference == "fundus":
+        grad = np.array([0.0, 0.0, math.sqrt(bb / aa), math.sqrt(aa / bb), 0.0])
+    else:
+        grad = np.array([0.0, 0.0, 2.0 * (aa >= bb), 2.0 * (bb > aa), 0.0])
+    d_se = infl * float(np.sqrt(max(grad @ cov @ grad, 0.0)))
+    c_se = infl * float(np.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)))
+    xc, yc, a, b, th = _canonical(params)
+    d_pixel = 2.0 * math.sqrt(a * b) if reference == "fundus" else 2.0 * a
     where = f"{_prefix(name)}fit quality too poor"
     if frac < MIN_INLIER_FRACTION:
         raise InputError(f"{where}: inlier fraction {frac:.2f} < {MIN_INLIER_FRACTION} "
@@ -555,17 +671,21 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
     if coverage < MIN_ARC_COVERAGE:
         raise InputError(f"{where}: the rim is seen over only {coverage:.0%} of its "
                          f"circumference (< {MIN_ARC_COVERAGE:.0%})")
+    if not d_se <= MAX_D_SE_PCT / 100.0 * d_pixel:
+        raise InputError(f"{where}: D_pixel = {d_pixel:.1f} px is uncertain (standard error "
+                         f"{d_se:.2g} px > {MAX_D_SE_PCT:g} %; {int(inl.sum())} inliers, rms "
+                         f"{rms:.2g} px)")
     if b < MIN_AXIS_RATIO * a:
         raise InputError(f"{where}: axis ratio {b / a:.2f} < {MIN_AXIS_RATIO} is not a disc")
     if not (0 <= xc < w and 0 <= yc < h):
         raise InputError(f"{_prefix(name)}no disc found (fitted centre ({xc:.0f}, {yc:.0f}) "
                          "lies outside the image)")
-    d_pixel = 2.0 * math.sqrt(a * b) if reference == "fundus" else 2.0 * a
     return DiscDetection(
         centre_x_px=float(xc), centre_y_px=float(yc), semi_major_px=float(a),
         semi_minor_px=float(b), angle_deg=float(np.degrees(th)) % 180.0,
         d_pixel=float(d_pixel), inlier_fraction=frac, residual_rms_px=rms,
-        n_edge_points=int(len(pts)), arc_coverage=float(coverage), reference=reference,
+        n_edge_points=int(len(pts)), arc_coverage=float(coverage), d_pixel_se_px=d_se,
+        centre_se_px=c_se, reference=reference,
     )
 
 
@@ -827,3 +947,47 @@ def bench_locate(size_px: int = 2000, repeats: int = 3, reference: str = "fundus
     return {"size_px": int(size_px), "repeats": int(repeats), "reference": reference,
             "detect_s": detect_s, "locate_s": locate_s,
             "seconds_per_image": detect_s + locate_s}
+
+
+def _markdown(df) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, row in df.iterrows():
+        cells = [f"{v:.4g}" if isinstance(v, float) else str(v) for v in row]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """``python -m errorlab.image``: print the D_pixel characterisation and the speed."""
+    import argparse
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    p = argparse.ArgumentParser(prog="python -m errorlab.image", description=main.__doc__)
+    p.add_argument("--noise", default="0,0.02,0.05,0.1,0.2",
+                   help="comma-separated noise SDs (default 0,0.02,0.05,0.1,0.2)")
+    p.add_argument("--n-images", type=int, default=40)
+    p.add_argument("--size-px", type=int, default=1024)
+    p.add_argument("--reference", choices=REFERENCES, default="fundus")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bench-size-px", type=int, default=2000)
+    args = p.parse_args(argv)
+    noise = [float(v) for v in args.noise.split(",")]
+    t0 = time.perf_counter()
+    df = characterise_d_pixel(noise, n_images=args.n_images, size_px=args.size_px,
+                              seed=args.seed, reference=args.reference)
+    print(f"D_pixel characterisation ({args.reference}, {args.n_images} images of "
+          f"{args.size_px} px per noise level, seed {args.seed}; "
+          f"{time.perf_counter() - t0:.0f} s)\n")
+    print(_markdown(df))
+    b = bench_locate(args.bench_size_px, repeats=5, reference=args.reference)
+    print(f"\nspeed: {b['size_px']} x {b['size_px']} px {args.reference} image: "
+          f"detect {b['detect_s'] * 1e3:.0f} ms + locate {b['locate_s'] * 1e3:.1f} ms = "
+          f"{b['seconds_per_image']:.3f} s per image (median of {b['repeats']})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -45,3 +45,4 @@ def axis_angle(axis, a):
     a = jnp.asarray(a)[..., None, None]
     eye = jnp.eye(3, dtype=k.dtype)
     return eye + jnp.sin(a) * k + (1.0 - jnp.cos(a)) * (k @ k)
+

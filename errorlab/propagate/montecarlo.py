@@ -43,6 +43,8 @@ class MonteCarloResult(NamedTuple):
     flag_fraction_pooled: np.ndarray  # (F,)
     thresholds: dict  # {output: [thresholds]} as reported in p_within
     samples: object = None  # pandas.DataFrame when keep_samples
+    pooled_edges: np.ndarray | None = None  # (K, n_bins + 1) histogram edges
+    pooled_counts: np.ndarray | None = None  # (K, n_bins + 2) with under/overflow bins
 
 
 def normal_draws(problem: Problem, seed: int, block_ids):
@@ -169,7 +171,8 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
     frac = flag_counts / n_samples
     samples = _to_frame(problem, kept) if keep_samples else None
     return MonteCarloResult(n_samples, seed, sampler, per_target, pooled_summary, frac,
-                            frac.mean(axis=0), thr_report, samples)
+                            frac.mean(axis=0), thr_report, samples,
+                            np.asarray(pooled.edges), np.asarray(pooled.hist))
 
 
 def _lhs_rows(problem, n_total, seed, start, chunk):

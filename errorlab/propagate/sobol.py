@@ -256,3 +256,65 @@ def sobol_indices(
     return SobolResult(
         first=first, total=total, first_ci=first_ci, total_ci=total_ci, variance=np.asarray(var)
     )
+
+
+SOBOL_OUTPUTS = ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm")
+
+
+def run_sobol(problem, n: int, seed: int = 0, n_bootstrap: int = 200,
+              confidence: float = 0.95, chunk_size: int = 65536) -> dict:
+    """Sobol' indices of the problem's random sources for the joint and tip errors.
+
+    The Saltelli design lives on the unit cube of the random sources and is mapped by
+    ``problem.perturbations_from_unit`` (inverse CDFs and the copula; with correlated
+    sources the indices are those of the independent copula variables). Cost:
+    n (d + 2) model runs. Indices are estimated per target; the pooled index of an
+    output is the variance-weighted mean over targets, i.e. the index of the output
+    of a target drawn at random.
+    """
+    import jax
+    import jax.numpy as jnp
+    import pandas as pd
+
+    from .problem import OUTPUTS
+
+    d = problem.dimension
+    a, b, ab = saltelli_design(d, n, seed)
+    keep = [OUTPUTS.index(o) for o in SOBOL_OUTPUTS]
+    run = jax.jit(lambda u: problem.evaluate(problem.perturbations_from_unit(u)).outputs)
+
+    def f(u):
+        outs = [np.asarray(run(jnp.asarray(u[i:i + chunk_size])))
+                for i in range(0, len(u), chunk_size)]
+        y = np.concatenate(outs)[:, :, keep]  # (n, T, K')
+        return y.reshape(len(u), -1)
+
+    fa, fb = f(a), f(b)
+    fab = np.stack([f(ab[i]) for i in range(d)])
+    res = sobol_indices(fa, fb, fab, n_bootstrap=n_bootstrap, confidence=confidence,
+                        seed=seed)
+    t = fa.shape[1] // len(keep)
+    shape = (d, t, len(keep))
+    first, total = res.first.reshape(shape), res.total.reshape(shape)
+    fci, tci = res.first_ci.reshape((2,) + shape), res.total_ci.reshape((2,) + shape)
+    var = np.asarray(res.variance).reshape(t, len(keep))
+    w = var / np.where(var.sum(0) > 0, var.sum(0), 1.0)
+
+    def pool(x):
+        return np.einsum("...tk,tk->...k", np.nan_to_num(x), w)
+
+    rows, summary = [], {}
+    for k, o in enumerate(SOBOL_OUTPUTS):
+        summary[o] = {}
+        for i, name in enumerate(problem.random_names):
+            summary[o][name] = {
+                "first": pool(first)[i, k], "first_ci": pool(fci)[:, i, k].tolist(),
+                "total": pool(total)[i, k], "total_ci": pool(tci)[:, i, k].tolist()}
+            for j in range(t):
+                rows.append({"output": o, "source": name, "target": j,
+                             "first": first[i, j, k], "first_low": fci[0, i, j, k],
+                             "first_high": fci[1, i, j, k], "total": total[i, j, k],
+                             "total_low": tci[0, i, j, k], "total_high": tci[1, i, j, k]})
+    return {"summary": {"base_samples": n, "model_runs": n * (d + 2),
+                        "confidence": confidence, "indices": summary},
+            "table": pd.DataFrame(rows)}

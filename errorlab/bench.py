@@ -1,0 +1,135 @@
+"""``errorlab bench``: throughput of the full workflow, every source active, float64.
+
+The model is the seed's sweep scenario (4 targets, 3 trocars) with every error source
+at its default distribution and the exact initial-position solve (the same arithmetic
+in all three implementations). Timed after compilation, in one process, so the
+ratios compare like with like on the same (noisy) machine:
+
+* errorlab: ``jax.random`` draws -> perturbations -> vmapped workflow -> on-device
+  reduction, in chunks of 65536 samples (``lax``-free Python loop over chunks);
+* the per-sample NumPy loop of ``errorlab.reference`` (what a researcher writes first),
+  on a subset;
+* the vectorised NumPy version of ``errorlab.reference``.
+
+Peak memory: the process's peak RSS after N/4 and after N samples (flat in N means
+the two agree up to allocator noise).
+"""
+
+from __future__ import annotations
+
+import platform
+import resource
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .propagate.montecarlo import BLOCK, normal_draws
+from .propagate.problem import Problem
+from .propagate.sweep import SEED_CENTRE_DEG, SEED_TARGETS_DEG, seed_scenario
+from .robot import RobotModel
+from .sources import REGISTRY
+
+
+def _peak_rss_mb() -> float:
+    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return kb / 1024.0 if platform.system() != "Darwin" else kb / 1024.0**2
+
+
+def bench_problem() -> Problem:
+    sc = seed_scenario(robot=RobotModel(initial_position="exact"))
+    return Problem(sc, {n: s.default for n, s in REGISTRY.items()})
+
+
+def reference_params() -> dict:
+    from .reference import DEFAULT_PARAMS
+
+    p = dict(DEFAULT_PARAMS)
+    p.update(targets_deg=np.asarray(SEED_TARGETS_DEG), centre_deg=np.asarray(SEED_CENTRE_DEG),
+             initial_position="exact")
+    return p
+
+
+def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 65536,
+              image: bool = True) -> dict:
+    from .reference import simulate_loop, simulate_vectorised
+
+    problem = bench_problem()
+    blocks = chunk // BLOCK
+
+    @jax.jit
+    def step(block_ids):
+        x = problem.perturbations_from_normal(normal_draws(problem, 0, block_ids))
+        out = problem.evaluate(x).outputs
+        return jnp.sum(out, axis=0), jnp.sum(out**2, axis=0)
+
+    jax.block_until_ready(step(jnp.arange(blocks)))  # compile
+    n_chunks = max(1, samples // chunk)
+    quarter = max(1, n_chunks // 4)
+    t0 = time.perf_counter()
+    for c in range(n_chunks):
+        jax.block_until_ready(step(jnp.arange(c * blocks, (c + 1) * blocks)))
+        if c + 1 == quarter:
+            rss_quarter = _peak_rss_mb()
+    dt = time.perf_counter() - t0
+    rss_full = _peak_rss_mb()
+    n_done = n_chunks * chunk
+    jax_rate = n_done / dt
+
+    # References on the same perturbation distribution (precomputed: their time
+    # excludes drawing the samples).
+    n_vec = min(200_000, n_done)
+    x = np.asarray(problem.perturbations_from_normal(
+        normal_draws(problem, 1, jnp.arange(-(-n_vec // BLOCK))))[:n_vec])
+    params = reference_params()
+    simulate_vectorised(params, x[:1000])  # warm caches
+    t0 = time.perf_counter()
+    simulate_vectorised(params, x)
+    vec_rate = n_vec / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    simulate_loop(params, x[:loop_samples])
+    loop_rate = loop_samples / (time.perf_counter() - t0)
+
+    res = {
+        "samples": n_done, "targets_per_sample": len(SEED_TARGETS_DEG),
+        "sources_active": problem.dimension, "dtype": "float64",
+        "device": str(jax.devices()[0]), "cpu_count": _cpus(),
+        "samples_per_s": jax_rate,
+        "reference_loop_samples_per_s": loop_rate,
+        "reference_vectorised_samples_per_s": vec_rate,
+        "speedup_vs_loop": jax_rate / loop_rate,
+        "speedup_vs_vectorised": jax_rate / vec_rate,
+        "peak_rss_mb": rss_full, "peak_rss_mb_at_quarter": rss_quarter,
+    }
+    if image:
+        try:
+            from .image_cli import bench_locate
+
+            res["image_locate_2000px_s"] = bench_locate(size_px=2000)["seconds_median"]
+        except ImportError:  # pragma: no cover
+            pass
+    return res
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+def format_bench(r: dict) -> str:
+    lines = [
+        f"errorlab bench: {r['samples']:,} samples x {r['targets_per_sample']} targets, "
+        f"{r['sources_active']} sources, {r['dtype']}, {r['device']}, {r['cpu_count']} CPUs",
+        f"  errorlab (JAX)          {r['samples_per_s']:>14,.0f} samples/s",
+        f"  NumPy vectorised        {r['reference_vectorised_samples_per_s']:>14,.0f} samples/s"
+        f"   (errorlab is {r['speedup_vs_vectorised']:.1f}x)",
+        f"  NumPy per-sample loop   {r['reference_loop_samples_per_s']:>14,.0f} samples/s"
+        f"   (errorlab is {r['speedup_vs_loop']:.0f}x)",
+        f"  peak RSS {r['peak_rss_mb']:.0f} MB (after N/4: {r['peak_rss_mb_at_quarter']:.0f} MB)",
+    ]
+    if "image_locate_2000px_s" in r:
+        lines.append(f"  image: locate a 2000 x 2000 px image in "
+                     f"{r['image_locate_2000px_s']:.3f} s")
+    return "\n".join(lines)

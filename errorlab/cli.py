@@ -1,0 +1,148 @@
+"""The ``errorlab`` command line.
+
+Bad input (a study file, a key, a value) is reported as one line on stderr with exit
+status 2 and no traceback; nothing is written. float64 is switched on here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import GeometryError, InputError
+
+
+def _enable_x64() -> None:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+
+
+def cmd_sources(args) -> int:
+    from .sources import REGISTRY
+
+    if args.json:
+        print(json.dumps([{"name": s.name, "unit": s.unit, "side": s.side,
+                           "seed_error": s.seed_error, "meaning": s.meaning,
+                           "default": s.default.describe(), "why": s.default_why}
+                          for s in REGISTRY.values()], indent=2))
+        return 0
+    w = max(len(n) for n in REGISTRY)
+    print(f"{'name':<{w}}  unit  side    seed  default distribution            meaning")
+    for s in REGISTRY.values():
+        print(f"{s.name:<{w}}  {s.unit:<4}  {s.side:<6}  ({s.seed_error})   "
+              f"{s.default.describe():<30}  {s.meaning} [{s.default_why}]")
+    return 0
+
+
+def cmd_paper(args) -> int:
+    from .paper import calibration_note, format_table, paper_rows
+
+    rows = paper_rows()
+    if args.json:
+        print(json.dumps([{k: r[k] for k in ("quantity", "seed", "errorlab", "unit")}
+                          for r in rows], indent=2))
+    else:
+        print(format_table(rows))
+        print()
+        print(calibration_note())
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .runner import run_study
+    from .study import load_study
+
+    study = load_study(args.study, overrides={"samples": args.samples, "seed": args.seed})
+    out = Path(args.out) if args.out else Path("out") / study.name
+    cmd = "errorlab run " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else None
+    summary = run_study(study, out, progress=not args.quiet and sys.stderr.isatty(),
+                        command=cmd)
+    print(f"wrote {out}/ (summary.json, tables, report) for study '{study.name}' "
+          f"[{study.kind}]")
+    for name in ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm"):
+        o = summary.get("outputs", {}).get(name)
+        if o:
+            print(f"  {name:<14} mean {o['mean']:+.3f}  sd {o['sd']:.3f} {o['unit']}")
+    for f in summary.get("sweep", {}).get("findings", []):
+        print(f"  finding {f['finding']}: {'agrees' if f['agrees'] else 'DIFFERS'} - "
+              f"{f['seed']}")
+    tol = summary.get("tolerance")
+    if tol:
+        for line in tol.get("headline", []):
+            print(f"  {line}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import format_bench, run_bench
+
+    res = run_bench(samples=args.samples, loop_samples=args.loop_samples,
+                    image=not args.no_image)
+    print(json.dumps(res, indent=2) if args.json else format_bench(res))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="errorlab", description=(
+        "Monte Carlo and autodiff error analysis of a pre-surgical planner for "
+        "robot-assisted vitreoretinal surgery."))
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"errorlab {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("run", help="validate and run a study file")
+    s.add_argument("study", help="study TOML file")
+    s.add_argument("--out", help="output folder (default: out/STUDY_NAME)")
+    s.add_argument("--samples", type=int, help="override analysis.samples")
+    s.add_argument("--seed", type=int, help="override analysis.seed")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("sources", help="list the error sources")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_sources)
+
+    s = sub.add_parser("paper", help="the seed's computable figures vs errorlab")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_paper)
+
+    s = sub.add_parser("bench", help="throughput of the full workflow (CPU, float64)")
+    s.add_argument("--samples", type=int, default=2_000_000)
+    s.add_argument("--loop-samples", type=int, default=2000,
+                   help="samples for the per-sample NumPy loop reference")
+    s.add_argument("--no-image", action="store_true", help="skip the image benchmark")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_bench)
+
+    try:
+        from . import image_cli
+    except ImportError:  # pragma: no cover
+        image_cli = None
+    if image_cli is not None:
+        image_cli.add_parser(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _enable_x64()
+    try:
+        return args.func(args)
+    except (InputError, GeometryError) as exc:
+        print(f"errorlab: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # checked-API errors: one line, no traceback
+        print(f"errorlab: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("errorlab: interrupted; nothing written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""Linearised (first-order) propagation by automatic differentiation.
+
+At the linearisation point x0 (every source at its expectation) the sensitivity matrix
+J = d outputs / d sources comes from ``jax.jacfwd`` in physical units (deg/deg,
+deg/mm, mm/deg, ...). With Sigma_x = D C D (D the sources' SDs, C their correlation)
+the first-order covariance of the outputs is
+
+    Sigma_y = J Sigma_x J^T,
+
+and, for independent sources, the contribution of source i to the SD of output k is
+|J_ki| sigma_i (the tornado chart plots it).
+
+Where linearisation fails, which the tests demonstrate: the argmin trocar selection
+is piecewise constant (a trocar switch is invisible to J); clipped limits (tilt,
+theta_ini) have zero derivative where they bind; large errors are nonlinear; and the
+tip error is a norm, |d|, of the landing offset d (landing point minus target), which
+has no derivative at d = 0 (the same holds for the visible-centre error). For these
+errorlab linearises the vector d instead: Sigma_d = J_d Sigma_x J_d^T, and the
+first-order error is the norm of a Gaussian vector N(d0, Sigma_d) (``norm_moments``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..scene import PERTURBATION_FIELDS, perturbation_from_vector
+from ..workflow import simulate
+from .problem import OUTPUTS, Problem, _trial_arrays
+
+# Outputs that are norms of a vector: linearised through the vector (module docstring).
+NORMS = ("tip_error_mm", "visible_centre_error_mm")
+
+
+class LinearResult(NamedTuple):
+    names: tuple  # every registry source, the columns of the Jacobians
+    x0: np.ndarray  # (21,) linearisation point
+    source_sd: np.ndarray  # (21,) SDs (0 for fixed sources)
+    mean: np.ndarray  # (T, K) outputs at x0
+    jacobian: np.ndarray  # (T, K, 21) d output / d source, physical units
+    covariance: np.ndarray  # (T, K, K) J Sigma_x J^T
+    sd: np.ndarray  # (T, K) first-order SD (norm outputs: from their vector)
+    contribution_sd: np.ndarray  # (T, K, 21) |J| sigma (norm outputs: |J_d[:, i]| sigma_i)
+    first_order_mean: np.ndarray  # (T, K) = mean, except norm outputs: E|d| under N(d0, S_d)
+
+
+def source_covariance(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """(sd, Sigma_x) over all 21 sources: D C D with the problem's correlation."""
+    sd = np.array([problem.distributions[n].sd_equivalent if n in problem.distributions else 0.0
+                   for n in PERTURBATION_FIELDS])
+    corr = np.eye(len(PERTURBATION_FIELDS))
+    if problem.correlation is not None:
+        idx = [PERTURBATION_FIELDS.index(n) for n in problem.correlation.names]
+        corr[np.ix_(idx, idx)] = np.asarray(problem.correlation.matrix, dtype=float)
+    return sd, sd[:, None] * corr * sd[None, :]
+
+
+def _outputs_and_vectors(problem: Problem, nominal_index):
+    def f(x):
+        trial = simulate(problem.scenario, perturbation_from_vector(x))
+        outs, _ = _trial_arrays(trial, nominal_index)
+        o = trial.outcome
+        vis = jnp.broadcast_to(o.visible_offset_mm, o.landing_offset_mm.shape)
+        return outs, jnp.stack([o.landing_offset_mm, vis], axis=1)  # (T, 2, 3)
+    return f
+
+
+def norm_moments(d0: np.ndarray, cov: np.ndarray, order: int = 20):
+    """Mean and SD of |d| for d ~ N(d0, cov) in 3D (d0 (..., 3), cov (..., 3, 3)).
+
+    E|d|^2 = |d0|^2 + tr(cov) exactly; E|d| by tensor Gauss-Hermite quadrature of
+    ``order`` points per axis in the eigenbasis of cov (|d| is smooth away from 0 and
+    the quadrature converges to ~1e-4 relative there, checked against Monte Carlo in
+    the tests).
+    """
+    lam, vec = np.linalg.eigh(cov)
+    lam = np.clip(lam, 0.0, None)
+    nodes, weights = np.polynomial.hermite_e.hermegauss(order)
+    weights = weights / weights.sum()
+    g = np.stack(np.meshgrid(nodes, nodes, nodes, indexing="ij"), -1).reshape(-1, 3)
+    w = np.einsum("i,j,k->ijk", weights, weights, weights).ravel()
+    pts = d0[..., None, :] + np.einsum("...ab,nb->...na", vec * np.sqrt(lam)[..., None, :], g)
+    mean = np.einsum("...n,n->...", np.linalg.norm(pts, axis=-1), w)
+    second = np.sum(d0**2, -1) + lam.sum(-1)
+    return mean, np.sqrt(np.clip(second - mean**2, 0.0, None))
+
+
+def linearise(problem: Problem) -> LinearResult:
+    """First-order propagation of the problem's sources (see module docstring)."""
+    x0 = jnp.asarray(problem.nominal_vector())
+    nominal = simulate(problem.scenario, perturbation_from_vector(x0)).plan.trocar_index
+    f = _outputs_and_vectors(problem, nominal)
+    (mean, vec0), (jac, jac_v) = jax.jit(lambda x: (f(x), jax.jacfwd(f)(x)))(x0)
+    mean, vec0 = np.array(mean), np.asarray(vec0)
+    jac, jac_v = np.array(jac), np.asarray(jac_v)  # (T, K, 21), (T, 2, 3, 21)
+    sd, cov_x = source_covariance(problem)
+    first_mean = mean.copy()
+    contribution = np.abs(jac) * sd[None, None, :]
+    norm_sd = {}
+    for j, name in enumerate(NORMS):
+        k = OUTPUTS.index(name)
+        jv = jac_v[:, j]  # (T, 3, 21)
+        first_mean[:, k], norm_sd[k] = norm_moments(
+            vec0[:, j], np.einsum("tai,ij,tbj->tab", jv, cov_x, jv))
+        # The norm's own row of J is undefined at d = 0: use the vector's component along
+        # its nominal direction where d0 != 0 and 0 otherwise, so J stays finite.
+        norm0 = np.linalg.norm(vec0[:, j], axis=-1, keepdims=True)
+        unit = np.where(norm0 > 1e-12, vec0[:, j] / np.maximum(norm0, 1e-300), 0.0)
+        jac[:, k, :] = np.einsum("ta,tai->ti", unit, jv)
+        contribution[:, k, :] = np.linalg.norm(jv, axis=1) * sd[None, :]
+    cov = np.einsum("tki,ij,tlj->tkl", jac, cov_x, jac)
+    out_sd = np.sqrt(np.clip(np.einsum("tkk->tk", cov), 0.0, None))
+    for k, v in norm_sd.items():
+        out_sd[:, k] = v
+    return LinearResult(
+        names=PERTURBATION_FIELDS, x0=np.asarray(x0), source_sd=sd, mean=mean,
+        jacobian=jac, covariance=cov, sd=out_sd, contribution_sd=contribution,
+        first_order_mean=first_mean,
+    )

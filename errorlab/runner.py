@@ -1,0 +1,322 @@
+"""Run a validated study and write its results atomically.
+
+Results go to a temporary folder beside ``out`` that replaces ``out`` only once
+everything is written, so a failed run leaves nothing half-written.
+
+``summary.json`` (schema version 1):
+
+* ``errorlab_version``, ``study`` {name, kind, file, description}, ``command``
+* ``analysis`` {samples, seed, sampler, ...} as run
+* ``sources`` {name: {unit, side, meaning, distribution, sd_equivalent}}
+* ``nominal_plan`` {alpha_deg, beta_deg, trocar_index, theta_ini_deg, gamma_deg,
+  initial_position_mm, theta2_range_deg, flags...}
+* ``outputs`` {output: {unit, meaning, mean, sd, sem, quantiles {level: value},
+  p_within {threshold: probability}, per_target [{theta_deg, phi_deg, mean, sd, ...}],
+  linear {mean, sd}, sensitivities {source: {per_unit, sd_contribution}}}}
+  for the outputs theta2_deg, theta4_deg, depth_mm, tip_error_mm, tip_gap_mm,
+  visible_centre_error_mm (errors: planned minus required; see docs/model.md).
+* ``flags`` {flag: fraction of samples x targets}
+* kind-specific blocks: ``sweep`` {fits, findings}, ``sobol`` {output: {source:
+  {first, first_ci, total, total_ci}}}, ``tolerance`` {...}, ``comparison`` {...},
+  ``convergence`` [...].
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import __version__
+from .propagate.linear import linearise
+from .propagate.montecarlo import run_montecarlo
+from .propagate.problem import FLAGS, OUTPUT_MEANING, OUTPUT_UNITS, OUTPUTS, Problem
+from .propagate.sweep import fit_lines, run_sweep, seed_findings
+from .scene import PERTURBATION_FIELDS
+from .seed import MEASURED
+from .sources import REGISTRY
+from .study import Study
+from .workflow import nominal_plan
+
+
+def _f(x):
+    if isinstance(x, dict):
+        return {str(k): _f(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_f(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _f(x.tolist())
+    if isinstance(x, np.bool_ | bool):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating | float):
+        x = float(x)
+        return x if np.isfinite(x) else None
+    return x
+
+
+def problem_of(study: Study) -> Problem:
+    return Problem(study.scenario, study.distributions(), study.correlation)
+
+
+def plan_summary(study: Study) -> dict:
+    p = nominal_plan(study.scenario)
+    return _f({
+        "alpha_deg": p.alpha_deg, "beta_deg": p.beta_deg,
+        "alpha_required_deg": p.alpha_required_deg, "beta_required_deg": p.beta_required_deg,
+        "tilt_limited": p.tilt_limited, "trocar_index": p.trocar_index,
+        "theta_ini_deg": p.theta_ini_deg, "theta_ini_limited": p.theta_ini_limited,
+        "gamma_deg": p.gamma_deg, "initial_position_mm": p.initial_position_mm,
+        "initial_position_at_limit": p.initial_position_at_limit,
+        "theta2_range_deg": [p.theta2_min_deg, p.theta2_max_deg],
+        "theta4_limit_deg": p.theta4_limit_deg,
+        "targets": [{"theta_deg": t[0], "phi_deg": t[1], "theta2_deg": a, "theta4_deg": b,
+                     "depth_mm": z, "outside_working_angle": w, "outside_visible": v}
+                    for t, a, b, z, w, v in zip(np.asarray(study.scenario.targets_deg),
+                                                np.asarray(p.theta2_deg),
+                                                np.asarray(p.theta4_deg),
+                                                np.asarray(p.depth_mm),
+                                                np.asarray(p.outside_working_angle),
+                                                np.asarray(p.outside_visible), strict=True)],
+    })
+
+
+def sources_summary(study: Study) -> dict:
+    out = {}
+    for n, spec in study.sources.items():
+        s = REGISTRY[n]
+        out[n] = {"unit": s.unit, "side": s.side, "meaning": s.meaning,
+                  "seed_error": s.seed_error, "distribution": spec.distribution.describe(),
+                  "sd_equivalent": spec.distribution.sd_equivalent, "cost": spec.cost}
+    return _f(out)
+
+
+def _sensitivities(lin, k: int) -> dict:
+    """Per source: d output / d source (mean over targets) and |J| sigma (RSS over
+    targets / sqrt(T), i.e. the RMS contribution)."""
+    out = {}
+    for i, n in enumerate(PERTURBATION_FIELDS):
+        j = lin.jacobian[:, k, i]
+        c = lin.contribution_sd[:, k, i]
+        if np.all(j == 0) and np.all(c == 0):
+            continue
+        out[n] = {"per_unit": float(np.mean(j)), "per_unit_by_target": j.tolist(),
+                  "sd_contribution": float(np.sqrt(np.mean(c**2))),
+                  "unit": f"{OUTPUT_UNITS[OUTPUTS[k]]}/{REGISTRY[n].unit}"}
+    return out
+
+
+def montecarlo_outputs(study: Study, mc, lin) -> dict:
+    targets = np.asarray(study.scenario.targets_deg)
+    outputs = {}
+    for k, name in enumerate(OUTPUTS):
+        pool = mc.pooled
+        entry = {
+            "unit": OUTPUT_UNITS[name], "meaning": OUTPUT_MEANING[name],
+            "mean": pool["mean"][k], "sd": pool["sd"][k], "sem": pool["sem"][k],
+            "min": pool["min"][k], "max": pool["max"][k],
+            "quantiles": {f"{q:g}": pool["quantiles"][i, k]
+                          for i, q in enumerate(pool["quantile_levels"])},
+            "p_within": {f"{t:g}": pool["p_within"][k, i]
+                         for i, t in enumerate(mc.thresholds.get(name, []))},
+            "per_target": [],
+        }
+        for t in range(len(targets)):
+            pt = mc.per_target
+            entry["per_target"].append({
+                "theta_deg": targets[t, 0], "phi_deg": targets[t, 1],
+                "mean": pt["mean"][t, k], "sd": pt["sd"][t, k],
+                "quantiles": {f"{q:g}": pt["quantiles"][i, t, k]
+                              for i, q in enumerate(pt["quantile_levels"])},
+                "p_within": {f"{th:g}": pt["p_within"][t, k, i]
+                             for i, th in enumerate(mc.thresholds.get(name, []))},
+            })
+        if lin is not None:
+            entry["linear"] = {"mean": float(np.mean(lin.first_order_mean[:, k])),
+                               "sd": float(np.sqrt(np.mean(lin.sd[:, k] ** 2))),
+                               "sd_by_target": lin.sd[:, k].tolist()}
+            entry["sensitivities"] = _sensitivities(lin, k)
+        outputs[name] = entry
+    return _f(outputs)
+
+
+def linear_outputs(study: Study, lin) -> dict:
+    out = {}
+    for k, name in enumerate(OUTPUTS):
+        out[name] = _f({"unit": OUTPUT_UNITS[name], "meaning": OUTPUT_MEANING[name],
+                        "mean": float(np.mean(lin.first_order_mean[:, k])),
+                        "sd": float(np.sqrt(np.mean(lin.sd[:, k] ** 2))),
+                        "linear": {"mean": float(np.mean(lin.first_order_mean[:, k])),
+                                   "sd": float(np.sqrt(np.mean(lin.sd[:, k] ** 2))),
+                                   "sd_by_target": lin.sd[:, k].tolist()},
+                        "sensitivities": _sensitivities(lin, k)})
+    return out
+
+
+def comparison(study: Study, outputs: dict) -> dict | None:
+    if study.compare is None:
+        return None
+    m = MEASURED[study.compare]
+    rows = {}
+    for name in ("theta2_deg", "theta4_deg", "depth_mm"):
+        seed_val = getattr(m, name)
+        o = outputs[name]
+        rows[name] = {"seed_mean": seed_val[0], "seed_sd": seed_val[1],
+                      "errorlab_mean": o["mean"], "errorlab_sd": o["sd"]}
+    return _f({"experiment": study.compare, "label": m.label, "section": m.section,
+               "note": m.note, "rows": rows})
+
+
+def sensitivity_table(lin) -> pd.DataFrame:
+    rows = []
+    for k, name in enumerate(OUTPUTS):
+        for i, n in enumerate(PERTURBATION_FIELDS):
+            for t in range(lin.jacobian.shape[0]):
+                if lin.jacobian[t, k, i] == 0 and lin.contribution_sd[t, k, i] == 0:
+                    continue
+                rows.append({"output": name, "source": n, "target": t,
+                             "per_unit": lin.jacobian[t, k, i],
+                             "sd_contribution": lin.contribution_sd[t, k, i]})
+    return pd.DataFrame(rows)
+
+
+def per_target_table(study: Study, mc) -> pd.DataFrame:
+    rows = []
+    t = np.asarray(study.scenario.targets_deg)
+    pt = mc.per_target
+    for j in range(len(t)):
+        for k, name in enumerate(OUTPUTS):
+            row = {"target": j, "theta_deg": t[j, 0], "phi_deg": t[j, 1], "output": name,
+                   "mean": pt["mean"][j, k], "sd": pt["sd"][j, k], "sem": pt["sem"][j, k]}
+            for i, q in enumerate(pt["quantile_levels"]):
+                row[f"q{q:g}"] = pt["quantiles"][i, j, k]
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def convergence_study(problem: Problem, seed: int, n_max: int = 4096,
+                      repeats: int = 16) -> list[dict]:
+    """RMS error of the mean of every output vs N for random, sobol and lhs sampling,
+    measured against a 2**16-sample Sobol' reference (per-target outputs pooled)."""
+    ref = run_montecarlo(problem, 1 << 16, seed=10_000 + seed, sampler="sobol").pooled["mean"]
+    rows = []
+    ns = [n for n in (256, 512, 1024, 2048, 4096) if n <= n_max]
+    for sampler in ("random", "sobol", "lhs"):
+        for n in ns:
+            errs = []
+            for r in range(repeats):
+                m = run_montecarlo(problem, n, seed=seed + 1 + r, sampler=sampler,
+                                   chunk_size=n).pooled["mean"]
+                errs.append(m - ref)
+            e = np.sqrt(np.mean(np.square(errs), axis=0))
+            rows.append({"sampler": sampler, "samples": n,
+                         **{f"rmse_{o}": e[k] for k, o in enumerate(OUTPUTS)}})
+    return _f(rows)
+
+
+def run_study(study: Study, out: str | Path, *, progress: bool = False,
+              command: str | None = None) -> dict:
+    """Run ``study`` and write summary.json, CSV tables, the study and the report."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        summary, tables, extras = compute(study, progress=progress)
+        summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
+        _write(tmp, study, summary, tables, extras)
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return summary
+
+
+def compute(study: Study, progress: bool = False):
+    an = study.analysis
+    problem = problem_of(study)
+    summary = {
+        "schema_version": 1, "errorlab_version": __version__,
+        "study": {"name": study.name, "kind": study.kind, "file": study.path,
+                  "description": study.description},
+        "analysis": _f(an), "sources": sources_summary(study),
+        "nominal_plan": plan_summary(study),
+    }
+    tables: dict[str, pd.DataFrame] = {}
+    extras: dict = {"problem": problem}
+    if study.kind in ("montecarlo", "tolerance"):
+        mc = run_montecarlo(problem, an["samples"], an["seed"], sampler=an["sampler"],
+                            chunk_size=an["chunk_size"], thresholds=study.thresholds,
+                            quantiles=an["quantiles"], keep_samples=an["keep_samples"],
+                            progress=progress)
+        lin = linearise(problem) if an["compare_linear"] else None
+        summary["outputs"] = montecarlo_outputs(study, mc, lin)
+        summary["flags"] = _f(dict(zip(FLAGS, mc.flag_fraction_pooled, strict=True)))
+        tables["per_target"] = per_target_table(study, mc)
+        if lin is not None:
+            tables["sensitivities"] = sensitivity_table(lin)
+        if mc.samples is not None:
+            tables["samples"] = mc.samples
+        extras.update(mc=mc, lin=lin)
+        if an["convergence"]:
+            summary["convergence"] = convergence_study(problem, an["seed"])
+            tables["convergence"] = pd.DataFrame(summary["convergence"])
+    elif study.kind == "linear":
+        lin = linearise(problem)
+        summary["outputs"] = linear_outputs(study, lin)
+        tables["sensitivities"] = sensitivity_table(lin)
+        extras.update(lin=lin)
+    elif study.kind == "sweep":
+        table = run_sweep(study.scenario, study.sweep)
+        fits = fit_lines(table)
+        findings = seed_findings(fits) if _has_seed_sweep(study) else []
+        summary["sweep"] = _f({"fits": fits.to_dict(orient="records"), "findings": findings})
+        tables["sweep"] = table
+        tables["fits"] = fits
+        extras.update(sweep=table, fits=fits, findings=findings)
+    elif study.kind == "sobol":
+        from .propagate.sobol import run_sobol
+
+        res = run_sobol(problem, an["samples"], an["seed"], n_bootstrap=an["bootstrap"])
+        summary["sobol"] = _f(res["summary"])
+        tables["sobol"] = res["table"]
+        extras.update(sobol=res)
+    if study.kind == "tolerance":
+        from .tolerance import run_tolerance
+
+        tol = run_tolerance(study, problem, extras.get("lin"), progress=progress)
+        summary["tolerance"] = _f(tol["summary"])
+        for name, df in tol["tables"].items():
+            tables[name] = df
+        extras.update(tolerance=tol)
+    if "outputs" in summary:
+        cmp = comparison(study, summary["outputs"])
+        if cmp is not None:
+            summary["comparison"] = cmp
+    return summary, tables, extras
+
+
+def _has_seed_sweep(study: Study) -> bool:
+    need = {"robot_alignment_z_deg", "instrument_offset_x_mm", "instrument_offset_y_mm",
+            "trocar_roll_deg", "trocar_yaw_deg", "eye_detection_x_deg", "eye_detection_y_deg"}
+    return need <= set(study.sweep)
+
+
+def _write(tmp: Path, study: Study, summary: dict, tables: dict, extras: dict) -> None:
+    (tmp / "study.toml").write_text(study.raw)
+    for name, df in tables.items():
+        df.to_csv(tmp / f"{name}.csv", index=False)
+    try:
+        from .report import write_report
+    except ImportError:  # pragma: no cover - report package missing
+        write_report = None
+    if write_report is not None:
+        summary["report"] = write_report(tmp, study, summary, tables, extras)
+    (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")

@@ -1,0 +1,236 @@
+"""The NumPy oracle (errorlab.reference, written from docs/model.md) against itself and JAX.
+
+Three implementations of docs/model.md must agree to 1e-9 (deg, mm) on every returned quantity:
+the per-sample loop, the vectorised NumPy version and the JAX model (errorlab.workflow).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from errorlab import reference
+from errorlab.execute import Instrument
+from errorlab.eye import EyeGeometry, FundusImage
+from errorlab.plan import PlannerConfig
+from errorlab.robot import RobotModel
+from errorlab.scene import PERTURBATION_FIELDS, TrocarLayout, perturbation_from_vector
+from errorlab.workflow import make_scenario, simulate
+
+ATOL = 1e-9  # deg or mm
+N_LOOP = 150
+N_VECTOR = 400
+
+#: Standard deviation per perturbation column (a few degrees / tenths of a millimetre).
+SD = {
+    "robot_alignment_z_deg": 2.0,
+    "instrument_offset_x_mm": 0.3,
+    "instrument_offset_y_mm": 0.3,
+    "joint_offset_theta2_deg": 1.0,
+    "joint_offset_theta4_deg": 1.0,
+    "joint_offset_depth_mm": 0.3,
+    "trocar_roll_deg": 3.0,
+    "trocar_yaw_deg": 3.0,
+    "trocar_placement_ring_mm": 0.4,
+    "trocar_placement_meridian_mm": 0.4,
+    "trocar_detection_ring_mm": 0.2,
+    "trocar_detection_meridian_mm": 0.2,
+    "eye_tilt_x_deg": 2.0,
+    "eye_tilt_y_deg": 2.0,
+    "eye_detection_x_deg": 1.0,
+    "eye_detection_y_deg": 1.0,
+    "kappa_deg": 1.0,
+    "eye_radius_mm": 0.4,
+    "d_pixel_percent": 2.0,
+    "microscope_level_x_deg": 1.0,
+    "microscope_level_y_deg": 1.0,
+}
+
+SWEEP = {
+    "targets_deg": [[170.0, 0.0], [170.0, 90.0], [170.0, 180.0], [170.0, 270.0]],
+    "centre_deg": [180.0, 0.0],
+    "side": 3,
+    "through_image": False,
+}
+IMAGE_SIDE9 = {
+    "targets_deg": [[150.0, 140.0], [145.0, 130.0], [155.0, 150.0], [150.0, 125.0], [158.0, 140.0]],
+    "centre_deg": [150.0, 140.0],
+    "side": 9,
+    "through_image": True,
+    "compensate_kappa": False,
+    "fov_deg": 90.0,  # at 45 deg these targets lie outside the fundus image
+}
+EXACT = {**SWEEP, "initial_position": "exact"}
+# Tight limits so that the clips of theta_ini (section 7) and of the exact s0 are exercised.
+LIMITS = {
+    **SWEEP,
+    "centre_deg": [172.0, 60.0],
+    "theta_ini_range_deg": 1.0,
+    "stroke_mm": 3.0,
+    "initial_position": "exact",
+}
+CASES = {
+    "sweep_side3_polar": SWEEP,
+    "image_side9_nokappa": IMAGE_SIDE9,
+    "exact_position": EXACT,
+    "tight_limits": LIMITS,
+}
+# With the world equal to the belief every error is zero (section 9) -- only where the planner
+# compensates kappa (the true fovea is always off-axis).
+NOMINAL_CASES = {
+    "sweep_side3_polar": SWEEP,
+    "image_side9_kappa": {**IMAGE_SIDE9, "compensate_kappa": True},
+    "exact_position": EXACT,
+    "tight_limits": LIMITS,
+}
+
+
+def _perturbations(n, seed):
+    rng = np.random.default_rng(seed)
+    sd = np.array([SD[name] for name in reference.PERTURBATION_FIELDS])
+    return rng.standard_normal((n, sd.size)) * sd
+
+
+def _jax(params, perts):
+    """Run errorlab's JAX model on the same parameters (public API only)."""
+    p = {**reference.DEFAULT_PARAMS, **params}
+    scenario = make_scenario(
+        jnp.asarray(p["targets_deg"], dtype=float),
+        jnp.asarray(p["centre_deg"], dtype=float),
+        eye=EyeGeometry(radius_mm=p["radius_mm"], kappa_deg=p["kappa_deg"], nodal_mm=p["nodal_mm"]),
+        image=FundusImage(
+            d_pixel=p["d_pixel"],
+            fov_deg=p["fov_deg"],
+            centre_x_px=p["centre_x_px"],
+            centre_y_px=p["centre_y_px"],
+        ),
+        layout=TrocarLayout(
+            ring_radius_mm=p["ring_radius_mm"], offsets_deg=tuple(p["offsets_deg"]), side=p["side"]
+        ),
+        planner=PlannerConfig(
+            tilt_limit_deg=p["tilt_limit_deg"],
+            theta_ini_deg=p["theta_ini_deg"],
+            theta_ini_range_deg=p["theta_ini_range_deg"],
+            visible_half_angle_deg=p["visible_half_angle_deg"],
+            max_depth_mm=p["max_depth_mm"],
+            compensate_kappa=p["compensate_kappa"],
+        ),
+        robot=RobotModel(
+            lever_mm=p["lever_mm"],
+            stroke_mm=p["stroke_mm"],
+            stroke_offset_mm=p["stroke_offset_mm"],
+            grid_step_mm=p["grid_step_mm"],
+            initial_position=p["initial_position"],
+        ),
+        instrument=Instrument(
+            length_mm=p["instrument_length_mm"], insert_mm=p["instrument_insert_mm"]
+        ),
+        through_image=p["through_image"],
+    )
+    trial = jax.vmap(lambda x: simulate(scenario, perturbation_from_vector(x)))(jnp.asarray(perts))
+    plan, outcome = trial.plan, trial.outcome
+    out = {
+        key: getattr(plan, key)
+        for key in ("theta2_deg", "theta4_deg", "depth_mm", "alpha_deg", "beta_deg")
+    }
+    for key in ("trocar_index", "theta_ini_deg", "gamma_deg", "initial_position_mm"):
+        out[key] = getattr(plan, key)
+    for key in (
+        "theta2_error_deg",
+        "theta4_error_deg",
+        "depth_error_mm",
+        "tip_error_mm",
+        "tip_gap_mm",
+        "visible_centre_error_mm",
+    ):
+        out[key] = getattr(outcome, key)
+    return {key: np.asarray(value) for key, value in out.items()}
+
+
+def _assert_agree(a, b, label):
+    keys = reference.TARGET_KEYS + reference.SAMPLE_KEYS
+    assert set(keys) <= set(a) and set(keys) <= set(b)
+    n = a["alpha_deg"].shape[0]
+    for key in keys:
+        x, y = np.asarray(a[key]), np.asarray(b[key])
+        assert x.shape == y.shape, f"{label}: {key} shapes {x.shape} vs {y.shape}"
+        assert x.shape[0] == n
+        if key == "trocar_index":
+            np.testing.assert_array_equal(x, y, err_msg=f"{label}: {key}")
+            continue
+        assert np.all(np.isfinite(x)) and np.all(np.isfinite(y)), f"{label}: {key} not finite"
+        err = np.max(np.abs(x - y))
+        assert err <= ATOL, f"{label}: {key} differs by {err:.3g} (> {ATOL})"
+
+
+def test_perturbation_columns_match_errorlab():
+    assert tuple(PERTURBATION_FIELDS) == reference.PERTURBATION_FIELDS
+
+
+def test_kappa2_value():
+    assert round(float(reference.kappa2_deg(5.0, 16.4, 12.1)), 2) == 6.77
+
+
+def test_pixel_round_trip():
+    k2 = reference.kappa2_deg(5.0, 16.4, 12.1)
+    point = reference.polar_to_point(np.array([150.0, 170.0, 180.0]), np.array([140.0, 0, 0]), 12.1)
+    image = {"radius_mm": 12.1, "d_pixel": 1000.0, "fov_deg": 45.0, "centre_x_px": 3.0}
+    pixel = reference.point_to_pixel(point, kappa2_angle_deg=k2, **image)
+    np.testing.assert_allclose(
+        reference.pixel_to_point(pixel, kappa2_angle_deg=k2, **image), point, atol=1e-12
+    )
+
+
+def test_click_outside_image_raises():
+    with pytest.raises(ValueError, match="outside the fundus image"):
+        reference.simulate_vectorised({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, 21)))
+    with pytest.raises(ValueError, match="outside the fundus image"):
+        reference.simulate_loop({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, 21)))
+
+
+@pytest.mark.parametrize("case", list(NOMINAL_CASES))
+def test_nominal_has_no_error(case):
+    out = reference.simulate_vectorised(NOMINAL_CASES[case], np.zeros((1, 21)))
+    for key in ("theta2_error_deg", "theta4_error_deg", "depth_error_mm", "tip_error_mm"):
+        assert np.max(np.abs(out[key])) < 1e-9, key
+    assert np.max(np.abs(out["tip_gap_mm"])) < 1e-9
+
+
+@pytest.fixture(scope="module")
+def jax_results():
+    """JAX outcomes per case on the same N_VECTOR perturbations (compiled once per case)."""
+    perts = _perturbations(N_VECTOR, seed=3)
+    return perts, {case: _jax(params, perts) for case, params in CASES.items()}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_loop_matches_vectorised(case):
+    perts = _perturbations(N_LOOP, seed=1)
+    loop = reference.simulate_loop(CASES[case], perts)
+    vec = reference.simulate_vectorised(CASES[case], perts)
+    _assert_agree(loop, vec, f"{case} loop vs vectorised")
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_loop_matches_jax(case, jax_results):
+    perts, results = jax_results
+    expected = {key: value[:N_LOOP] for key, value in results[case].items()}
+    _assert_agree(reference.simulate_loop(CASES[case], perts[:N_LOOP]), expected, f"{case} loop")
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_vectorised_matches_jax(case, jax_results):
+    perts, results = jax_results
+    _assert_agree(
+        reference.simulate_vectorised(CASES[case], perts), results[case], f"{case} vectorised"
+    )
+
+
+def test_limits_are_exercised():
+    """The tight-limits case really hits the clips it is there for."""
+    out = reference.simulate_vectorised(LIMITS, _perturbations(N_VECTOR, seed=3))
+    assert np.any(np.isclose(np.abs(out["initial_position_mm"]), 3.0, rtol=0, atol=1e-12))
+    assert np.any(np.isclose(out["theta_ini_deg"], 22.0, rtol=0, atol=1e-12))
+    assert np.any(np.isclose(out["theta_ini_deg"], 24.0, rtol=0, atol=1e-12))
+    image = reference.simulate_vectorised(IMAGE_SIDE9, _perturbations(10, seed=3))
+    assert np.all(image["beta_deg"] == 10.0)  # tilt limited
