@@ -113,6 +113,7 @@ class DiscDetection:
         covariance of the geometric fit (inflated for the overlap of neighbouring rays);
         they grow with noise and with the part of the rim that is hidden.
     reference : "fundus" or "cornea".
+    model : "circle" (a = b, angle_deg = 0) or "ellipse", the fit chosen by the F test.
     """
 
     centre_x_px: float
@@ -128,11 +129,13 @@ class DiscDetection:
     d_pixel_se_px: float = float("nan")
     centre_se_px: float = float("nan")
     reference: str = "fundus"
+    model: str = "ellipse"
 
     def quality(self) -> dict:
         """The fit-quality fields as a JSON-ready dict (NaN becomes None)."""
         q = {
             "reference": self.reference,
+            "model": self.model,
             "semi_major_px": self.semi_major_px,
             "semi_minor_px": self.semi_minor_px,
             "angle_deg": self.angle_deg,
@@ -685,7 +688,7 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
         semi_minor_px=float(b), angle_deg=float(np.degrees(th)) % 180.0,
         d_pixel=float(d_pixel), inlier_fraction=frac, residual_rms_px=rms,
         n_edge_points=int(len(pts)), arc_coverage=float(coverage), d_pixel_se_px=d_se,
-        centre_se_px=c_se, reference=reference,
+        centre_se_px=c_se, reference=reference, model="ellipse" if is_ellipse else "circle",
     )
 
 
@@ -946,7 +949,7 @@ def bench_locate(size_px: int = 2000, repeats: int = 3, reference: str = "fundus
     locate_s = float(np.median(loc_t))
     return {"size_px": int(size_px), "repeats": int(repeats), "reference": reference,
             "detect_s": detect_s, "locate_s": locate_s,
-            "seconds_per_image": detect_s + locate_s}
+            "seconds_per_image": detect_s + locate_s, "seconds_median": detect_s + locate_s}
 
 
 def _markdown(df) -> str:

@@ -148,6 +148,20 @@ def _table(res: dict) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
+def bench_locate(size_px: int = 2000, repeats: int = 3) -> dict:
+    """Seconds to locate the disc and a target in a ``size_px`` square fundus image.
+
+    ``seconds_median`` is the median over ``repeats`` of ``detect_disc`` +
+    ``locate_target`` (synthetic image, not timed; see ``errorlab.image.bench_locate``).
+    """
+    import jax
+
+    from .image import bench_locate as _bench
+
+    jax.config.update("jax_enable_x64", True)
+    return _bench(size_px=size_px, repeats=repeats, reference="fundus")
+
+
 def run(args) -> int:
     """Run ``errorlab locate``; 0 on success, 2 (one line on stderr) for bad input."""
     try:

@@ -49,8 +49,8 @@ def _f(x):
         return {str(k): _f(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
         return [_f(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _f(x.tolist())
+    if isinstance(x, np.ndarray) or hasattr(x, "__jax_array__") or type(x).__name__ == "ArrayImpl":
+        return _f(np.asarray(x).tolist())
     if isinstance(x, np.bool_ | bool):
         return bool(x)
     if isinstance(x, np.integer):
@@ -159,18 +159,18 @@ def linear_outputs(study: Study, lin) -> dict:
     return out
 
 
-def comparison(study: Study, outputs: dict) -> dict | None:
-    if study.compare is None:
+def comparison(experiment: str | None, outputs: dict, variant: str = "base") -> dict | None:
+    if experiment is None:
         return None
-    m = MEASURED[study.compare]
+    m = MEASURED[experiment]
     rows = {}
     for name in ("theta2_deg", "theta4_deg", "depth_mm"):
         seed_val = getattr(m, name)
         o = outputs[name]
         rows[name] = {"seed_mean": seed_val[0], "seed_sd": seed_val[1],
                       "errorlab_mean": o["mean"], "errorlab_sd": o["sd"]}
-    return _f({"experiment": study.compare, "label": m.label, "section": m.section,
-               "note": m.note, "rows": rows})
+    return _f({"experiment": experiment, "variant": variant, "label": m.label,
+               "section": m.section, "note": m.note, "rows": rows})
 
 
 def sensitivity_table(lin) -> pd.DataFrame:
@@ -204,7 +204,8 @@ def convergence_study(problem: Problem, seed: int, n_max: int = 4096,
                       repeats: int = 16) -> list[dict]:
     """RMS error of the mean of every output vs N for random, sobol and lhs sampling,
     measured against a 2**16-sample Sobol' reference (per-target outputs pooled)."""
-    ref = run_montecarlo(problem, 1 << 16, seed=10_000 + seed, sampler="sobol").pooled["mean"]
+    ref = run_montecarlo(problem, 1 << 16, seed=10_000 + seed, sampler="sobol",
+                         chunk_size=n_max).pooled["mean"]
     rows = []
     ns = [n for n in (256, 512, 1024, 2048, 4096) if n <= n_max]
     for sampler in ("random", "sobol", "lhs"):
@@ -212,7 +213,7 @@ def convergence_study(problem: Problem, seed: int, n_max: int = 4096,
             errs = []
             for r in range(repeats):
                 m = run_montecarlo(problem, n, seed=seed + 1 + r, sampler=sampler,
-                                   chunk_size=n).pooled["mean"]
+                                   chunk_size=n_max).pooled["mean"]
                 errs.append(m - ref)
             e = np.sqrt(np.mean(np.square(errs), axis=0))
             rows.append({"sampler": sampler, "samples": n,
@@ -288,6 +289,25 @@ def compute(study: Study, progress: bool = False):
         summary["sobol"] = _f(res["summary"])
         tables["sobol"] = res["table"]
         extras.update(sobol=res)
+    elif study.kind == "map":
+        from .fundus_map import fundus_map, grid
+
+        fm = study.fundus_map
+        pts, pole, phi = grid(fm["theta_max_deg"], fm["theta_step_deg"], fm["phi_step_deg"])
+        df = fundus_map(problem, pts, an["samples"], an["seed"], fm["threshold_mm"])
+        summary["map"] = _f({
+            "threshold_mm": fm["threshold_mm"], "samples_per_point": an["samples"],
+            "grid": {"pole_angle_deg": pole, "theta_deg": sorted(set(pts[:, 0])),
+                     "phi_deg": phi},
+            "reachable_fraction": float(df.reachable.mean()),
+            "tilt_limited_fraction": float(df.tilt_limited.mean()),
+            "best": df.loc[df.tip_error_mean_mm.idxmin(), ["theta_deg", "phi_deg",
+                                                          "tip_error_mean_mm"]].to_dict(),
+            "worst": df.loc[df.tip_error_mean_mm.idxmax(), ["theta_deg", "phi_deg",
+                                                           "tip_error_mean_mm"]].to_dict(),
+        })
+        tables["map"] = df
+        extras.update(map=df)
     if study.kind == "tolerance":
         from .tolerance import run_tolerance
 
@@ -296,10 +316,34 @@ def compute(study: Study, progress: bool = False):
         for name, df in tol["tables"].items():
             tables[name] = df
         extras.update(tolerance=tol)
+    comparisons = []
     if "outputs" in summary:
-        cmp = comparison(study, summary["outputs"])
+        cmp = comparison(study.compare, summary["outputs"])
         if cmp is not None:
             summary["comparison"] = cmp
+            comparisons.append(cmp)
+    if study.variants:
+        summary["variants"] = {}
+        extras["variants"] = {}
+        for vname, v in study.variants.items():
+            vp = Problem(study.scenario, {n: s.distribution for n, s in v["sources"].items()},
+                         study.correlation)
+            vmc = run_montecarlo(vp, an["samples"], an["seed"], sampler=an["sampler"],
+                                 chunk_size=an["chunk_size"], thresholds=study.thresholds,
+                                 quantiles=an["quantiles"], progress=progress)
+            vout = montecarlo_outputs(study, vmc, None)
+            summary["variants"][vname] = {
+                "experiment": v["experiment"],
+                "sources": {n: s.distribution.describe() for n, s in v["sources"].items()},
+                "outputs": {k: {kk: o[kk] for kk in ("mean", "sd", "quantiles", "p_within")}
+                            for k, o in vout.items()},
+                "flags": _f(dict(zip(FLAGS, vmc.flag_fraction_pooled, strict=True)))}
+            extras["variants"][vname] = vmc
+            cmp = comparison(v["experiment"], vout, variant=vname)
+            if cmp is not None:
+                comparisons.append(cmp)
+    if comparisons:
+        summary["comparisons"] = comparisons
     return summary, tables, extras
 
 

@@ -211,7 +211,7 @@ REGISTRY: dict[str, Source] = {s.name: s for s in [
        normal(0.5), "assumed: axial length SD about 1 mm"),
     _S("d_pixel_percent", "%", "belief", 6,
        "error of the detected image diameter D_pixel (pixel scale), percent",
-       normal(0.5), "image characterisation, docs/image.md"),
+       normal(0.02), "docs/image.md: detection SD 0.008 % at noise 0.05, doubled"),
     _S("microscope_level_x_deg", "deg", "world", 7,
        "tilt of the microscope image plane about X (moves the view centre)",
        normal(0.5), "assumed"),

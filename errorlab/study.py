@@ -17,15 +17,15 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .eye import EyeGeometry, FundusImage
 from .execute import Instrument
+from .eye import EyeGeometry, FundusImage
 from .plan import PlannerConfig
 from .robot import RobotModel
 from .scene import TrocarLayout
 from .sources import REGISTRY, Correlation, Distribution
 from .workflow import Scenario, make_scenario
 
-KINDS = ("montecarlo", "linear", "sweep", "sobol", "tolerance")
+KINDS = ("montecarlo", "linear", "sweep", "sobol", "tolerance", "map")
 OUTPUT_NAMES = ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm", "tip_gap_mm",
                 "visible_centre_error_mm")
 EXPERIMENTS = ("function5", "whole_workflow", "silicon_phantom")
@@ -97,6 +97,12 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     "compare": {
         "experiment": (str, None, "|".join(EXPERIMENTS), "seed experiment to set beside"),
     },
+    "map": {
+        "theta_max_deg": (_NUM, 40.0, "deg", "largest angle from the posterior pole"),
+        "theta_step_deg": (_NUM, 5.0, "deg", "grid step of that angle"),
+        "phi_step_deg": (_NUM, 15.0, "deg", "grid step of the clock angle phi"),
+        "threshold_mm": (_NUM, 1.0, "mm", "tip error tolerance for P(reach)"),
+    },
     "tolerance": {
         "output": (str, "tip_error_mm", "|".join(OUTPUT_NAMES), "the output the spec bounds"),
         "outputs": (list, None, "", "several outputs bounded together (all must hold)"),
@@ -110,7 +116,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
 }
 _SOURCE_KEYS = {"distribution", "mean", "sd", "low", "high", "value", "cost"}
 _TOP = {"study", "scenario", "sources", "correlation", "analysis", "sweep", "compare",
-        "tolerance"}
+        "tolerance", "map", "variants"}
 
 
 def _err(path, key, value, allowed) -> InputError:
@@ -171,6 +177,8 @@ class Study:
     sweep: dict  # {source: [values]}
     compare: str | None
     tolerance: dict
+    fundus_map: dict
+    variants: dict  # {name: {"experiment": str | None, "sources": {name: SourceSpec}}}
     raw: str  # the file's text, copied into the output
 
     def distributions(self) -> dict:
@@ -364,10 +372,36 @@ def parse_study(data: dict, path: str = "<study>", text: str = "",
         raise _err(path, "tolerance.probability", tol["probability"], "a number in (0, 1)")
     if tol["limit"] <= 0:
         raise _err(path, "tolerance.limit", tol["limit"], "a number > 0")
+    fmap = {k: v[1] for k, v in SCHEMA["map"].items()}
+    fmap.update(_check_table(path, "map", data.get("map", {})))
+    if not 0 < fmap["theta_max_deg"] <= 90:
+        raise _err(path, "map.theta_max_deg", fmap["theta_max_deg"], "a number in (0, 90]")
+    for k in ("theta_step_deg", "phi_step_deg", "threshold_mm"):
+        if fmap[k] <= 0:
+            raise _err(path, f"map.{k}", fmap[k], "a number > 0")
+    if kind == "map" and not any(s.distribution.random for s in sources.values()):
+        raise InputError(f"{path}: sources: no random source for the map")
+    variants = {}
+    for vname, vt in data.get("variants", {}).items():
+        if not isinstance(vt, dict):
+            raise _err(path, f"variants.{vname}", vt, "a table with experiment and sources")
+        for k in vt:
+            if k not in ("experiment", "sources"):
+                raise _err(path, f"variants.{vname}.{k}", vt[k], "experiment, sources")
+        exp = vt.get("experiment")
+        if exp is not None and exp not in EXPERIMENTS:
+            raise _err(path, f"variants.{vname}.experiment", exp, ", ".join(EXPERIMENTS))
+        vs = dict(sources)
+        for n, t in vt.get("sources", {}).items():
+            vs[n] = _source_spec(path, n, t)
+        variants[vname] = {"experiment": exp, "sources": vs}
+    if variants and kind != "montecarlo":
+        raise _err(path, "variants", list(variants), "variants only with kind = montecarlo")
     name = st.get("name") or Path(path).stem
     return Study(path=path, name=name, kind=kind, description=st.get("description", ""),
                  scenario=scenario, sources=sources, correlation=correlation, analysis=an,
-                 thresholds=thr, sweep=sweep, compare=cmp, tolerance=tol, raw=text)
+                 thresholds=thr, sweep=sweep, compare=cmp, tolerance=tol,
+                 fundus_map=fmap, variants=variants, raw=text)
 
 
 def schema_rows() -> list[tuple[str, str, Any, str, str]]:

@@ -32,6 +32,7 @@ import numpy as np
 
 from ._checks import is_concrete
 from ._pytree import pytree_dataclass, replace, static_field
+from .execute import Instrument, Outcome, World, bend_angle_rad, execute
 from .eye import (
     EyeGeometry,
     FundusImage,
@@ -41,7 +42,6 @@ from .eye import (
     point_to_pixel,
     polar_to_point,
 )
-from .execute import Instrument, Outcome, World, bend_angle_rad, execute
 from .plan import Plan, PlannerConfig, eye_tilt, plan_robot
 from .robot import RobotModel
 from .scene import Perturbation, TrocarLayout, displace_on_sphere, trocar_positions

@@ -66,7 +66,10 @@ def test_fundus_located_from_png(tmp_path, case):
     check(det, cx, cy, d_true)
     assert det.inlier_fraction >= 0.5 and det.n_edge_points > 100
     if "ellipticity" in kw and kw["ellipticity"] >= 0.05:
+        assert det.model == "ellipse"
         assert abs((det.angle_deg - kw["angle_deg"] + 90) % 180 - 90) < 2.0
+    if case == "clean":
+        assert det.d_pixel_se_px < 0.05 and det.semi_major_px - det.semi_minor_px < 0.1
 
 
 def test_fundus_cropped_by_sensor_and_large_image():
@@ -265,3 +268,4 @@ def test_characterise_and_bench_smoke():
     assert (df["n_failed"] == 0).all() and (df["err_max_abs_pct"] < D_TOL_PCT).all()
     b = bench_locate(size_px=400, repeats=1)
     assert b["seconds_per_image"] > 0 and b["size_px"] == 400
+    assert image_cli.bench_locate(size_px=300, repeats=1)["seconds_median"] > 0

@@ -88,6 +88,15 @@ def norm_moments(d0: np.ndarray, cov: np.ndarray, order: int = 20):
     return mean, np.sqrt(np.clip(second - mean**2, 0.0, None))
 
 
+def vector_jacobians(problem: Problem):
+    """(J_v (2, T, 3, 21), v0 (2, T, 3)) for the vectors behind NORMS."""
+    x0 = jnp.asarray(problem.nominal_vector())
+    nominal = simulate(problem.scenario, perturbation_from_vector(x0)).plan.trocar_index
+    f = _outputs_and_vectors(problem, nominal)
+    v0, jv = jax.jit(lambda x: (f(x)[1], jax.jacfwd(lambda y: f(y)[1])(x)))(x0)
+    return np.moveaxis(np.asarray(jv), 1, 0), np.moveaxis(np.asarray(v0), 1, 0)
+
+
 def linearise(problem: Problem) -> LinearResult:
     """First-order propagation of the problem's sources (see module docstring)."""
     x0 = jnp.asarray(problem.nominal_vector())

@@ -49,7 +49,7 @@ class MonteCarloResult(NamedTuple):
 
 def normal_draws(problem: Problem, seed: int, block_ids):
     """Standard normals for the given blocks, shape (len(block_ids) * BLOCK, d)."""
-    base = jax.random.key(seed)
+    base = jax.random.key(jnp.asarray(seed, dtype=jnp.uint32))
     ids = [SOURCE_INDEX[n] for n in problem.random_names]
 
     def one(b):
@@ -85,19 +85,25 @@ def _threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
     return arr, {name: lst for name, lst in zip(OUTPUTS, lists, strict=True) if lst}
 
 
-def _chunk_function(problem: Problem, sampler: str, seed: int):
+def _chunk_function(problem: Problem, sampler: str):
+    """The compiled chunk evaluator, cached on the problem (the seed is an argument,
+    so runs with other seeds or sample counts reuse the compilation)."""
+    cache = problem.__dict__.setdefault("_compiled", {})
+    if sampler in cache:
+        return cache[sampler]
     if sampler == "random":
         @jax.jit
-        def run(block_ids):
+        def run(block_ids, seed):
             x = problem.perturbations_from_normal(normal_draws(problem, seed, block_ids))
             ev = problem.evaluate(x)
             return x, ev.outputs, ev.flags
     else:
         @jax.jit
-        def run(u):
+        def run(u, seed):
             x = problem.perturbations_from_unit(u)
             ev = problem.evaluate(x)
             return x, ev.outputs, ev.flags
+    cache[sampler] = run
     return run
 
 
@@ -124,18 +130,18 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
         raise ValueError(f"samples = {n_samples} is too small (allowed: >= 2)")
     blocks_per_chunk = max(1, math.ceil(chunk_size / BLOCK))
     chunk = blocks_per_chunk * BLOCK
-    run = _chunk_function(problem, sampler, seed)
+    run = _chunk_function(problem, sampler)
     n_targets = int(problem.scenario.targets_deg.shape[0])
     thr, thr_report = _threshold_array(thresholds or {}, n_targets)
 
     def chunk_at(start: int):
         if sampler == "random":
             b0 = start // BLOCK
-            return run(jnp.arange(b0, b0 + blocks_per_chunk))
+            return run(jnp.arange(b0, b0 + blocks_per_chunk), seed)
         u = unit_samples(sampler, chunk, problem.dimension, seed, start=start,
                          n_total=n_samples if sampler == "lhs" else None) \
             if sampler != "lhs" else _lhs_rows(problem, n_samples, seed, start, chunk)
-        return run(jnp.asarray(u))
+        return run(jnp.asarray(u), seed)
 
     acc = pooled = None
     flag_counts = np.zeros((n_targets, len(FLAGS)), dtype=np.int64)
