@@ -30,8 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
@@ -94,7 +92,6 @@ class _Evaluator:
         self.cols = np.array([PERTURBATION_FIELDS.index(n) for n in self.names])
         self.centre = np.array([problem.distributions[n].expectation for n in self.names])
         self.x0 = perturbation_samples(problem, n, seed)
-        self._run = jax.jit(lambda x: problem.evaluate(x).outputs)
         self.lin = lin
         # Gaussian surrogate draws of the sources' deviations, in units of their SD.
         rng = np.random.default_rng(seed + 7919)
@@ -117,7 +114,7 @@ class _Evaluator:
     def mc_pass(self, spec: Spec, scales, x0=None):
         """(worst-target pass count, n) from the full model."""
         x0 = self.x0 if x0 is None else x0
-        outs = np.asarray(self._run(jnp.asarray(self._x(np.asarray(scales), x0))))
+        outs = np.asarray(self.problem.evaluate_jit(self._x(np.asarray(scales), x0)).outputs)
         ok = np.ones(outs.shape[:2], dtype=bool)
         for o, lim in zip(spec.outputs, spec.limits, strict=True):
             ok &= np.abs(outs[:, :, OUTPUTS.index(o)]) <= lim

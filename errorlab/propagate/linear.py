@@ -68,23 +68,31 @@ def _outputs_and_vectors(problem: Problem, nominal_index):
     return f
 
 
-def norm_moments(d0: np.ndarray, cov: np.ndarray, order: int = 20):
+def _gauss3(n_log2: int = 16) -> np.ndarray:
+    from scipy.stats import norm, qmc
+
+    u = qmc.Sobol(3, scramble=True, rng=np.random.default_rng(0)).random_base2(n_log2)
+    return norm.ppf(np.clip(u, 1e-15, 1 - 1e-15))
+
+
+_G3 = None
+
+
+def norm_moments(d0: np.ndarray, cov: np.ndarray):
     """Mean and SD of |d| for d ~ N(d0, cov) in 3D (d0 (..., 3), cov (..., 3, 3)).
 
-    E|d|^2 = |d0|^2 + tr(cov) exactly; E|d| by tensor Gauss-Hermite quadrature of
-    ``order`` points per axis in the eigenbasis of cov (|d| is smooth away from 0 and
-    the quadrature converges to ~1e-4 relative there, checked against Monte Carlo in
-    the tests).
+    E|d|^2 = |d0|^2 + tr(cov) exactly; E|d| by a fixed scrambled-Sobol' sample of 2^16
+    standard normal points (|d| is not smooth at 0, which defeats Gauss-Hermite
+    quadrature; the QMC error is ~1e-4 relative, checked against sampling in the tests).
     """
+    global _G3
+    if _G3 is None:
+        _G3 = _gauss3()
     lam, vec = np.linalg.eigh(cov)
-    lam = np.clip(lam, 0.0, None)
-    nodes, weights = np.polynomial.hermite_e.hermegauss(order)
-    weights = weights / weights.sum()
-    g = np.stack(np.meshgrid(nodes, nodes, nodes, indexing="ij"), -1).reshape(-1, 3)
-    w = np.einsum("i,j,k->ijk", weights, weights, weights).ravel()
-    pts = d0[..., None, :] + np.einsum("...ab,nb->...na", vec * np.sqrt(lam)[..., None, :], g)
-    mean = np.einsum("...n,n->...", np.linalg.norm(pts, axis=-1), w)
-    second = np.sum(d0**2, -1) + lam.sum(-1)
+    a = vec * np.sqrt(np.clip(lam, 0.0, None))[..., None, :]
+    pts = d0[..., None, :] + np.einsum("...ab,nb->...na", a, _G3)
+    mean = np.linalg.norm(pts, axis=-1).mean(axis=-1)
+    second = np.sum(d0**2, -1) + np.clip(lam, 0.0, None).sum(-1)
     return mean, np.sqrt(np.clip(second - mean**2, 0.0, None))
 
 

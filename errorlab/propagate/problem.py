@@ -149,5 +149,12 @@ class Problem:
         outs, flags = jax.vmap(one)(jnp.asarray(x))
         return Evaluation(outs, flags)
 
+    def evaluate_jit(self, x) -> Evaluation:
+        """``evaluate`` compiled once per problem (and input shape)."""
+        cache = self.__dict__.setdefault("_compiled", {})
+        if "evaluate" not in cache:
+            cache["evaluate"] = jax.jit(self.evaluate)
+        return cache["evaluate"](jnp.asarray(x))
+
     def with_distributions(self, distributions: dict) -> Problem:
         return dataclasses.replace(self, distributions=distributions)

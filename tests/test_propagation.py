@@ -1,0 +1,204 @@
+"""Monte Carlo, QMC and linear propagation: reproducibility, agreement where the
+model is smooth and small-error, disagreement where it must differ."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from errorlab.propagate.linear import linearise, norm_moments
+from errorlab.propagate.montecarlo import BLOCK, perturbation_samples, run_montecarlo
+from errorlab.propagate.problem import OUTPUTS, Problem
+from errorlab.scene import PERTURBATION_FIELDS, perturbation_from_vector
+from errorlab.sources import Correlation, Distribution, normal, uniform
+from errorlab.workflow import make_scenario
+
+TARGETS = [[170, 0], [170, 90], [170, 180], [170, 270]]
+SMALL = {  # small errors: the linear model must hold
+    "robot_alignment_z_deg": normal(0.1),
+    "instrument_offset_x_mm": normal(0.02),
+    "trocar_roll_deg": normal(0.1),
+    "trocar_yaw_deg": normal(0.1),
+    "eye_detection_x_deg": normal(0.05),
+    "joint_offset_theta4_deg": uniform(-0.1, 0.1),
+    "eye_radius_mm": normal(0.05),
+}
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return Problem(make_scenario(TARGETS, [180, 0]), SMALL)
+
+
+@pytest.fixture(scope="module")
+def mc(problem):
+    return run_montecarlo(problem, 8 * BLOCK, seed=11, chunk_size=4 * BLOCK,
+                          thresholds={"tip_error_mm": [0.05, 0.1]})
+
+
+def test_same_seed_same_numbers_whatever_the_chunk_size(problem, mc):
+    other = run_montecarlo(problem, 8 * BLOCK, seed=11, chunk_size=3 * BLOCK,
+                           thresholds={"tip_error_mm": [0.05, 0.1]})
+    np.testing.assert_allclose(other.pooled["mean"], mc.pooled["mean"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(other.pooled["sd"], mc.pooled["sd"], rtol=1e-12)
+    np.testing.assert_array_equal(other.per_target["quantiles"], mc.per_target["quantiles"])
+    np.testing.assert_array_equal(other.pooled["p_within"], mc.pooled["p_within"])
+    # the samples themselves are identical, not just their statistics
+    a = perturbation_samples(problem, 3000, 11)
+    b = np.concatenate([perturbation_samples(problem, 1000, 11, start=s)
+                        for s in (0, 1000, 2000)])
+    np.testing.assert_array_equal(a, b)
+
+
+def test_adding_a_source_does_not_shift_the_others(problem):
+    more = Problem(problem.scenario, {**SMALL, "kappa_deg": normal(1.0)})
+    a = perturbation_samples(problem, 2000, 5)
+    b = perturbation_samples(more, 2000, 5)
+    keep = [PERTURBATION_FIELDS.index(n) for n in SMALL]
+    np.testing.assert_array_equal(a[:, keep], b[:, keep])
+
+
+def test_marginals_and_correlation_of_the_draws():
+    dists = {"eye_detection_x_deg": normal(2.0, mean=0.5),
+             "eye_detection_y_deg": uniform(-1.0, 3.0),
+             "trocar_roll_deg": Distribution("truncnormal", mean=0.0, sd=2.0, low=-1.0,
+                                             high=3.0)}
+    corr = Correlation(("eye_detection_x_deg", "eye_detection_y_deg"),
+                       np.array([[1.0, 0.6], [0.6, 1.0]]))
+    p = Problem(make_scenario(TARGETS, [180, 0]), dists, corr)
+    x = perturbation_samples(p, 200_000, 3)
+    n = len(x)
+    ex, ey, tr = (x[:, PERTURBATION_FIELDS.index(k)] for k in dists)
+    # bounds: 5 standard errors of each estimate
+    assert abs(ex.mean() - 0.5) < 5 * 2.0 / np.sqrt(n)
+    assert abs(ex.std() - 2.0) < 5 * 2.0 / np.sqrt(2 * n)
+    assert ey.min() >= -1.0 and ey.max() <= 3.0
+    assert abs(ey.mean() - 1.0) < 5 * (4 / np.sqrt(12)) / np.sqrt(n)
+    assert tr.min() >= -1.0 and tr.max() <= 3.0
+    from scipy.stats import truncnorm
+    assert abs(tr.mean() - truncnorm.mean(-0.5, 1.5, scale=2.0)) < 5 * tr.std() / np.sqrt(n)
+    # Gaussian copula: the normal scores carry the requested correlation
+    from scipy.stats import norm
+    zx, zy = (ex - 0.5) / 2.0, norm.ppf((ey + 1.0) / 4.0)
+    assert abs(np.corrcoef(zx, zy)[0, 1] - 0.6) < 5 * (1 - 0.36) / np.sqrt(n)
+    assert abs(np.corrcoef(zx, (tr - tr.mean()))[0, 1]) < 0.02
+
+
+def test_zero_error_in_gives_zero_error_out():
+    p = Problem(make_scenario(TARGETS, [180, 0]), {"eye_detection_x_deg": normal(0.0),
+                                                   "trocar_roll_deg": normal(1e-30)})
+    r = run_montecarlo(p, 2 * BLOCK, seed=0)
+    assert np.max(np.abs(r.pooled["mean"])) < 1e-9
+    assert np.max(r.pooled["max"]) < 1e-9
+
+
+def test_monte_carlo_agrees_with_the_linear_model_for_small_errors(problem, mc):
+    lin = linearise(problem)
+    n = mc.n_samples
+    for k, name in enumerate(OUTPUTS):
+        sd_mc = mc.per_target["sd"][:, k]
+        sd_lin = lin.sd[:, k]
+        # SD of a sample SD is about sd / sqrt(2 n); allow 5 of those plus 2 % for
+        # the residual nonlinearity at these error sizes.
+        tol = 5 * sd_lin / np.sqrt(2 * n) + 0.02 * sd_lin + 1e-12
+        assert np.all(np.abs(sd_mc - sd_lin) <= tol), (name, sd_mc, sd_lin)
+        mean_tol = 5 * sd_lin / np.sqrt(n) + 1e-12
+        assert np.all(np.abs(mc.per_target["mean"][:, k] - lin.first_order_mean[:, k])
+                      <= mean_tol + 0.02 * sd_lin), name
+
+
+def test_linear_jacobian_matches_finite_differences(problem):
+    lin = linearise(problem)
+    x0 = problem.nominal_vector()
+    i = PERTURBATION_FIELDS.index("trocar_yaw_deg")
+    h = 1e-4  # deg: truncation ~h^2 * f''' ~ 1e-8, rounding ~1e-16 / h ~ 1e-12
+    xp, xm = x0.copy(), x0.copy()
+    xp[i] += h
+    xm[i] -= h
+    ev = problem.evaluate_jit(jnp.asarray(np.stack([xp, xm])))
+    fd = (np.asarray(ev.outputs[0]) - np.asarray(ev.outputs[1])) / (2 * h)
+    signed = [OUTPUTS.index(o) for o in ("theta2_deg", "theta4_deg", "depth_mm")]
+    np.testing.assert_allclose(lin.jacobian[:, signed, i], fd[:, signed], atol=1e-7)
+
+
+def test_norm_moments_match_sampling():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(3, 3))
+    cov = a @ a.T * 0.1
+    for d0 in (np.zeros(3), np.array([0.5, -0.2, 0.1])):
+        m, s = norm_moments(d0, cov)
+        z = rng.multivariate_normal(d0, cov, size=400_000)
+        r = np.linalg.norm(z, axis=1)
+        assert abs(m - r.mean()) < 5 * r.std() / np.sqrt(len(r))
+        assert abs(s - r.std()) < 5 * r.std() / np.sqrt(2 * len(r)) + 1e-3
+
+
+def test_where_the_linear_model_must_fail_trocar_switch():
+    # Put the target centre where the planner is indifferent between two trocars (found
+    # on a fine grid along the 12 o'clock meridian): a small trocar detection error
+    # flips the choice, a jump that the Jacobian (derivative 0) cannot see.
+    import dataclasses
+
+    import jax
+
+    from errorlab.workflow import simulate
+
+    base = make_scenario([[160, 0]], [160, 0])
+    index = jax.jit(jax.vmap(lambda t: simulate(
+        dataclasses.replace(base, targets_deg=t[None], centre_deg=t)).plan.trocar_index))
+    th = np.linspace(150.0, 170.0, 2001)
+    idx = np.asarray(index(jnp.stack([th, np.zeros_like(th)], -1)))
+    k = int(np.nonzero(np.diff(idx))[0][0])
+    switch = 0.5 * (th[k] + th[k + 1])
+    sc = make_scenario([[switch, 0.0]], [switch, 0.0])
+    p = Problem(sc, {"trocar_detection_ring_mm": normal(0.3)})
+    x = perturbation_samples(p, 4 * BLOCK, seed=2)
+    col = PERTURBATION_FIELDS.index("trocar_detection_ring_mm")
+
+    def planned(v):
+        plan = simulate(sc, perturbation_from_vector(v)).plan
+        return plan.theta2_deg[0], plan.trocar_index
+
+    theta2, chosen = (np.asarray(a) for a in jax.jit(jax.vmap(planned))(jnp.asarray(x)))
+    slope = float(jax.grad(lambda v: planned(v)[0])(jnp.zeros(21))[col])
+    share = np.mean(chosen == chosen.max())
+    assert 0.2 < share < 0.8, share  # the trocar switched in a good share of samples
+    # The planned theta2 jumps by the angle between two trocars (about 7 deg) at the
+    # switch: its Monte Carlo SD is several times the linear |d theta2 / d x| sigma.
+    assert np.std(theta2) > 3 * abs(slope) * 0.3, (np.std(theta2), slope)
+    # ...while the joint error, planned minus truly required with the same trocar, is
+    # continuous across the switch and stays linear.
+    r = run_montecarlo(p, 4 * BLOCK, seed=2)
+    lin = linearise(p)
+    kk = OUTPUTS.index("theta2_deg")
+    assert abs(r.pooled["sd"][kk] - lin.sd[0, kk]) < 0.05 * lin.sd[0, kk]
+
+
+def test_where_the_linear_model_must_fail_large_errors():
+    p = Problem(make_scenario(TARGETS, [180, 0]), {"eye_tilt_x_deg": normal(8.0)})
+    r = run_montecarlo(p, 4 * BLOCK, seed=3)
+    lin = linearise(p)
+    k = OUTPUTS.index("theta4_deg")
+    # the tilt reaches the eye through the planner's limit and the curvature of the
+    # trigonometry: at 8 deg SD the linear SD misses the Monte Carlo SD by > 5 %
+    assert abs(r.pooled["sd"][k] - np.sqrt(np.mean(lin.sd[:, k] ** 2))) > 0.05 * r.pooled["sd"][k]
+
+
+def test_quasi_monte_carlo_converges_faster(problem):
+    ref = run_montecarlo(problem, 1 << 15, seed=99, sampler="sobol",
+                         chunk_size=1 << 12).pooled["mean"]
+    k = OUTPUTS.index("tip_error_mm")
+    err = {}
+    for sampler in ("random", "sobol"):
+        e = [run_montecarlo(problem, 1024, seed=s, sampler=sampler,
+                            chunk_size=1 << 12).pooled["mean"][k] - ref[k] for s in range(6)]
+        err[sampler] = np.sqrt(np.mean(np.square(e)))
+    assert err["sobol"] < err["random"] / 2, err
+
+
+def test_keep_samples_table(problem):
+    r = run_montecarlo(problem, 1500, seed=1, chunk_size=BLOCK, keep_samples=True)
+    df = r.samples
+    assert len(df) == 1500 * len(TARGETS)
+    assert set(SMALL) <= set(df.columns) and "tip_error_mm" in df.columns
+    np.testing.assert_allclose(df["tip_error_mm"].mean(),
+                               r.pooled["mean"][OUTPUTS.index("tip_error_mm")], rtol=1e-10)
