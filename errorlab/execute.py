@@ -28,8 +28,9 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from . import _fastmath as fm
 from ._pytree import pytree_dataclass
-from .plan import Plan, angle_between, instrument_direction, joint_angles, visible_centre_body
+from .plan import Plan, instrument_direction, joint_angles, visible_centre_body, wider_than
 from .rotations import axis_angle, rotx, roty, rotz
 from .scene import tilt_matrix, trocar_frame
 
@@ -44,7 +45,7 @@ class Instrument:
 
 def bend_angle_rad(offset_mm, instrument: Instrument):
     """theta_error = arctan(x_error / (l_instrument - l_insert)), seed Eq. (error2)."""
-    return jnp.arctan(offset_mm / (instrument.length_mm - instrument.insert_mm))
+    return fm.atan(offset_mm / (instrument.length_mm - instrument.insert_mm))
 
 
 @pytree_dataclass
@@ -120,7 +121,7 @@ def execute(plan: Plan, world: World, visible_half_angle_rad) -> Outcome:
     level = rotx(world.microscope_level_x) @ roty(world.microscope_level_y)
     vis_w = level @ (rot @ vis_body)
     centre_w = rot @ world.centre_body
-    outside = angle_between(targets_w, vis_w[None, :]) > visible_half_angle_rad
+    outside = wider_than(targets_w, vis_w[None, :], visible_half_angle_rad)
     return Outcome(
         theta2_error_deg=plan.theta2_deg - jnp.degrees(need2),
         theta4_error_deg=plan.theta4_deg - jnp.degrees(need4),

@@ -29,7 +29,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from . import _fastmath as fm
 from ._checks import check_interval, check_positive, is_concrete
+from ._fastmath import sincos
 from ._pytree import pytree_dataclass
 from .rotations import rotx
 
@@ -82,7 +84,7 @@ def fovea_angle_rad(kappa_rad, nodal_mm, radius_mm):
     d = nodal_mm - radius_mm
     x = (-(t**2) * d + jnp.sqrt(radius_mm**2 * (1.0 + t**2) - t**2 * d**2)) / (1.0 + t**2)
     y = t * (x + d)
-    return jnp.arcsin(y / radius_mm)
+    return fm.asin(y / radius_mm)
 
 
 def fovea_angle_deg(kappa_deg=KAPPA_DEG, nodal_mm=NODAL_MM, radius_mm=RADIUS_MM):
@@ -100,18 +102,17 @@ def pixel_scale_mm(image: FundusImage, radius_mm):
 
 def polar_to_point(theta_rad, phi_rad, radius_mm):
     """Retinal point of polar (theta, phi) [rad], theta from the anterior pole."""
-    st = jnp.sin(theta_rad)
-    return radius_mm * jnp.stack(
-        [-st * jnp.cos(phi_rad), st * jnp.sin(phi_rad), jnp.cos(theta_rad)], axis=-1
-    )
+    st, ct = sincos(theta_rad)
+    sp, cp = sincos(phi_rad)
+    return radius_mm * jnp.stack([-st * cp, st * sp, ct], axis=-1)
 
 
 def point_to_polar(point):
     """(theta, phi) [rad] of a point; phi = atan2(Y, -X), the quadrant-safe seed phi."""
     x, y, z = point[..., 0], point[..., 1], point[..., 2]
     rho = jnp.hypot(x, y)
-    theta = jnp.arctan2(rho, z)
-    phi = jnp.mod(jnp.arctan2(y, -x), 2.0 * jnp.pi)
+    theta = fm.atan2(rho, z)
+    phi = jnp.mod(fm.atan2(y, -x), 2.0 * jnp.pi)
     return theta, phi
 
 

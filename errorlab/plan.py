@@ -13,7 +13,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from . import _fastmath as fm
 from ._checks import check_interval, check_positive
+from ._fastmath import sincos
 from ._pytree import pytree_dataclass, static_field
 from .robot import RobotModel, initial_position, theta4_limit_rad, working_angle_rad
 from .rotations import rotx, roty, rotz
@@ -79,8 +81,9 @@ def visible_centre_body(alpha, beta, radius_mm):
     of the view once the eye is tilted by (alpha, beta) (D6).
     """
     r = jnp.asarray(radius_mm)
-    return r * jnp.stack([jnp.sin(2 * beta) * jnp.cos(2 * alpha), -jnp.sin(2 * alpha),
-                          -jnp.cos(2 * alpha) * jnp.cos(2 * beta)], axis=-1)
+    sa, ca = sincos(2 * alpha)
+    sb, cb = sincos(2 * beta)
+    return r * jnp.stack([sb * ca, -sa, -ca * cb], axis=-1)
 
 
 def eye_tilt(centre_body, radius_mm, config: PlannerConfig) -> EyeTilt:
@@ -91,8 +94,8 @@ def eye_tilt(centre_body, radius_mm, config: PlannerConfig) -> EyeTilt:
     visible centre actually reached is returned for the limited tilt.
     """
     x, y = centre_body[..., 0], centre_body[..., 1]
-    a_req = 0.5 * jnp.arcsin(jnp.clip(-y / radius_mm, -1.0, 1.0))
-    b_req = 0.5 * jnp.arcsin(jnp.clip(x / (radius_mm * jnp.cos(2 * a_req)), -1.0, 1.0))
+    a_req = 0.5 * fm.asin(jnp.clip(-y / radius_mm, -1.0, 1.0))
+    b_req = 0.5 * fm.asin(jnp.clip(x / (radius_mm * fm.cos(2 * a_req)), -1.0, 1.0))
     lim = jnp.radians(config.tilt_limit_deg)
     a = jnp.clip(a_req, -lim, lim)
     b = jnp.clip(b_req, -lim, lim)
@@ -120,8 +123,8 @@ def joint_angles(v_world, frame):
     """
     v = jnp.einsum("...ji,...j->...i", frame, v_world)
     k = jnp.linalg.norm(v, axis=-1)
-    theta2 = jnp.arcsin(jnp.clip(-v[..., 0] / k, -1.0, 1.0))
-    theta4 = jnp.arctan2(v[..., 1], -v[..., 2])
+    theta2 = fm.asin(jnp.clip(-v[..., 0] / k, -1.0, 1.0))
+    theta4 = fm.atan2(v[..., 1], -v[..., 2])
     return theta2, theta4, k
 
 
@@ -188,7 +191,14 @@ class Plan(NamedTuple):
 
 def angle_between(a, b):
     """Angle [rad] between vectors, robust near 0 and pi (atan2 of |a x b| and a.b)."""
-    return jnp.arctan2(jnp.linalg.norm(jnp.cross(a, b), axis=-1), jnp.sum(a * b, axis=-1))
+    return fm.atan2(jnp.linalg.norm(jnp.cross(a, b), axis=-1), jnp.sum(a * b, axis=-1))
+
+
+def wider_than(a, b, half_angle_rad):
+    """angle(a, b) > half_angle, as a.b < cos(half) |a| |b| (no inverse trig: this
+    flag is evaluated for every sample and target)."""
+    dot = jnp.sum(a * b, axis=-1)
+    return dot < jnp.cos(half_angle_rad) * jnp.linalg.norm(a, axis=-1) * jnp.linalg.norm(b, axis=-1)
 
 
 def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm,
@@ -216,7 +226,7 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
 
     v_c = centre_w - choice.rcm_world
     v_side = rotz(-jnp.asarray(side_rotation_rad(side))) @ v_c
-    ini_req = jnp.arctan2(-v_side[1], -v_side[2])
+    ini_req = fm.atan2(-v_side[1], -v_side[2])
     lo = jnp.radians(config.theta_ini_deg - config.theta_ini_range_deg)
     hi = jnp.radians(config.theta_ini_deg + config.theta_ini_range_deg)
     ini = jnp.clip(ini_req, lo, hi)
@@ -231,7 +241,7 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
     theta2, theta4, depth = joint_angles(v_t, frame)
     outside = (theta2 < t2_lo) | (theta2 > t2_hi) | (jnp.abs(theta4) > t4_lim)
     half = jnp.radians(config.visible_half_angle_deg)
-    outside_visible = angle_between(targets_body, tilt.visible_centre_body) > half
+    outside_visible = wider_than(targets_body, tilt.visible_centre_body, half)
     deep = (depth > config.max_depth_mm) | (depth <= 0.0)
     deg = jnp.degrees
     return Plan(

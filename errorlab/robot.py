@@ -21,6 +21,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from . import _fastmath as fm
 from ._checks import check_positive
 from ._pytree import pytree_dataclass, static_field
 
@@ -73,8 +74,8 @@ class RobotModel:
 def working_angle_rad(robot: RobotModel, s0_mm):
     """(theta2_min, theta2_max) [rad] reachable from the initial position s0 [mm]."""
     u = s0_mm + robot.stroke_offset_mm
-    lo = jnp.arctan((-robot.stroke_mm - u) / robot.lever_mm)
-    hi = jnp.arctan((robot.stroke_mm - u) / robot.lever_mm)
+    lo = fm.atan((-robot.stroke_mm - u) / robot.lever_mm)
+    hi = fm.atan((robot.stroke_mm - u) / robot.lever_mm)
     return lo, hi
 
 
@@ -85,7 +86,7 @@ def working_centre_rad(robot: RobotModel, s0_mm):
 
 def theta4_limit_rad(robot: RobotModel):
     """Half-range of theta4 (same lever and stroke, centred initial position)."""
-    return jnp.arctan(robot.stroke_mm / robot.lever_mm)
+    return fm.atan(robot.stroke_mm / robot.lever_mm)
 
 
 def _exact_position(robot: RobotModel, gamma_rad):

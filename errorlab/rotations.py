@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ._fastmath import sincos
+
 
 def _stack(rows):
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
@@ -17,21 +19,21 @@ def _stack(rows):
 
 def rotx(a):
     """Rotation by ``a`` [rad] about +X: [[1,0,0],[0,c,-s],[0,s,c]]."""
-    c, s = jnp.cos(a), jnp.sin(a)
+    s, c = sincos(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return _stack([[o, z, z], [z, c, -s], [z, s, c]])
 
 
 def roty(a):
     """Rotation by ``a`` [rad] about +Y: [[c,0,s],[0,1,0],[-s,0,c]]."""
-    c, s = jnp.cos(a), jnp.sin(a)
+    s, c = sincos(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return _stack([[c, z, s], [z, o, z], [-s, z, c]])
 
 
 def rotz(a):
     """Rotation by ``a`` [rad] about +Z: [[c,-s,0],[s,c,0],[0,0,1]]."""
-    c, s = jnp.cos(a), jnp.sin(a)
+    s, c = sincos(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return _stack([[c, -s, z], [s, c, z], [z, z, o]])
 
@@ -44,5 +46,6 @@ def axis_angle(axis, a):
     k = _stack([[zero, -z, y], [z, zero, -x], [-y, x, zero]])
     a = jnp.asarray(a)[..., None, None]
     eye = jnp.eye(3, dtype=k.dtype)
-    return eye + jnp.sin(a) * k + (1.0 - jnp.cos(a)) * (k @ k)
+    s, c = sincos(a)
+    return eye + s * k + (1.0 - c) * (k @ k)
 

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import check_positive, is_concrete
+from ._fastmath import sincos
 from ._pytree import pytree_dataclass, static_field
 from .rotations import axis_angle, rotx, roty, rotz
 
@@ -81,7 +82,8 @@ def trocar_positions(layout: TrocarLayout, radius_mm):
     phi = side_azimuth_rad(layout.side) + jnp.radians(jnp.asarray(layout.offsets_deg))
     rho = layout.ring_radius_mm
     z = jnp.sqrt(jnp.maximum(radius_mm**2 - rho**2, 0.0))
-    return jnp.stack([-rho * jnp.cos(phi), rho * jnp.sin(phi), jnp.broadcast_to(z, phi.shape)],
+    sp, cp = sincos(phi)
+    return jnp.stack([-rho * cp, rho * sp, jnp.broadcast_to(z, phi.shape)],
                      axis=-1)
 
 

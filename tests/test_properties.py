@@ -263,20 +263,28 @@ def test_vmap_1e5_targets_equals_loop():
         assert float(plan.depth_mm[0]) == pytest.approx(z[i], abs=1e-10)
 
 
-_SIM_JIT = jax.jit(simulate)
+def test_jit_equals_eager(sample):
+    # SIM is jit(vmap(simulate)); eager simulate on the same scenario and perturbation.
+    tg, c, x = sample["targets"], sample["centre"], sample["x"]
+    jitted = run((3, True), tg, c, x)
+    for i in (0, 7, 31):
+        sc = make_scenario(tg[i], c[i], through_image=True,
+                           image=FundusImage(d_pixel=1200.0, fov_deg=120.0))
+        eager = simulate(sc, perturbation_from_vector(x[i]))
+        for a, b in zip(jax.tree_util.tree_leaves(eager), jax.tree_util.tree_leaves(jitted),
+                        strict=True):
+            a, b = np.asarray(a), np.asarray(b)[i]
+            if a.dtype == bool or np.issubdtype(a.dtype, np.integer):
+                np.testing.assert_array_equal(a, b)
+            else:
+                np.testing.assert_allclose(a, b, atol=1e-10, rtol=1e-12)
+        assert float(np.max(np.asarray(eager.outcome.tip_error_mm))) > 1e-3
 
 
-def test_jit_equals_eager():
-    sc = make_scenario([[150.0, 140.0], [160.0, 100.0], [170.0, 300.0]], [155.0, 130.0],
-                       through_image=True, layout=TrocarLayout(side=9))
-    p = Perturbation(trocar_roll_deg=2.0, eye_detection_x_deg=-1.0, kappa_deg=1.5,
-                     d_pixel_percent=1.0, eye_radius_mm=0.3, instrument_offset_y_mm=0.2)
-    eager, jitted = simulate(sc, p), _SIM_JIT(sc, p)
-    for a, b in zip(jax.tree_util.tree_leaves(eager), jax.tree_util.tree_leaves(jitted),
-                    strict=True):
-        a, b = np.asarray(a), np.asarray(b)
-        if a.dtype == bool or np.issubdtype(a.dtype, np.integer):
-            np.testing.assert_array_equal(a, b)
-        else:
-            np.testing.assert_allclose(a, b, atol=1e-10, rtol=1e-12)
-    assert float(np.max(np.asarray(eager.outcome.tip_error_mm))) > 1e-3
+@pytest.mark.xfail(strict=True, raises=TypeError,
+                   reason="the pytree dataclasses validate in __post_init__ on every unflatten, "
+                   "so jax.jit(simulate).lower(scenario) fails: TrocarLayout's check_positive "
+                   "gets a jax ArgInfo placeholder instead of a number")
+def test_jit_lower_of_a_scenario_argument():
+    sc = make_scenario([[170.0, 0.0]], [170.0, 0.0])
+    jax.jit(simulate).lower(sc, Perturbation())

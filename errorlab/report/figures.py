@@ -104,6 +104,13 @@ def _axes(ax: Axes | None, height_in: float = 2.4, polar: bool = False) -> Axes:
     return fig.add_subplot(projection="polar" if polar else None)
 
 
+def png_width_px(path: Path) -> int:
+    """Pixel width of a PNG file (from its IHDR chunk)."""
+    with open(path, "rb") as f:
+        head = f.read(24)
+    return int.from_bytes(head[16:20], "big")
+
+
 def save_figure(fig: Figure, path_stem: Path) -> list[Path]:
     """Write ``path_stem``.png (for pages) and .pdf (for papers); tight bounding box."""
     path_stem = Path(path_stem)
@@ -251,18 +258,18 @@ def plot_histogram(edges, counts, *, output: str, seed: Sequence[float] | None =
         ax.axvline(t, color="0.35", ls=":", lw=0.8)
         lines.append(f"P(≤ {t:g} {unit}) = {p:.0%}")
         x_hi = max(x_hi, t)
-    if lines:
-        ax.text(0.98, 0.80, "\n".join(lines), transform=ax.transAxes, ha="right", va="top",
-                fontsize=7, color="0.2", linespacing=1.3)
+    if under + over > 0:
+        lines.append(f"{under + over:.2%} beyond range")
     if np.isfinite(x_lo) and x_hi > x_lo:
         pad = 0.04 * (x_hi - x_lo)
         ax.set_xlim(x_lo - pad, x_hi + pad)
     if not constant:
-        ax.set_ylim(0, 1.45 * peak)
+        # Room above the histogram for the mean +- SD bars and the notes.
+        ax.set_ylim(0, (1.45 + 0.22 * len(lines) * bool(p_within)) * peak)
         ax.set_ylabel(f"density (1/{unit})")
-    if under + over > 0:
-        ax.text(0.99, 0.99, f"{under + over:.2%} beyond range", transform=ax.transAxes,
-                ha="right", va="top", fontsize=7, color="0.3")
+    if lines:
+        ax.text(0.98, 0.99, "\n".join(lines), transform=ax.transAxes, ha="right", va="top",
+                fontsize=7, color="0.2", linespacing=1.25)
     ax.set_xlabel(output_label(output))
     ax.xaxis.set_major_locator(MaxNLocator(5))
     ax.yaxis.set_major_locator(MaxNLocator(4))
@@ -643,8 +650,10 @@ def plot_tolerance_curves(curves: Mapping, current_sd: Mapping[str, float], *,
         if ratios else np.array([1.0])
     if vals.max() / max(vals.min(), 1e-300) > 10:
         ax.set_yscale("log")
-    ax.set_xlabel(f"spec limit on |{output_label(out, unit=False)}| "
-                  f"({OUTPUT_UNITS.get(out, '')})")
+    parts = [o.strip() for o in str(out).split(" and ") if o.strip()]
+    names = " and ".join(f"|{output_label(o, unit=False)}|" for o in parts)
+    unit = "/".join(dict.fromkeys(OUTPUT_UNITS.get(o, "?") for o in parts))
+    ax.set_xlabel(f"spec limit on {names} ({unit})")
     ax.set_ylabel("allowed SD / current SD")
     p = curves.get("probability")
     if p is not None:
@@ -726,6 +735,12 @@ def _grid(table, column: str):
     r = 180.0 - pv.index.to_numpy(dtype=float)
     phi = pv.columns.to_numpy(dtype=float)
     z = pv.to_numpy(dtype=float)
+    # A ring given at one phi only (the posterior pole, where phi is undefined) holds for
+    # every phi.
+    for i in range(z.shape[0]):
+        ok = np.isfinite(z[i])
+        if phi.size > 1 and ok.sum() == 1:
+            z[i] = z[i][ok][0]
     return r, phi, z
 
 

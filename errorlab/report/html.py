@@ -59,6 +59,7 @@ class FigureBlock:
     pdf: str
     caption: str
     alt: str = ""
+    width_px: int | None = None  # display width (the PNG is drawn at a higher DPI)
 
 
 @dataclasses.dataclass
@@ -86,8 +87,12 @@ class Document:
 # Numbers and units
 
 
+ZERO = 1e-12  # |x| below this (mm, deg, probabilities) is rounding noise: shown as 0
+
+
 def fmt(x, digits: int = 4) -> str:
-    """A number for a table: 4 significant digits, scientific outside [1e-3, 1e5)."""
+    """A number for a table: 4 significant digits, scientific outside [1e-3, 1e5), and 0
+    below ZERO in magnitude (the CSV files keep every digit)."""
     if x is None:
         return "–"
     if isinstance(x, bool | np.bool_):
@@ -100,7 +105,7 @@ def fmt(x, digits: int = 4) -> str:
             return "–"
         if math.isinf(x):
             return "∞" if x > 0 else "−∞"
-        if x == 0:
+        if abs(x) < ZERO:
             return "0"
         if abs(x) >= 1e5 or abs(x) < 1e-3:
             return f"{x:.{digits - 2}e}"
@@ -109,9 +114,15 @@ def fmt(x, digits: int = 4) -> str:
 
 
 def fmt_pm(mean, sd) -> str:
+    """mean ± sd with both to the decimals of sd's third significant digit."""
     if mean is None:
         return "–"
-    return f"{fmt(mean, 3)} ± {fmt(sd, 3)}"
+    if sd is None or not math.isfinite(float(sd)) or float(sd) < ZERO:
+        return f"{fmt(mean, 3)} ± {fmt(sd, 3)}"
+    d = max(0, 2 - math.floor(math.log10(float(sd))))
+    m = float(mean)
+    m = 0.0 if abs(m) < 0.5 * 10.0 ** -d else m
+    return f"{m:.{d}f} ± {float(sd):.{d}f}"
 
 
 def fmt_pct(p) -> str:
@@ -228,7 +239,7 @@ figure img { display: block; max-width: 100%; height: auto; }
 figcaption { font-size: .9rem; color: #333; max-width: 46rem; margin-top: .3rem; }
 .scroll { overflow-x: auto; margin: .4rem 0 1.2rem; }
 table { border-collapse: collapse; font-size: .82rem; }
-caption { caption-side: top; text-align: left; font-weight: bold; padding: .2rem 0; }
+p.tt { font-weight: bold; font-size: .88rem; margin: 1rem 0 .2rem; }
 th, td { padding: .18rem .55rem; border-bottom: 1px solid #e2e2e2; text-align: left;
          vertical-align: top; }
 thead th { border-bottom: none; background: #f6f6f6; }
@@ -236,7 +247,7 @@ thead tr.units th { font-weight: normal; font-style: italic; color: #555;
                     border-bottom: 2px solid #888; }
 td.n, th.n { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 tbody tr:nth-child(even) { background: #fafafa; }
-p.note { font-size: .82rem; color: #555; margin-top: -.8rem; }
+p.note { font-size: .82rem; color: #555; margin-top: -.8rem; max-width: 46rem; }
 .agrees { color: #006d2c; font-weight: bold; }
 .differs { color: #b30000; font-weight: bold; }
 .warn { color: #b30000; }
@@ -258,9 +269,10 @@ def _cell(c) -> tuple[str, str | None]:
 
 
 def _html_table(t: TableBlock) -> str:
-    out = ['<div class="scroll"><table>']
+    out = []
     if t.title:
-        out.append(f"<caption>{_inline(t.title)}</caption>")
+        out.append(f'<p class="tt">{_inline(t.title)}</p>')
+    out.append('<div class="scroll"><table>')
     num = t.numeric
     out.append("<thead><tr>" + "".join(
         f'<th{" class=n" if n else ""}>{html.escape(c)}</th>'
@@ -308,9 +320,10 @@ def render_html(doc: Document) -> str:
                 f'<li><a href="{html.escape(h)}">{html.escape(t)}</a>'
                 f'{" — " + _inline(n) if n else ""}</li>' for t, h, n in b.items) + "</ul>")
         elif isinstance(b, FigureBlock):
+            w = f' width="{int(b.width_px)}"' if b.width_px else ""
             body.append(
                 f'<figure id="fig{b.number}"><a href="{html.escape(b.png)}">'
-                f'<img src="{html.escape(b.png)}" alt="{html.escape(b.alt or b.caption)}">'
+                f'<img src="{html.escape(b.png)}"{w} alt="{html.escape(b.alt or b.caption)}">'
                 f"</a><figcaption><b>Figure {b.number}.</b> {_inline(b.caption)} "
                 f'(<a href="{html.escape(b.png)}">PNG</a>, '
                 f'<a href="{html.escape(b.pdf)}">PDF</a>)</figcaption></figure>')
@@ -377,4 +390,4 @@ def key_value_table(title: str, pairs: Sequence[tuple], note: str = "") -> Table
     """Two-column table (quantity, value) with the unit in a third column."""
     rows = [[str(k), fmt(v) if not isinstance(v, str) else v, u] for k, v, u in pairs]
     return TableBlock(title, ["quantity", "value", "unit"], ["", "", ""], rows,
-                      [False, True, False], note)
+                      [False, False, False], note)

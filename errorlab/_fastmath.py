@@ -1,0 +1,128 @@
+"""sin and cos in float64 that XLA's CPU backend vectorises.
+
+XLA computes float64 sin/cos on the CPU one element at a time (about 18 ns each on
+the 2-core benchmark machine, 45 % of the workflow's run time); these polynomial
+versions are plain multiply-adds that fuse and vectorise. Accuracy: Cody-Waite
+reduction by pi/2 in three parts (fdlibm's constants, exact products for |x| < 2^20)
+and the Cephes minimax polynomials on [-pi/4, pi/4]; the tests check them against
+NumPy to 4e-16 absolute on |x| <= 1e4. Derivatives are defined analytically
+(custom_jvp), so jax.grad sees d sin = cos dx exactly. float32 inputs use jnp.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+_PIO2_1 = 1.57079632673412561417e00  # first 33 bits of pi/2
+_PIO2_2 = 6.07710050630396597660e-11  # second 33 bits
+_PIO2_2T = 2.02226624879595063154e-21  # pi/2 - (_PIO2_1 + _PIO2_2)
+_TWO_OVER_PI = 6.36619772367581382433e-01
+_SIN = (1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.75573136213857245213e-6,
+        -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1)
+_COS = (-1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7,
+        2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2)
+
+
+def _poly(z, coef):
+    acc = jnp.full_like(z, coef[0])
+    for c in coef[1:]:
+        acc = acc * z + c
+    return acc
+
+
+def _sincos64(x):
+    k = jnp.round(x * _TWO_OVER_PI)
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_2T
+    z = r * r
+    s = r + r * z * _poly(z, _SIN)
+    c = 1.0 - 0.5 * z + z * z * _poly(z, _COS)
+    q = jnp.mod(k, 4.0)
+    sin = jnp.where(q == 0, s, jnp.where(q == 1, c, jnp.where(q == 2, -s, -c)))
+    cos = jnp.where(q == 0, c, jnp.where(q == 1, -s, jnp.where(q == 2, -c, s)))
+    return sin, cos
+
+
+@jax.custom_jvp
+def sincos(x):
+    """(sin x, cos x)."""
+    x = jnp.asarray(x)
+    if x.dtype != jnp.float64:
+        return jnp.sin(x), jnp.cos(x)
+    return _sincos64(x)
+
+
+@sincos.defjvp
+def _sincos_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    s, c = sincos(x)
+    return (s, c), (c * dx, -s * dx)
+
+
+def sin(x):
+    return sincos(x)[0]
+
+
+def cos(x):
+    return sincos(x)[1]
+
+
+# Cephes atan: reduction to |x| <= 0.66 and a (4, 5) rational minimax approximation.
+_ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1,
+           -7.500855792314704667340e1, -1.228866684490136173410e2,
+           -6.485021904942025371773e1)
+_ATAN_Q = (1.0, 2.485846490142306297962e1, 1.650270098316988542046e2,
+           4.328810604912902668951e2, 4.853903996359136964868e2,
+           1.945506571482613964425e2)
+_MOREBITS = 6.123233995736765886130e-17
+_T3P8 = 2.41421356237309504880
+_PI = 3.14159265358979323846
+_PIO2 = 1.57079632679489661923
+_PIO4 = 7.85398163397448309616e-1
+
+
+def _atan64(x):
+    a = jnp.abs(x)
+    big = a > _T3P8
+    mid = (a > 0.66) & ~big
+    safe = jnp.where(big, a, 1.0)
+    xr = jnp.where(big, -1.0 / safe, jnp.where(mid, (a - 1.0) / (a + 1.0), a))
+    y0 = jnp.where(big, _PIO2, jnp.where(mid, _PIO4, 0.0))
+    z = xr * xr
+    z = z * _poly(z, _ATAN_P) / _poly(z, _ATAN_Q)
+    z = xr * z + xr
+    z = z + jnp.where(big, _MOREBITS, jnp.where(mid, 0.5 * _MOREBITS, 0.0))
+    return jnp.sign(x) * (y0 + z)
+
+
+@jax.custom_jvp
+def atan2(y, x):
+    """atan2(y, x) in (-pi, pi]; float32 inputs use jnp."""
+    y, x = jnp.asarray(y), jnp.asarray(x)
+    if jnp.result_type(y, x) != jnp.float64:
+        return jnp.arctan2(y, x)
+    y, x = jnp.broadcast_arrays(y, x)
+    x_zero = x == 0.0
+    ratio = jnp.where(x_zero, 0.0, y / jnp.where(x_zero, 1.0, x))
+    z = _atan64(ratio)
+    neg_y = jnp.signbit(y)
+    w = jnp.where(x < 0.0, jnp.where(neg_y, -_PI, _PI), 0.0)
+    out = w + z
+    at_axis = jnp.where(y > 0, _PIO2, jnp.where(y < 0, -_PIO2, 0.0))
+    return jnp.where(x_zero, at_axis, out)
+
+
+@atan2.defjvp
+def _atan2_jvp(primals, tangents):
+    (y, x), (dy, dx) = primals, tangents
+    r2 = x * x + y * y
+    return atan2(y, x), (x * dy - y * dx) / r2
+
+
+def atan(x):
+    return atan2(x, jnp.ones_like(x))
+
+
+def asin(x):
+    """arcsin via atan2(x, sqrt((1 - x)(1 + x))); |x| <= 1."""
+    return atan2(x, jnp.sqrt((1.0 - x) * (1.0 + x)))

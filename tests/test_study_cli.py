@@ -1,0 +1,173 @@
+"""Study files, the CLI and the shipped studies' schema: bad input is one line, exit 2,
+nothing written; a good study writes a complete summary."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from errorlab.cli import main
+from errorlab.errors import InputError
+from errorlab.study import SCHEMA, load_study, parse_study
+
+ROOT = Path(__file__).resolve().parents[1]
+
+GOOD = """
+[study]
+kind = "montecarlo"
+[scenario]
+targets_deg = [[170, 0], [170, 180]]
+centre_deg = [180, 0]
+[sources.joint_offset_theta2_deg]
+sd = 0.5
+[sources.eye_tilt_x_deg]
+distribution = "uniform"
+low = -0.1
+high = 0.1
+[analysis]
+samples = 3000
+seed = 4
+compare_linear = true
+[analysis.thresholds]
+theta2_deg = [0.5, 1.0]
+[compare]
+experiment = "function5"
+"""
+
+
+def _write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("patch, key, allowed", [
+    (("[analysis]", "[analysis]\nsamplez = 3"), "analysis.samplez", "one of"),
+    (("samples = 3000", "samples = \"many\""), "analysis.samples", "an integer"),
+    (("sd = 0.5", "sd = -0.5"), "sources.joint_offset_theta2_deg.sd", "sd >= 0"),
+    (("[sources.joint_offset_theta2_deg]", "[sources.joint_offset_theta9_deg]"),
+     "sources.joint_offset_theta9_deg", "errorlab sources"),
+    (("[[170, 0], [170, 180]]", "[[80, 0], [170, 180]]"), "scenario.targets_deg[0]",
+     "[90, 180]"),
+    (("kind = \"montecarlo\"", "kind = \"magic\""), "study.kind", "montecarlo"),
+    (("experiment = \"function5\"", "experiment = \"mars\""), "compare.experiment",
+     "whole_workflow"),
+])
+def test_bad_study_is_one_clear_line(tmp_path, capsys, patch, key, allowed):
+    path = _write(tmp_path, GOOD.replace(*patch))
+    with pytest.raises(InputError) as exc:
+        load_study(path)
+    msg = str(exc.value)
+    assert str(path) in msg and key in msg and allowed in msg and "\n" not in msg
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and key in err and "Traceback" not in err
+    assert not out.exists() and not list(tmp_path.glob(".out.*"))
+
+
+def test_missing_file_and_bad_toml(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "none.toml")]) == 2
+    assert "no such study file" in capsys.readouterr().err
+    bad = _write(tmp_path, "[study\nkind=")
+    assert main(["run", str(bad)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_correlation_must_be_valid(tmp_path):
+    text = GOOD + """
+[sources.eye_detection_x_deg]
+sd = 0.2
+[correlation]
+sources = ["joint_offset_theta2_deg", "eye_detection_x_deg"]
+matrix = [[1.0, 1.5], [1.5, 1.0]]
+"""
+    with pytest.raises(InputError, match="correlation"):
+        load_study(_write(tmp_path, text))
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("run")
+    path = _write(tmp, GOOD)
+    out = tmp / "out"
+    assert main(["run", str(path), "--out", str(out), "--seed", "7", "--quiet"]) == 0
+    return out
+
+
+def test_run_writes_summary_tables_and_study(ran):
+    s = json.loads((ran / "summary.json").read_text())
+    assert s["analysis"]["seed"] == 7 and s["analysis"]["samples"] == 3000
+    for name in ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm"):
+        o = s["outputs"][name]
+        for key in ("mean", "sd", "quantiles", "per_target", "linear", "sensitivities"):
+            assert key in o, (name, key)
+    o = s["outputs"]["theta2_deg"]
+    # theta2 error = joint offset exactly (it enters additively, docs/model.md sec. 9):
+    # SD 0.5 deg within 5 standard errors of a sample SD
+    assert abs(o["sd"] - 0.5) < 5 * 0.5 / math.sqrt(2 * 3000)
+    assert o["sensitivities"]["joint_offset_theta2_deg"]["per_unit"] == pytest.approx(1.0)
+    # P(|N(0, 0.5)| <= 0.5) = 0.6827
+    assert abs(o["p_within"]["0.5"] - 0.6827) < 5 * math.sqrt(0.68 * 0.32 / 3000)
+    assert s["comparison"]["experiment"] == "function5"
+    assert (ran / "study.toml").read_text().startswith("\n[study]")
+    assert (ran / "per_target.csv").exists() and (ran / "sensitivities.csv").exists()
+
+
+def test_summary_has_no_nan(ran):
+    text = (ran / "summary.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+
+
+def test_rerun_replaces_the_output(ran):
+    marker = ran / "stale.txt"
+    marker.write_text("x")
+    study = ran / "study.toml"
+    assert main(["run", str(study), "--out", str(ran), "--quiet", "--samples", "2048"]) == 0
+    assert not marker.exists()
+
+
+def test_shipped_studies_validate():
+    paths = sorted((ROOT / "studies").glob("*.toml"))
+    assert len(paths) >= 5
+    for p in paths:
+        st = load_study(p)
+        assert st.kind in ("montecarlo", "linear", "sweep", "sobol", "tolerance", "map")
+
+
+def test_readme_documents_every_study_key():
+    readme = (ROOT / "README.md").read_text()
+    for section, spec in SCHEMA.items():
+        for key in spec:
+            assert f"`{section}.{key}`" in readme, f"{section}.{key} missing from README"
+
+
+def test_sources_and_paper_commands(capsys):
+    assert main(["sources", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 21 and {"name", "unit", "side", "default"} <= set(rows[0])
+    assert main(["paper", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert all(set(r) == {"quantity", "seed", "errorlab", "unit"} for r in rows)
+    by = {r["quantity"]: r for r in rows}
+    k2 = by["kappa2, fovea angle from the optical axis"]
+    assert abs(k2["errorlab"] - k2["seed"]) < 0.01
+    te = by["theta_error for x_error = 0.5 mm"]
+    assert abs(te["errorlab"] - te["seed"]) < 0.01
+
+
+def test_linear_study_kind(tmp_path):
+    st = parse_study({
+        "study": {"kind": "linear"},
+        "scenario": {"targets_deg": [[170, 90]], "centre_deg": [180, 0]},
+        "sources": {"instrument_offset_x_mm": {"sd": 0.5}},
+    })
+    from errorlab.runner import compute
+
+    summary, tables, _ = compute(st)
+    sens = summary["outputs"]["theta2_deg"]["sensitivities"]["instrument_offset_x_mm"]
+    # d/dx arctan(x / 15 mm) at 0 = 1/15 rad/mm (seed Eq. (error2), 35 - 20 mm)
+    assert sens["per_unit"] == pytest.approx(np.degrees(1 / 15.0), rel=1e-9)
+    assert summary["outputs"]["theta2_deg"]["sd"] == pytest.approx(0.5 * np.degrees(1 / 15))
