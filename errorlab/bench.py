@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._devices import sharding_for
 from .propagate.montecarlo import BLOCK, normal_draws
 from .propagate.problem import Problem
 from .propagate.sweep import SEED_CENTRE_DEG, SEED_TARGETS_DEG, seed_scenario
@@ -64,12 +65,18 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 6
         out = problem.evaluate(x).outputs
         return jnp.sum(out, axis=0), jnp.sum(out**2, axis=0)
 
-    jax.block_until_ready(step(jnp.arange(blocks)))  # compile
+    shard = sharding_for(blocks)
+
+    def ids(c):
+        a = jnp.arange(c * blocks, (c + 1) * blocks)
+        return jax.device_put(a, shard) if shard is not None else a
+
+    jax.block_until_ready(step(ids(0)))  # compile
     n_chunks = max(1, samples // chunk)
     quarter = max(1, n_chunks // 4)
     t0 = time.perf_counter()
     for c in range(n_chunks):
-        jax.block_until_ready(step(jnp.arange(c * blocks, (c + 1) * blocks)))
+        jax.block_until_ready(step(ids(c)))
         if c + 1 == quarter:
             rss_quarter = _peak_rss_mb()
     dt = time.perf_counter() - t0
@@ -94,7 +101,7 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 6
     res = {
         "samples": n_done, "targets_per_sample": len(SEED_TARGETS_DEG),
         "sources_active": problem.dimension, "dtype": "float64",
-        "device": str(jax.devices()[0]), "cpu_count": _cpus(),
+        "device": str(jax.devices()[0]), "devices": len(jax.devices()), "cpu_count": _cpus(),
         "samples_per_s": jax_rate,
         "reference_loop_samples_per_s": loop_rate,
         "reference_vectorised_samples_per_s": vec_rate,
@@ -121,7 +128,8 @@ def _cpus() -> int:
 def format_bench(r: dict) -> str:
     lines = [
         f"errorlab bench: {r['samples']:,} samples x {r['targets_per_sample']} targets, "
-        f"{r['sources_active']} sources, {r['dtype']}, {r['device']}, {r['cpu_count']} CPUs",
+        f"{r['sources_active']} sources, {r['dtype']}, {r['devices']} x {r['device']}, "
+        f"{r['cpu_count']} CPUs",
         f"  errorlab (JAX)          {r['samples_per_s']:>14,.0f} samples/s",
         f"  NumPy vectorised        {r['reference_vectorised_samples_per_s']:>14,.0f} samples/s"
         f"   (errorlab is {r['speedup_vs_vectorised']:.1f}x)",

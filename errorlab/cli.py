@@ -128,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from ._devices import configure_host_devices
+
+    configure_host_devices()
     parser = build_parser()
     args = parser.parse_args(argv)
     _enable_x64()

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._devices import sharding_for
 from ..sources import SOURCE_INDEX
 from . import stats
 from .problem import FLAGS, OUTPUTS, Problem
@@ -128,20 +129,28 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
         raise ValueError(f"sampler = {sampler!r} is not allowed (allowed: {', '.join(SAMPLERS)})")
     if n_samples < 2:
         raise ValueError(f"samples = {n_samples} is too small (allowed: >= 2)")
+    n_dev = len(jax.devices())
     blocks_per_chunk = max(1, math.ceil(chunk_size / BLOCK))
+    blocks_per_chunk = math.ceil(blocks_per_chunk / n_dev) * n_dev  # whole blocks per device
     chunk = blocks_per_chunk * BLOCK
     run = _chunk_function(problem, sampler)
     n_targets = int(problem.scenario.targets_deg.shape[0])
     thr, thr_report = _threshold_array(thresholds or {}, n_targets)
 
+    shard_blocks = sharding_for(blocks_per_chunk)
+    shard_rows = sharding_for(chunk)
+
+    def put(a, sharding):
+        return jax.device_put(a, sharding) if sharding is not None else a
+
     def chunk_at(start: int):
         if sampler == "random":
             b0 = start // BLOCK
-            return run(jnp.arange(b0, b0 + blocks_per_chunk), seed)
+            return run(put(jnp.arange(b0, b0 + blocks_per_chunk), shard_blocks), seed)
         u = unit_samples(sampler, chunk, problem.dimension, seed, start=start,
                          n_total=n_samples if sampler == "lhs" else None) \
             if sampler != "lhs" else _lhs_rows(problem, n_samples, seed, start, chunk)
-        return run(jnp.asarray(u), seed)
+        return run(put(jnp.asarray(u), shard_rows), seed)
 
     acc = pooled = None
     flag_counts = np.zeros((n_targets, len(FLAGS)), dtype=np.int64)

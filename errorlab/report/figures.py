@@ -734,7 +734,7 @@ def _grid(table, column: str):
     pv = pv.sort_index(ascending=False)  # theta descending = radius ascending
     r = 180.0 - pv.index.to_numpy(dtype=float)
     phi = pv.columns.to_numpy(dtype=float)
-    z = pv.to_numpy(dtype=float)
+    z = np.array(pv.to_numpy(dtype=float), copy=True)
     # A ring given at one phi only (the posterior pole, where phi is undefined) holds for
     # every phi.
     for i in range(z.shape[0]):

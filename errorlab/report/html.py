@@ -114,12 +114,12 @@ def fmt(x, digits: int = 4) -> str:
 
 
 def fmt_pm(mean, sd) -> str:
-    """mean ± sd with both to the decimals of sd's third significant digit."""
+    """mean ± sd, both to the decimals of sd's second significant digit (at least 2)."""
     if mean is None:
         return "–"
     if sd is None or not math.isfinite(float(sd)) or float(sd) < ZERO:
         return f"{fmt(mean, 3)} ± {fmt(sd, 3)}"
-    d = max(0, 2 - math.floor(math.log10(float(sd))))
+    d = max(2, 1 - math.floor(math.log10(float(sd))))
     m = float(mean)
     m = 0.0 if abs(m) < 0.5 * 10.0 ** -d else m
     return f"{m:.{d}f} ± {float(sd):.{d}f}"

@@ -1,0 +1,422 @@
+"""The report layer: pages, figures (PNG + PDF) and tables for every kind of study.
+
+The studies are hand-made summaries of the documented shape (what ``runner.compute``
+returns) so the tests stay fast; the sweep is computed for real, on a tiny grid, to
+keep the report tied to the runner's actual tables.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from errorlab.propagate.problem import OUTPUT_UNITS, OUTPUTS
+from errorlab.report import figures as F
+from errorlab.report import write_report
+from errorlab.report.html import fmt, fmt_pm, frame_table, table_with_units
+from errorlab.study import parse_study
+
+SCENARIO = {"targets_deg": [[170, 0], [170, 90]], "centre_deg": [180, 0]}
+SOURCES = ("robot_alignment_z_deg", "instrument_offset_x_mm", "trocar_roll_deg",
+           "joint_offset_theta2_deg", "d_pixel_percent")
+COMMAND = "errorlab run studies/test.toml --out /tmp/test-report"
+
+
+def _study(kind="montecarlo", **extra):
+    data = {"study": {"name": f"test-{kind}", "description": "A study for the report tests."},
+            "scenario": SCENARIO, "sources": {s: "default" for s in SOURCES}, **extra}
+    st = parse_study(data, "studies/test.toml")
+    return dataclasses.replace(st, kind=kind)
+
+
+def _histograms(rng, n=4000, bins=256):
+    """Pooled histograms of the documented shape: edges (K, nb+1), counts (K, nb+2)."""
+    draws = {"theta2_deg": rng.normal(0.2, 1.0, n), "theta4_deg": rng.normal(-0.4, 1.2, n),
+             "depth_mm": rng.normal(0.05, 0.3, n),
+             "tip_error_mm": np.hypot(rng.normal(0, 0.5, n), rng.normal(0, 0.5, n)),
+             "tip_gap_mm": rng.normal(0, 0.2, n), "visible_centre_error_mm": np.full(n, 0.03)}
+    edges = np.empty((len(OUTPUTS), bins + 1))
+    counts = np.zeros((len(OUTPUTS), bins + 2))
+    for k, name in enumerate(OUTPUTS):
+        x = draws[name]
+        lo, hi = x.min(), x.max()
+        r = max(hi - lo, 1e-6 * max(abs(lo), 1.0))
+        edges[k] = np.linspace(lo - 0.3 * r, hi + 0.3 * r, bins + 1)
+        counts[k, 1:-1] = np.histogram(x, edges[k])[0]
+    counts[0, -1] = 3  # a few samples in the overflow bin
+    return SimpleNamespace(pooled_edges=edges, pooled_counts=counts), draws
+
+
+def _sensitivities(rng, unit):
+    out = {}
+    for s in SOURCES:
+        j = rng.normal(0, 1, 2)
+        su = "%" if s.endswith("percent") else s.rsplit("_", 1)[-1]
+        out[s] = {"per_unit": float(j.mean()), "per_unit_by_target": j.tolist(),
+                  "sd_contribution": float(np.sqrt(np.mean(j**2))) * 0.3,
+                  "unit": f"{unit}/{su}"}
+    out["trocar_roll_deg"]["sd_contribution"] = 1e-17  # rounding noise: left out
+    return out
+
+
+def _outputs(rng, draws, linear_only=False):
+    outs = {}
+    for name in OUTPUTS:
+        x = draws[name]
+        o = {"unit": OUTPUT_UNITS[name], "meaning": f"meaning of {name}",
+             "mean": float(x.mean()), "sd": float(x.std()),
+             "linear": {"mean": float(x.mean()), "sd": float(x.std())},
+             "sensitivities": _sensitivities(rng, OUTPUT_UNITS[name])}
+        if not linear_only:
+            o.update(sem=float(x.std() / np.sqrt(x.size)),
+                     quantiles={f"{q:g}": float(np.quantile(x, q)) for q in (0.05, 0.5, 0.95)},
+                     p_within={"0.5": float(np.mean(np.abs(x) <= 0.5)),
+                               "1": float(np.mean(np.abs(x) <= 1.0))}
+                     if name == "tip_error_mm" else {})
+        outs[name] = o
+    return outs
+
+
+def _comparison(outs, variant="base", experiment="function5"):
+    seed = {"theta2_deg": (0.23, 0.99), "theta4_deg": (-0.91, 1.07), "depth_mm": (0.68, 0.87)}
+    return {"experiment": experiment, "variant": variant, "label": f"{experiment} (test)",
+            "section": "exfunction3-5", "note": "sources (1)-(3) only",
+            "rows": {k: {"seed_mean": m, "seed_sd": s, "errorlab_mean": outs[k]["mean"],
+                         "errorlab_sd": outs[k]["sd"]} for k, (m, s) in seed.items()}}
+
+
+def _base_summary(study):
+    return {"schema_version": 1, "errorlab_version": "test", "command": COMMAND,
+            "study": {"name": study.name, "kind": study.kind, "file": study.path,
+                      "description": study.description},
+            "analysis": dict(study.analysis),
+            "sources": {s: {"unit": "deg", "side": "world", "meaning": s, "seed_error": 1,
+                            "distribution": "normal(mean 0, sd 1)", "sd_equivalent": 1.0,
+                            "cost": 1.0} for s in SOURCES},
+            "nominal_plan": {"alpha_deg": 0.0, "trocar_index": 1, "tilt_limited": False,
+                             "theta2_range_deg": [-9.7, 9.7],
+                             "targets": [{"theta_deg": 170.0, "phi_deg": 0.0,
+                                          "theta2_deg": 5.4, "depth_mm": 22.2},
+                                         {"theta_deg": 170.0, "phi_deg": 90.0,
+                                          "theta2_deg": 0.0, "depth_mm": 21.3}]}}
+
+
+def _check_report(out, files, summary, n_figures):
+    html = (out / "index.html").read_text()
+    md = (out / "index.md").read_text()
+    assert files["html"] == "index.html" and files["markdown"] == "index.md"
+    assert "warnings" not in files, files.get("warnings")
+    figs = files["figures"]
+    assert len(figs) == 2 * n_figures
+    assert {f.rsplit(".", 1)[1] for f in figs} == {"png", "pdf"}
+    for f in figs:
+        p = out / f
+        assert p.is_file() and p.stat().st_size > 1000, f
+        assert f.startswith("figures/")
+        assert f in html and f in md, f"{f} not linked from the pages"
+        head = p.read_bytes()[:8]
+        assert head.startswith(b"\x89PNG" if f.endswith(".png") else b"%PDF"), f
+    assert summary["command"] in html and summary["command"] in md
+    assert html.count("<figcaption>") == n_figures
+    # self-contained apart from the figures: inline CSS, no scripts, no remote resources
+    assert "<style>" in html and "<script" not in html
+    assert not re.search(r'(src|href)="(https?:)?//', html)
+    assert "<link" not in html
+    return html, md
+
+
+def test_montecarlo_report_with_comparison_convergence_and_variant(tmp_path):
+    rng = np.random.default_rng(0)
+    study = _study("montecarlo", compare={"experiment": "function5"})
+    mc, draws = _histograms(rng)
+    outs = _outputs(rng, draws)
+    vmc, vdraws = _histograms(np.random.default_rng(1))
+    vouts = _outputs(rng, vdraws)
+    summary = _base_summary(study)
+    summary["outputs"] = outs
+    summary["flags"] = {"trocar_switched": 0.01, "tilt_limited": 0.0}
+    summary["comparison"] = _comparison(outs)
+    summary["variants"] = {"phantom": {"experiment": "silicon_phantom",
+                                       "sources": {"trocar_roll_deg": "normal(mean 0, sd 2)"},
+                                       "outputs": vouts}}
+    summary["comparisons"] = [summary["comparison"],
+                              _comparison(vouts, "phantom", "silicon_phantom")]
+    summary["convergence"] = [
+        {"sampler": s, "samples": n, **{f"rmse_{o}": (0.0 if o == "visible_centre_error_mm"
+                                                      else c / np.sqrt(n)) for o in OUTPUTS}}
+        for s, c in (("random", 1.0), ("sobol", 0.05), ("lhs", 0.2)) for n in (256, 1024)]
+    tables = {"per_target": pd.DataFrame([{"target": 0, "theta_deg": 170.0, "phi_deg": 0.0,
+                                           "output": o, "mean": 0.1, "sd": 1.0, "sem": 0.01,
+                                           "q0.05": -1.5, "q0.5": 0.1, "q0.95": 1.7}
+                                          for o in OUTPUTS]),
+              "convergence": pd.DataFrame(summary["convergence"])}
+    extras = {"mc": mc, "variants": {"phantom": vmc}}
+    files = write_report(tmp_path, study, summary, tables, extras)
+    html, md = _check_report(tmp_path, files, summary, n_figures=4)
+    for stem in ("distributions", "tornado", "convergence", "distributions_phantom"):
+        assert f"figures/{stem}.png" in files["figures"]
+    assert "Validation" in html and "0.23 ± 0.99" in html and "silicon_phantom" in html
+    assert 'href="per_target.csv"' in html and "(per_target.csv)" in md
+    assert "trocar_roll_deg" in html  # listed as a source, ...
+    sens = html.split('id="sensitivities"')[1].split("<h2")[0]
+    assert "1e-17" not in sens and "1.00e-17" not in sens  # ... but its noise is left out
+    assert "(deg)" in md  # units in the markdown headers
+
+
+def test_sweep_report_from_a_real_sweep(tmp_path):
+    from errorlab.runner import compute
+
+    seed_sources = ("robot_alignment_z_deg", "instrument_offset_x_mm", "instrument_offset_y_mm",
+                    "trocar_roll_deg", "trocar_yaw_deg", "eye_detection_x_deg",
+                    "eye_detection_y_deg")
+    sweep = {s: ([-1.0, 0.0, 1.0] if s.endswith("_mm") else [-5.0, 0.0, 5.0])
+             for s in seed_sources}
+    study = parse_study({"study": {"name": "sweep", "kind": "sweep"},
+                         "scenario": {"targets_deg": [[170, 0], [170, 90]],
+                                      "centre_deg": [180, 0]}, "sweep": sweep})
+    summary, tables, extras = compute(study)
+    summary["command"] = COMMAND
+    files = write_report(tmp_path, study, summary, tables, extras)
+    html, _ = _check_report(tmp_path, files, summary,
+                            n_figures=1 + (tables["sweep"]["depth_mm"].abs().max() > 1e-9))
+    assert "figures/sweep_joints.png" in files["figures"]
+    assert len(summary["sweep"]["findings"]) == 5
+    assert html.count('class="agrees"') + html.count('class="differs"') == 5
+    assert 'href="fits.csv"' in html and 'href="sweep.csv"' in html
+
+
+def test_linear_report(tmp_path):
+    rng = np.random.default_rng(2)
+    study = _study("linear")
+    _, draws = _histograms(rng)
+    summary = _base_summary(study)
+    summary["outputs"] = _outputs(rng, draws, linear_only=True)
+    files = write_report(tmp_path, study, summary, {}, {"lin": None})
+    html, _ = _check_report(tmp_path, files, summary, n_figures=1)
+    assert "figures/tornado.png" in files["figures"] and "linearised" in html
+
+
+def _sobol_indices(rng):
+    idx = {}
+    for o in ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm"):
+        t = rng.dirichlet(np.ones(len(SOURCES)))
+        t[-1] = 0.001  # below the 0.005 cut
+        idx[o] = {s: {"first": 0.9 * v, "first_ci": [0.8 * v - 0.01, v + 0.02],
+                      "total": v, "total_ci": [0.9 * v, 1.1 * v]}
+                  for s, v in zip(SOURCES, t, strict=True)}
+    return idx
+
+
+def test_sobol_report(tmp_path):
+    study = _study("sobol", analysis={"samples": 256})
+    summary = _base_summary(study)
+    idx = _sobol_indices(np.random.default_rng(3))
+    summary["sobol"] = {"base_samples": 256, "model_runs": 256 * 7, "confidence": 0.95,
+                        "indices": idx}
+    tables = {"sobol": pd.DataFrame([{"output": o, "source": s, "target": 0,
+                                      "first": v["first"], "total": v["total"]}
+                                     for o, per in idx.items() for s, v in per.items()])}
+    files = write_report(tmp_path, study, summary, tables, {})
+    html, _ = _check_report(tmp_path, files, summary, n_figures=1)
+    assert "figures/sobol.png" in files["figures"] and 'href="sobol.csv"' in html
+
+
+def _tolerance_summary():
+    srcs = {"robot_alignment_z_deg": "deg", "instrument_offset_x_mm": "mm",
+            "d_pixel_percent": "%"}
+    limits = [0.25, 0.5, 1.0, 2.0, 4.0]
+    spec = lambda lim, k: {  # noqa: E731
+        "label": f"tip_error_mm <= {lim} mm with probability >= 95%",
+        "outputs": ["tip_error_mm"], "limits": [lim], "probability": 0.95,
+        "single_source": {s: {"linear_sd": lim * (i + 1), "mc_sd": lim * (i + 1.1),
+                              "current_sd": 1.0, "unit": u}
+                          for i, (s, u) in enumerate(srcs.items())},
+        "allocation": {s: {"linear_sd": lim * 0.5 * (i + 1), "mc_sd": lim * 0.45 * (i + 1),
+                           "current_sd": 1.0, "factor": 1.0 / (lim * 0.45 * (i + 1)),
+                           "meets": lim * 0.45 * (i + 1) >= 1.0, "cost": 1.0, "unit": u}
+                       for i, (s, u) in enumerate(srcs.items())},
+        "mc_scale": 0.9 + 0.01 * k,
+        "verification": {"samples": 8192, "probability": 0.953, "ci_low": 0.948,
+                         "ci_high": 0.957, "meets": True},
+        "current": {"probability": 0.6, "ci": [0.59, 0.61], "meets": False}}
+    return {"specs": [spec(1.0, 0), spec(0.5, 1)],
+            "curves": {"output": "tip_error_mm", "probability": 0.95, "limits": limits,
+                       "sources": {"robot_alignment_z_deg": [0.1 * x for x in limits],
+                                   "instrument_offset_x_mm": [0.02 * x for x in limits],
+                                   "d_pixel_percent": [None] * len(limits)},  # unbounded
+                       "unit": srcs},
+            "headline": ["tip_error_mm <= 1 mm: current budget fails; must improve: ..."]}
+
+
+def test_tolerance_report(tmp_path):
+    study = _study("tolerance")
+    summary = _base_summary(study)
+    summary["tolerance"] = _tolerance_summary()
+    tables = {"tolerance_allocation": pd.DataFrame([{"spec": "a", "source": "x", "unit": "mm",
+                                                     "linear_sd": 0.1, "mc_sd": 0.09,
+                                                     "current_sd": 0.2, "factor": 2.2}])}
+    files = write_report(tmp_path, study, summary, tables, {})
+    html, _ = _check_report(tmp_path, files, summary, n_figures=2)
+    assert "figures/tolerance_curves.png" in files["figures"]
+    assert "figures/tolerance_allocation.png" in files["figures"]
+    assert "must improve" in html and "0.953" in html
+
+
+def _map_table(theta_step=10.0, phi_step=30.0):
+    rows = [(180.0, 0.0)] + [(180.0 - a, p) for a in np.arange(theta_step, 40.1, theta_step)
+                             for p in np.arange(0.0, 360.0, phi_step)]
+    df = pd.DataFrame(rows, columns=["theta_deg", "phi_deg"])
+    a = 180.0 - df.theta_deg
+    df["tip_error_mean_mm"] = 0.4 + 0.02 * a + 0.1 * np.cos(np.radians(df.phi_deg))
+    df["tip_error_sd_mm"] = 0.2
+    df["p_within"] = np.clip(1.2 - 0.02 * a, 0, 1)
+    df["reachable"] = a <= 25
+    df["tilt_limited"] = a >= 20
+    df["outside_visible"] = a > 30
+    df["outside_working_angle"] = a > 25
+    df["trocar_index"] = 1
+    return df
+
+
+def test_map_report(tmp_path):
+    study = _study("map")
+    summary = _base_summary(study)
+    df = _map_table()
+    summary["map"] = {"threshold_mm": 1.0, "samples_per_point": 64,
+                      "grid": {"theta_deg": sorted(set(df.theta_deg)),
+                               "phi_deg": sorted(set(df.phi_deg))},
+                      "reachable_fraction": float(df.reachable.mean()),
+                      "best": {"theta_deg": 180.0, "phi_deg": 0.0, "tip_error_mean_mm": 0.5}}
+    files = write_report(tmp_path, study, summary, {"map": df}, {"map": df})
+    html, _ = _check_report(tmp_path, files, summary, n_figures=2)
+    assert "figures/map_tip_error.png" in files["figures"]
+    assert "figures/map_p_within.png" in files["figures"]
+    assert "12 o'clock" in html and 'href="map.csv"' in html
+
+
+def test_a_failing_figure_is_reported_not_fatal(tmp_path, monkeypatch):
+    rng = np.random.default_rng(4)
+    study = _study("linear")
+    _, draws = _histograms(rng)
+    summary = _base_summary(study)
+    summary["outputs"] = _outputs(rng, draws, linear_only=True)
+
+    def boom(*a, **k):
+        raise RuntimeError("no luck")
+
+    monkeypatch.setattr(F, "tornado_figure", boom)
+    files = write_report(tmp_path, study, summary, {}, {})
+    assert files["figures"] == [] and "no luck" in files["warnings"][0]
+    assert "no luck" in (tmp_path / "index.html").read_text()
+
+
+# ---------------------------------------------------------------------------------------
+# plot functions: each returns an Axes and draws into a given one
+
+
+def _sweep_tables():
+    rows, fits = [], []
+    for s in ("robot_alignment_z_deg", "instrument_offset_x_mm"):
+        for t, phi in enumerate((0.0, 90.0)):
+            for v in (-1.0, 0.0, 1.0):
+                rows.append({"source": s, "value": v, "target": t, "theta_deg": 170.0,
+                             "phi_deg": phi, "theta2_deg": 0.4 * v, "theta4_deg": 0.1 * v,
+                             "depth_mm": 0.0})
+            for o, k in (("theta2_deg", 0.4), ("theta4_deg", 0.1), ("depth_mm", 0.0)):
+                fits.append({"source": s, "target": t, "output": o, "slope": k,
+                             "intercept": 0.0, "r2": 1.0, "max_deviation": 0.0})
+    return pd.DataFrame(rows), pd.DataFrame(fits)
+
+
+def _plot_calls():
+    rng = np.random.default_rng(5)
+    mc, draws = _histograms(rng)
+    outs = _outputs(rng, draws)
+    sweep, fits = _sweep_tables()
+    tol = _tolerance_summary()
+    conv = [{"sampler": s, "samples": n, "rmse_theta2_deg": 1 / np.sqrt(n)}
+            for s in ("random", "sobol") for n in (256, 512, 1024)]
+    contrib = {s: v["sd_contribution"] for s, v in outs["theta2_deg"]["sensitivities"].items()}
+    return {
+        "histogram": (lambda ax: F.plot_histogram(
+            mc.pooled_edges[0], mc.pooled_counts[0], output="theta2_deg", seed=(0.2, 1.0),
+            predicted=(0.1, 1.1), linear=(0.0, 1.0), ax=ax), False),
+        "tornado": (lambda ax: F.plot_tornado(contrib, output="theta2_deg", total=1.0, ax=ax),
+                    False),
+        "convergence": (lambda ax: F.plot_convergence(conv, output="theta2_deg", ax=ax), False),
+        "sweep": (lambda ax: F.plot_sweep(sweep, fits, "robot_alignment_z_deg", ax=ax), False),
+        "sobol": (lambda ax: F.plot_sobol(_sobol_indices(rng)["theta2_deg"],
+                                          output="theta2_deg", ax=ax), False),
+        "tolerance": (lambda ax: F.plot_tolerance_curves(
+            tol["curves"], {s: 1.0 for s in tol["curves"]["sources"]}, ax=ax), False),
+        "allocation": (lambda ax: F.plot_allocation(tol["specs"], ax=ax), False),
+        "fundus": (lambda ax: F.plot_fundus_map(_map_table(), "p_within", label="P", ax=ax),
+                   True),
+    }
+
+
+@pytest.mark.parametrize("name", list(_plot_calls()))
+def test_plot_functions_return_axes_and_accept_an_existing_one(name):
+    call, polar = _plot_calls()[name]
+    ax = call(None)
+    assert isinstance(ax, Axes) and isinstance(ax.figure, Figure)
+    assert ax.figure.get_size_inches()[0] == pytest.approx(F.COLUMN_WIDTH_IN)
+    fig = Figure(figsize=(7, 3))
+    given = fig.add_subplot(1, 2, 2, projection="polar" if polar else None)
+    assert call(given) is given
+    assert given.has_data() or given.collections or given.patches or given.texts
+    # every drawn axis is labelled, with a unit in brackets (polar maps: the colour bar)
+    label = given.get_xlabel() if not polar else fig.axes[-1].get_ylabel()
+    assert label and ("(" in label or polar)
+
+
+def test_fundus_map_needs_a_polar_axes():
+    with pytest.raises(ValueError, match="polar"):
+        F.plot_fundus_map(_map_table(), "p_within", label="P", ax=Figure().add_subplot())
+
+
+def test_fundus_map_orientation():
+    ax = F.plot_fundus_map(_map_table(), "tip_error_mean_mm", label="tip (mm)")
+    assert ax.get_theta_direction() == -1  # clockwise
+    assert ax.get_theta_offset() == pytest.approx(np.pi / 2)  # 0 deg at the top
+
+
+def test_rebin_histogram_keeps_the_mass():
+    edges = np.linspace(-1, 1, 2049)
+    counts = np.zeros(2050)
+    counts[1:-1][900:1100] = 1.0
+    counts[0], counts[-1] = 5, 15
+    e, dens, under, over = F.rebin_histogram(edges, counts, n_bins=40)
+    assert len(dens) <= 41 and e[0] >= -1 and e[-1] <= 1 + 1e-12
+    assert np.sum(dens * np.diff(e)) + under + over == pytest.approx(1.0)
+    assert under == pytest.approx(5 / 220) and over == pytest.approx(15 / 220)
+
+
+def test_tables_carry_units():
+    df = pd.DataFrame({"output": ["theta2_deg", "depth_mm"], "source": ["trocar_roll_deg"] * 2,
+                       "target": [0, 0], "per_unit": [1.0, 0.5], "sd_contribution": [2.0, 1.0],
+                       "theta_deg": [170.0, 170.0], "p_within": [0.5, 0.6]})
+    shown, units = table_with_units(df)
+    assert list(shown["unit"]) == ["deg", "mm"]
+    assert list(shown["per_unit unit"]) == ["deg/deg", "mm/deg"]
+    u = dict(zip(shown.columns, units, strict=True))
+    assert u["theta_deg"] == "deg" and u["p_within"] == "1"
+    assert u["sd_contribution"] == "→ unit" and u["per_unit"] == "→ per_unit unit"
+    t = frame_table("t", pd.DataFrame({"x_mm": np.arange(50.0)}), csv="x.csv", max_rows=10)
+    assert len(t.rows) == 10 and "x.csv" in t.note and t.units == ["mm"]
+
+
+def test_number_formatting():
+    assert fmt(None) == "–" and fmt(True) == "yes" and fmt(3) == "3"
+    assert fmt(1.234567) == "1.235" and fmt(3e-17) == "0" and fmt(2.5e-5) == "2.50e-05"
+    assert fmt(float("inf")) == "∞" and fmt(float("nan")) == "–"
+    assert fmt_pm(0.0168, 1.329) == "0.02 ± 1.33"
+    assert fmt_pm(-3e-17, 0.1006) == "0.00 ± 0.10"
+    assert fmt_pm(-0.0003, 0.0186) == "0.000 ± 0.019"
