@@ -76,6 +76,23 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_reports(args) -> int:
+    """Run every shipped study into reports/NAME (the reports kept in the repository)."""
+    from .runner import run_study
+    from .study import load_study
+
+    paths = sorted(Path(args.studies).glob("*.toml"))
+    if not paths:
+        raise InputError(f"{args.studies}: no study files (*.toml) found")
+    studies = [load_study(p) for p in paths]  # validate all before writing any
+    for st in studies:
+        out = Path(args.out) / st.name
+        run_study(st, out, progress=False,
+                  command=f"errorlab run {st.path} --out {out}")
+        print(f"wrote {out}/")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import format_bench, run_bench
 
@@ -101,6 +118,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, help="override analysis.seed")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("reports", help="regenerate reports/ from every shipped study")
+    s.add_argument("--studies", default="studies", help="folder of study files")
+    s.add_argument("--out", default="reports", help="where the reports go")
+    s.set_defaults(func=cmd_reports)
 
     s = sub.add_parser("sources", help="list the error sources")
     s.add_argument("--json", action="store_true")

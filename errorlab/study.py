@@ -85,7 +85,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "samples": (int, 100_000, "", "Monte Carlo samples (sobol: base samples N)"),
         "seed": (int, 0, "", "random seed"),
         "sampler": (str, "random", "random|sobol|lhs", "sampling method"),
-        "chunk_size": (int, 65536, "", "samples per compiled call"),
+        "chunk_size": (int, 16384, "", "samples per compiled call"),
         "quantiles": (list, [0.05, 0.5, 0.95], "", "reported quantiles"),
         "keep_samples": (bool, False, "", "write every sample (samples.csv, N <= 2e5)"),
         "compare_linear": (bool, True, "", "also run the linearised propagation"),

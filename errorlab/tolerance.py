@@ -86,8 +86,9 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 class _Evaluator:
     """Full-model and linear-model P(spec) as functions of per-source scales."""
 
-    def __init__(self, problem: Problem, n: int, seed: int, lin):
+    def __init__(self, problem: Problem, n: int, seed: int, lin, chunk: int):
         self.problem = problem
+        self.chunk = chunk
         self.names = problem.random_names
         self.cols = np.array([PERTURBATION_FIELDS.index(n) for n in self.names])
         self.centre = np.array([problem.distributions[n].expectation for n in self.names])
@@ -114,7 +115,7 @@ class _Evaluator:
     def mc_pass(self, spec: Spec, scales, x0=None):
         """(worst-target pass count, n) from the full model."""
         x0 = self.x0 if x0 is None else x0
-        outs = np.asarray(self.problem.evaluate_jit(self._x(np.asarray(scales), x0)).outputs)
+        outs = self.problem.evaluate_rows(self._x(np.asarray(scales), x0), self.chunk).outputs
         ok = np.ones(outs.shape[:2], dtype=bool)
         for o, lim in zip(spec.outputs, spec.limits, strict=True):
             ok &= np.abs(outs[:, :, OUTPUTS.index(o)]) <= lim
@@ -188,10 +189,12 @@ def run_tolerance(study, problem: Problem, lin=None, progress: bool = False) -> 
     tol = study.tolerance
     specs = specs_from_study(tol)
     lin = lin if lin is not None else linearise(problem)
-    lin = _with_vectors(problem, lin)
     n = int(tol["verify_samples"])
     seed = int(study.analysis["seed"])
-    ev = _Evaluator(problem, n, seed, lin)
+    from .propagate.montecarlo import BLOCK
+
+    chunk = -(-int(study.analysis["chunk_size"]) // BLOCK) * BLOCK
+    ev = _Evaluator(problem, n, seed, lin, chunk)
     names, m = ev.names, len(ev.names)
     costs = [study.sources[nm].cost for nm in names]
     units = {nm: REGISTRY[nm].unit for nm in names}
@@ -296,21 +299,3 @@ def run_tolerance(study, problem: Problem, lin=None, progress: bool = False) -> 
     return {"summary": summary,
             "tables": {"tolerance_allocation": pd.DataFrame(rows_alloc),
                        "tolerance_single": pd.DataFrame(rows_single)}}
-
-
-def _with_vectors(problem: Problem, lin):
-    """Attach the vector Jacobians of the norm outputs to a LinearResult."""
-    if hasattr(lin, "vector_jacobian"):
-        return lin
-    from .propagate.linear import vector_jacobians
-
-    vj, v0 = vector_jacobians(problem)
-    return _Lin(lin, vj, v0)
-
-
-class _Lin:
-    def __init__(self, lin, vj, v0):
-        self._lin, self.vector_jacobian, self.vector_nominal = lin, vj, v0
-
-    def __getattr__(self, name):
-        return getattr(self._lin, name)

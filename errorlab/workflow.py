@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -181,6 +182,14 @@ def simulate(sc: Scenario, p: Perturbation = Perturbation()) -> Trial:
     return Trial(plan, out)
 
 
+_simulate_jit = jax.jit(simulate)
+
+
+def simulate_jit(sc: Scenario, p: Perturbation = Perturbation()) -> Trial:
+    """``simulate`` compiled (cached by the scenario's structure and static fields)."""
+    return _simulate_jit(sc, p)
+
+
 def nominal_plan(sc: Scenario) -> Plan:
     """The plan with no error (the world equals the belief)."""
-    return simulate(sc).plan
+    return simulate_jit(sc).plan

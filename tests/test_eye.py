@@ -59,7 +59,8 @@ def test_kappa2_seed_value():
     assert k2 == pytest.approx(kappa2_by_sines(5.0, 16.4, 12.1), abs=1e-10)
 
 
-@pytest.mark.parametrize("kappa, nodal, r", [(8.0, 17.5, 11.0), (3.0, 15.0, 12.5), (-5.0, 16.4, 12.1)])
+@pytest.mark.parametrize("kappa, nodal, r",
+                         [(8.0, 17.5, 11.0), (3.0, 15.0, 12.5), (-5.0, 16.4, 12.1)])
 def test_kappa2_other_cases(kappa, nodal, r):
     k2 = float(fovea_angle_deg(kappa, nodal, r))
     assert k2 == pytest.approx(kappa2_by_roots(kappa, nodal, r), abs=1e-10)

@@ -28,7 +28,8 @@ SC = make_scenario([CENTRE0, SECOND], CENTRE0, through_image=True,
                    image=FundusImage(d_pixel=1000.0, fov_deg=90.0),
                    planner=PlannerConfig(trocar_selection="soft"),
                    robot=RobotModel(initial_position="exact"))
-Z0 = np.concatenate([np.random.default_rng(7).normal(scale=0.2, size=NP), CENTRE0])
+Z0 = np.concatenate([np.random.default_rng(7).normal(scale=0.5, size=NP), CENTRE0])
+Z0[PERTURBATION_FIELDS.index("eye_tilt_x_deg")] = 1.0  # keeps the view-centre error off zero
 
 
 def trial(z):
@@ -57,14 +58,17 @@ JAC = jax.jit(jax.jacfwd(outputs))
 TRIAL = jax.jit(trial)
 
 
+SIZES = {n: (2 if n.startswith(("theta2", "theta4", "depth", "tip")) else 1) for n in OUTPUTS}
+N_OUT = sum(SIZES.values())
+
+
 def _index(name, k=0):
     """Row of output ``name`` (k-th target) in G's result."""
-    sizes = {n: (2 if n.startswith(("theta2", "theta4", "depth", "tip")) else 1) for n in OUTPUTS}
     start = 0
     for n in OUTPUTS:
         if n == name:
             return start + k
-        start += sizes[n]
+        start += SIZES[n]
     raise KeyError(name)
 
 
@@ -77,9 +81,9 @@ def test_point_is_on_the_smooth_path():
     w = np.asarray(p.trocar_weights)
     assert np.max(w) > 1 - 1e-12  # far from a trocar switch
     # the norms are away from zero
-    assert np.min(np.asarray(o.tip_error_mm)) > 1e-2
-    assert float(o.visible_centre_error_mm) > 1e-2
-    assert G(jnp.asarray(Z0)).shape == (len(OUTPUTS) + 6,)
+    assert np.min(np.asarray(o.tip_error_mm)) > 0.05
+    assert float(o.visible_centre_error_mm) > 0.05
+    assert G(jnp.asarray(Z0)).shape == (N_OUT,)
 
 
 def test_check_grads_fwd_and_rev():
@@ -103,7 +107,7 @@ def test_jacfwd_against_central_differences():
         fd = (np.asarray(G(jnp.asarray(Z0 + e))) - np.asarray(G(jnp.asarray(Z0 - e)))) / (2 * h)
         np.testing.assert_allclose(jac[:, j], fd, atol=1e-7, err_msg=name)
         assert np.max(np.abs(fd)) > 1e-3, name  # the source does act
-    assert jac.shape == (len(OUTPUTS) + 6, NP + 2)
+    assert jac.shape == (N_OUT, NP + 2)
 
 
 def test_jacobian_entries_in_closed_form():

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from errorlab.eye import polar_to_point
+from errorlab.paper import paper_rows
 from errorlab.plan import (
     PlannerConfig,
     eye_tilt,
@@ -213,7 +214,8 @@ def test_theta_ini_posterior_pole(side):
     by_inscribed = 0.5 * r2d(np.arcsin(RHO / R))
     assert by_chord == pytest.approx(by_inscribed, abs=1e-12)
     assert by_chord == pytest.approx(23.2, abs=0.05)
-    plan = simulate(make_scenario([[180.0, 0.0]], [180.0, 0.0], layout=TrocarLayout(side=side))).plan
+    sc = make_scenario([[180.0, 0.0]], [180.0, 0.0], layout=TrocarLayout(side=side))
+    plan = simulate(sc).plan
     assert float(plan.theta_ini_deg) == pytest.approx(by_chord, abs=1e-10)
     assert not bool(plan.theta_ini_limited)
     assert int(plan.trocar_index) == 1  # the main trocar (x = 0, like the pole)
@@ -378,3 +380,31 @@ def test_default_centre_theta_is_mean_direction():
     m = (polar(160.0, 80.0, 1.0) + polar(160.0, 100.0, 1.0)) / 2
     assert float(sc.centre_deg[0]) == pytest.approx(r2d(np.arctan2(np.hypot(m[0], m[1]), m[2])),
                                                     abs=1e-9)
+
+
+# --- the paper table -----------------------------------------------------------------------
+def test_paper_rows():
+    rows = {r["quantity"]: r for r in paper_rows()}
+    for r in rows.values():
+        assert r["difference"] == pytest.approx(r["errorlab"] - r["seed"], abs=2e-6)
+
+    def row(prefix):
+        (key,) = [k for k in rows if k.startswith(prefix)]
+        return rows[key]
+
+    assert row("kappa2")["seed"] == 6.77
+    assert abs(row("kappa2")["errorlab"] - 6.77) < 0.01
+    assert row("theta_error")["seed"] == 1.91
+    assert abs(row("theta_error")["errorlab"] - 1.91) < 0.01
+    assert abs(row("gamma for the target centre")["errorlab"] - (-4.19)) < 0.1
+    assert row("initial position for that target")["errorlab"] == pytest.approx(5.90, abs=1e-9)
+    # with the seed's own gamma the calibrated grid picks 5.80 (see test_robot)
+    assert row("initial position for gamma = -4.19")["errorlab"] == pytest.approx(5.80, abs=1e-9)
+    # the calibrated rows sit at the residuals docs/model.md section 10 prints
+    for prefix, res in [("theta2 working angle min, default", 0.063),
+                        ("theta2 working angle max, default", 0.045),
+                        ("theta2 working angle min at 5.90", -0.004),
+                        ("theta2 working angle max at 5.90", -0.031)]:
+        assert row(prefix)["difference"] == pytest.approx(res, abs=5e-4 + 1e-6)
+    assert row("robot initial tilt")["errorlab"] == pytest.approx(
+        0.5 * r2d(np.arcsin(RHO / R)), abs=1e-6)

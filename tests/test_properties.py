@@ -115,7 +115,8 @@ def test_nominal_every_error_zero(key, sample):
     assert np.max(np.asarray(o.visible_centre_error_mm)[~limited]) < 1e-9
     assert np.min(np.asarray(o.visible_centre_error_mm)[limited]) > 1e-6
     # the truth model's visible flag agrees with the planner's
-    np.testing.assert_array_equal(np.asarray(o.outside_visible), np.asarray(tr.plan.outside_visible))
+    np.testing.assert_array_equal(np.asarray(o.outside_visible),
+                                  np.asarray(tr.plan.outside_visible))
 
 
 # --- round trips ---------------------------------------------------------------------------

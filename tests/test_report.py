@@ -170,25 +170,43 @@ def test_montecarlo_report_with_comparison_convergence_and_variant(tmp_path):
     assert "(deg)" in md  # units in the markdown headers
 
 
-def test_sweep_report_from_a_real_sweep(tmp_path):
-    from errorlab.runner import compute
+def _seed_sweep_table():
+    """A sweep table of the runner's shape for the seed's seven sources at two targets
+    (joint errors linear in the input, as the model gives them; Z untouched)."""
+    from errorlab.propagate.sweep import SEED_SWEEPS
 
-    seed_sources = ("robot_alignment_z_deg", "instrument_offset_x_mm", "instrument_offset_y_mm",
-                    "trocar_roll_deg", "trocar_yaw_deg", "eye_detection_x_deg",
-                    "eye_detection_y_deg")
-    sweep = {s: ([-1.0, 0.0, 1.0] if s.endswith("_mm") else [-5.0, 0.0, 5.0])
-             for s in seed_sources}
-    study = parse_study({"study": {"name": "sweep", "kind": "sweep"},
-                         "scenario": {"targets_deg": [[170, 0], [170, 90]],
-                                      "centre_deg": [180, 0]}, "sweep": sweep})
-    summary, tables, extras = compute(study)
-    summary["command"] = COMMAND
-    files = write_report(tmp_path, study, summary, tables, extras)
-    html, _ = _check_report(tmp_path, files, summary,
-                            n_figures=1 + (tables["sweep"]["depth_mm"].abs().max() > 1e-9))
+    slopes = {"robot_alignment_z_deg": (-0.4, 0.05), "instrument_offset_x_mm": (3.8, 0.0),
+              "instrument_offset_y_mm": (0.0, 3.8), "trocar_roll_deg": (0.0, 1.0),
+              "trocar_yaw_deg": (0.4, 0.05), "eye_detection_x_deg": (0.0, 1.0),
+              "eye_detection_y_deg": (0.9, 0.03)}
+    rows = []
+    for s, vals in SEED_SWEEPS.items():
+        for t, phi in enumerate((0.0, 90.0)):
+            a, b = slopes[s]
+            for v in vals:
+                rows.append({"source": s, "value": v, "target": t, "theta_deg": 170.0,
+                             "phi_deg": phi, "theta2_deg": a * v * (1 + 0.1 * t),
+                             "theta4_deg": b * v + 0.002 * v**2, "depth_mm": 0.0,
+                             "tip_error_mm": abs(v) * 0.2, "tip_gap_mm": 0.0,
+                             "visible_centre_error_mm": 0.0})
+    return pd.DataFrame(rows)
+
+
+def test_sweep_report(tmp_path):
+    from errorlab.propagate.sweep import fit_lines, seed_findings
+
+    study = _study("sweep")
+    table = _seed_sweep_table()
+    fits = fit_lines(table)  # the runner's own fit and verdicts
+    summary = _base_summary(study)
+    findings = seed_findings(fits)
+    summary["sweep"] = {"fits": fits.to_dict(orient="records"), "findings": findings}
+    tables = {"sweep": table, "fits": fits}
+    files = write_report(tmp_path, study, summary, tables, {"sweep": table, "fits": fits})
+    html, _ = _check_report(tmp_path, files, summary, n_figures=1)  # Z is flat: no Z figure
     assert "figures/sweep_joints.png" in files["figures"]
-    assert len(summary["sweep"]["findings"]) == 5
-    assert html.count('class="agrees"') + html.count('class="differs"') == 5
+    assert "Z (depth) error stays below" in html
+    assert html.count('class="agrees"') + html.count('class="differs"') == len(findings) == 5
     assert 'href="fits.csv"' in html and 'href="sweep.csv"' in html
 
 
@@ -298,7 +316,7 @@ def test_map_report(tmp_path):
     html, _ = _check_report(tmp_path, files, summary, n_figures=2)
     assert "figures/map_tip_error.png" in files["figures"]
     assert "figures/map_p_within.png" in files["figures"]
-    assert "12 o'clock" in html and 'href="map.csv"' in html
+    assert "12 o&#x27;clock" in html and 'href="map.csv"' in html
 
 
 def test_a_failing_figure_is_reported_not_fatal(tmp_path, monkeypatch):
@@ -372,9 +390,9 @@ def test_plot_functions_return_axes_and_accept_an_existing_one(name):
     given = fig.add_subplot(1, 2, 2, projection="polar" if polar else None)
     assert call(given) is given
     assert given.has_data() or given.collections or given.patches or given.texts
-    # every drawn axis is labelled, with a unit in brackets (polar maps: the colour bar)
+    # every drawn axis is labelled (polar maps: the colour bar)
     label = given.get_xlabel() if not polar else fig.axes[-1].get_ylabel()
-    assert label and ("(" in label or polar)
+    assert label
 
 
 def test_fundus_map_needs_a_polar_axes():

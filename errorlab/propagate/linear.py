@@ -45,6 +45,8 @@ class LinearResult(NamedTuple):
     sd: np.ndarray  # (T, K) first-order SD (norm outputs: from their vector)
     contribution_sd: np.ndarray  # (T, K, 21) |J| sigma (norm outputs: |J_d[:, i]| sigma_i)
     first_order_mean: np.ndarray  # (T, K) = mean, except norm outputs: E|d| under N(d0, S_d)
+    vector_jacobian: np.ndarray  # (2, T, 3, 21) d vector / d source for NORMS
+    vector_nominal: np.ndarray  # (2, T, 3) the vectors at x0
 
 
 def source_covariance(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -99,7 +101,7 @@ def norm_moments(d0: np.ndarray, cov: np.ndarray):
 def vector_jacobians(problem: Problem):
     """(J_v (2, T, 3, 21), v0 (2, T, 3)) for the vectors behind NORMS."""
     x0 = jnp.asarray(problem.nominal_vector())
-    nominal = simulate(problem.scenario, perturbation_from_vector(x0)).plan.trocar_index
+    nominal = problem.nominal_trocar()
     f = _outputs_and_vectors(problem, nominal)
     v0, jv = jax.jit(lambda x: (f(x)[1], jax.jacfwd(lambda y: f(y)[1])(x)))(x0)
     return np.moveaxis(np.asarray(jv), 1, 0), np.moveaxis(np.asarray(v0), 1, 0)
@@ -108,7 +110,7 @@ def vector_jacobians(problem: Problem):
 def linearise(problem: Problem) -> LinearResult:
     """First-order propagation of the problem's sources (see module docstring)."""
     x0 = jnp.asarray(problem.nominal_vector())
-    nominal = simulate(problem.scenario, perturbation_from_vector(x0)).plan.trocar_index
+    nominal = problem.nominal_trocar()
     f = _outputs_and_vectors(problem, nominal)
     (mean, vec0), (jac, jac_v) = jax.jit(lambda x: (f(x), jax.jacfwd(f)(x)))(x0)
     mean, vec0 = np.array(mean), np.asarray(vec0)
@@ -136,4 +138,5 @@ def linearise(problem: Problem) -> LinearResult:
         names=PERTURBATION_FIELDS, x0=np.asarray(x0), source_sd=sd, mean=mean,
         jacobian=jac, covariance=cov, sd=out_sd, contribution_sd=contribution,
         first_order_mean=first_mean,
+        vector_jacobian=np.moveaxis(jac_v, 1, 0), vector_nominal=np.moveaxis(vec0, 1, 0),
     )

@@ -66,14 +66,18 @@ def normal_draws(problem: Problem, seed: int, block_ids):
 def perturbation_samples(problem: Problem, n: int, seed: int, sampler: str = "random",
                          start: int = 0) -> np.ndarray:
     """The (n, 21) perturbation vectors of samples [start, start + n) of a run."""
+    cache = problem.__dict__.setdefault("_compiled", {})
+    if "draw" not in cache:
+        cache["draw"] = jax.jit(lambda b, s: problem.perturbations_from_normal(
+            normal_draws(problem, s, b)))
+        cache["from_unit"] = jax.jit(problem.perturbations_from_unit)
     if sampler == "random":
         b0, b1 = start // BLOCK, math.ceil((start + n) / BLOCK)
-        z = normal_draws(problem, seed, np.arange(b0, b1))
-        x = problem.perturbations_from_normal(z)
+        x = cache["draw"](jnp.arange(b0, b1), seed)
         return np.asarray(x[start - b0 * BLOCK: start - b0 * BLOCK + n])
     u = unit_samples(sampler, n, problem.dimension, seed, start=start,
                      n_total=start + n if sampler == "lhs" else None)
-    return np.asarray(problem.perturbations_from_unit(u))
+    return np.asarray(cache["from_unit"](jnp.asarray(u)))
 
 
 def _threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
@@ -87,29 +91,29 @@ def _threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
 
 
 def _chunk_function(problem: Problem, sampler: str):
-    """The compiled chunk evaluator, cached on the problem (the seed is an argument,
-    so runs with other seeds or sample counts reuse the compilation)."""
+    """Draws -> perturbations -> outputs for one chunk. The draws and the model are
+    compiled separately and cached on the problem (the seed is an argument), so other
+    seeds, sample counts and the tolerance search reuse one compiled model."""
     cache = problem.__dict__.setdefault("_compiled", {})
-    if sampler in cache:
-        return cache[sampler]
-    if sampler == "random":
-        @jax.jit
-        def run(block_ids, seed):
-            x = problem.perturbations_from_normal(normal_draws(problem, seed, block_ids))
-            ev = problem.evaluate(x)
-            return x, ev.outputs, ev.flags
-    else:
-        @jax.jit
-        def run(u, seed):
-            x = problem.perturbations_from_unit(u)
-            ev = problem.evaluate(x)
-            return x, ev.outputs, ev.flags
-    cache[sampler] = run
+    key = f"draw_{sampler}"
+    if key not in cache:
+        if sampler == "random":
+            cache[key] = jax.jit(lambda b, s: problem.perturbations_from_normal(
+                normal_draws(problem, s, b)))
+        else:
+            cache[key] = jax.jit(lambda u, s: problem.perturbations_from_unit(u))
+    draw = cache[key]
+
+    def run(ids_or_u, seed):
+        x = draw(ids_or_u, seed)
+        ev = problem.evaluate_jit(x)
+        return x, ev.outputs, ev.flags
+
     return run
 
 
 def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
-                   sampler: str = "random", chunk_size: int = 65536,
+                   sampler: str = "random", chunk_size: int = 16384,
                    thresholds: Mapping[str, Sequence[float]] | None = None,
                    quantiles: Sequence[float] = (0.05, 0.5, 0.95),
                    keep_samples: bool = False, progress: bool = False) -> MonteCarloResult:

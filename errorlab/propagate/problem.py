@@ -18,7 +18,7 @@ from jax.scipy.special import ndtri
 
 from ..scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..sources import Correlation, Distribution, check_correlation, get_source
-from ..workflow import Scenario, simulate
+from ..workflow import Scenario, simulate, simulate_jit
 
 # Outputs per target, the names used in summary.json (errors, not planned values).
 OUTPUTS = ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm", "tip_gap_mm",
@@ -137,7 +137,12 @@ class Problem:
         return self.perturbations_from_normal(ndtri(jnp.asarray(u)))
 
     def nominal_trocar(self):
-        return simulate(self.scenario).plan.trocar_index
+        """Trocar the nominal plan chooses (cached: evaluate() is traced often)."""
+        cache = self.__dict__.setdefault("_compiled", {})
+        if "nominal_trocar" not in cache:
+            with jax.ensure_compile_time_eval():  # may be first asked inside a trace
+                cache["nominal_trocar"] = int(simulate_jit(self.scenario).plan.trocar_index)
+        return cache["nominal_trocar"]
 
     def evaluate(self, x) -> Evaluation:
         """Outputs and flags for perturbation vectors x (n, 21) (vmapped simulate)."""
@@ -154,7 +159,22 @@ class Problem:
         cache = self.__dict__.setdefault("_compiled", {})
         if "evaluate" not in cache:
             cache["evaluate"] = jax.jit(self.evaluate)
-        return cache["evaluate"](jnp.asarray(x))
+        return cache["evaluate"](x if isinstance(x, jax.Array) else jnp.asarray(x))
+
+    def evaluate_rows(self, x, chunk: int) -> Evaluation:
+        """``evaluate`` of many rows in padded chunks of one compiled shape (the one
+        the Monte Carlo runner uses), returned as NumPy arrays."""
+        x = np.asarray(x)
+        outs, flags = [], []
+        for i in range(0, len(x), chunk):
+            part = x[i:i + chunk]
+            pad = chunk - len(part)
+            if pad:
+                part = np.concatenate([part, np.repeat(part[-1:], pad, axis=0)])
+            ev = self.evaluate_jit(part)
+            outs.append(np.asarray(ev.outputs)[:chunk - pad])
+            flags.append(np.asarray(ev.flags)[:chunk - pad])
+        return Evaluation(np.concatenate(outs), np.concatenate(flags))
 
     def with_distributions(self, distributions: dict) -> Problem:
         return dataclasses.replace(self, distributions=distributions)

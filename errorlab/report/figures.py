@@ -22,6 +22,7 @@ from pathlib import Path
 import matplotlib as mpl
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
@@ -34,6 +35,8 @@ DPI = 200
 STYLE = {
     "font.family": "DejaVu Sans",
     "mathtext.fontset": "dejavusans",
+    "axes.formatter.use_mathtext": False,
+    "axes.unicode_minus": True,
     "font.size": 7.5,
     "axes.labelsize": 7.5,
     "axes.titlesize": 7.5,
@@ -71,11 +74,12 @@ LINESTYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 3)))
 MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">")
 
 OUTPUT_LABEL = {
-    "theta2_deg": r"$\theta_2$ error", "theta4_deg": r"$\theta_4$ error",
+    "theta2_deg": "θ₂ error", "theta4_deg": "θ₄ error",
     "depth_mm": "Z error", "tip_error_mm": "tip error", "tip_gap_mm": "tip gap",
     "visible_centre_error_mm": "visible-centre error",
 }
 NOISE = 1e-9  # relative size below which a contribution or slope is rounding noise
+FLAT = 1e-9  # deg or mm: a swept error below this everywhere is rounding noise
 SIGNED = ("theta2_deg", "theta4_deg", "depth_mm", "tip_gap_mm")
 # The seed's numbering of its error sources (Discussion, Fig. errorsourse).
 SEED_LABEL = {"trocar_roll_deg": "4a", "trocar_yaw_deg": "4b"}
@@ -92,7 +96,9 @@ def _styled(fn):
 def new_figure(width_in: float = COLUMN_WIDTH_IN, height_in: float = 2.4) -> Figure:
     """A figure without pyplot (nothing is displayed), laid out by constrained layout."""
     with mpl.rc_context(STYLE):
-        return Figure(figsize=(width_in, height_in), layout="constrained")
+        fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(fig)  # renders PNGs (and measures text) without any GUI backend
+    return fig
 
 
 def _axes(ax: Axes | None, height_in: float = 2.4, polar: bool = False) -> Axes:
@@ -111,20 +117,25 @@ def png_width_px(path: Path) -> int:
     return int.from_bytes(head[16:20], "big")
 
 
-def save_figure(fig: Figure, path_stem: Path) -> list[Path]:
-    """Write ``path_stem``.png (for pages) and .pdf (for papers); tight bounding box."""
+def save_figure(fig: Figure, path_stem: Path, pad_inches: float = 0.03) -> list[Path]:
+    """Write ``path_stem``.png (for pages) and .pdf (for papers), cropped to the tight
+    bounding box of everything drawn (``bbox_inches="tight"``), so no text is clipped."""
     path_stem = Path(path_stem)
     path_stem.parent.mkdir(parents=True, exist_ok=True)
-    out = []
+    png = path_stem.with_name(f"{path_stem.name}.png")
+    pdf = path_stem.with_name(f"{path_stem.name}.pdf")
+    if not hasattr(fig.canvas, "get_renderer"):
+        FigureCanvasAgg(fig)
     with mpl.rc_context(STYLE):
-        for ext, meta in (("png", {"Software": None}),
-                          ("pdf", {"Creator": None, "Producer": None, "CreationDate": None})):
-            p = path_stem.with_name(f"{path_stem.name}.{ext}")
-            fig.savefig(p, dpi=DPI, bbox_inches="tight", pad_inches=0.03, metadata=meta)
-            # The layout is done: keep it for the next format instead of redoing it.
-            fig.set_layout_engine("none")
-            out.append(p)
-    return out
+        fig.savefig(png, dpi=DPI, bbox_inches="tight", pad_inches=pad_inches,
+                    metadata={"Software": None})
+        # The layout is done and the tight box known: reuse both for the PDF instead of
+        # laying out and drawing the figure twice more.
+        bbox = fig.get_tightbbox(fig.canvas.get_renderer()).padded(pad_inches)
+        fig.set_layout_engine("none")
+        fig.savefig(pdf, bbox_inches=bbox,
+                    metadata={"Creator": None, "Producer": None, "CreationDate": None})
+    return [png, pdf]
 
 
 def output_label(output: str, unit: bool = True) -> str:
@@ -237,7 +248,7 @@ def plot_histogram(edges, counts, *, output: str, seed: Sequence[float] | None =
             m, s = float(linear[0]), float(linear[1])
             x = np.linspace(min(e[0], m - 4 * s), max(e[-1], m + 4 * s), 301)
             ax.plot(x, _normal_pdf(x, m, s), color=BLACK, ls="--", lw=0.8,
-                    label=r"linearised $N(\mu, \sigma)$")
+                    label="linearised N(μ, σ)")
     x_lo, x_hi = (e[0], e[-1]) if not constant else (np.inf, -np.inf)
     if predicted is not None and predicted[0] is not None:
         m, s = float(predicted[0]), float(predicted[1] or 0.0)
@@ -354,10 +365,12 @@ def plot_tornado(contributions: Mapping[str, float], *, output: str, top: int = 
         note.append(f"linear SD {total:.3g} {unit}")
     if len(items) > len(shown):
         note.append(f"{len(items) - len(shown)} smaller not shown")
-    ax.set_title(output_label(output, unit=False), loc="left")
+    # The note sits on its own line under the title (the left title's second line is
+    # empty), so the two never overlap however long the source names are.
+    ax.set_title(output_label(output, unit=False) + ("\n" if note else ""), loc="left")
     if note:
         ax.set_title("; ".join(note), loc="right", fontsize=7, color="0.3")
-    ax.set_xlabel(rf"SD contribution $|J|\sigma$ ({unit})")
+    ax.set_xlabel(f"SD contribution |J|σ ({unit})")
     ax.xaxis.set_major_locator(MaxNLocator(5))
     return ax
 
@@ -376,7 +389,7 @@ def tornado_figure(outputs: Mapping, names: Sequence[str] = ("theta2_deg", "thet
         vals = [float(v) for v in c.values() if v]
         n = sum(1 for v in vals if v > NOISE * max(vals)) if vals else 0
         data.append((name, c, (o.get("linear") or {}).get("sd"), min(max(n, 1), top)))
-    heights = [0.5 + 0.13 * n for *_, n in data]
+    heights = [0.62 + 0.13 * n for *_, n in data]
     fig = new_figure(COLUMN_WIDTH_IN, sum(heights) + 0.1)
     axs = fig.subplots(len(data), 1, height_ratios=heights)
     for ax, (name, c, total, _) in zip(np.atleast_1d(axs), data, strict=True):
@@ -411,13 +424,14 @@ def plot_convergence(rows: Sequence[Mapping], *, output: str, ax: Axes | None = 
             ref_line = (n, v[0] * np.sqrt(n[0] / n))
         drew = True
     if ref_line is not None:
-        ax.plot(*ref_line, color="0.5", lw=0.8, ls=(0, (1, 1.5)), label=r"$\propto N^{-1/2}$")
+        ax.plot(*ref_line, color="0.5", lw=0.8, ls=(0, (1, 1.5)), label="∝ 1/√N")
     if drew:
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
         ns = sorted({int(r["samples"]) for r in rows})
         ax.set_xticks(ns, [f"{n:g}" for n in ns], rotation=45)
         ax.minorticks_off()
+        ax.yaxis.set_major_formatter(mpl.ticker.FuncFormatter(_power_of_ten))
         ax.yaxis.set_minor_locator(mpl.ticker.LogLocator(subs="auto"))
         ax.yaxis.set_minor_formatter(mpl.ticker.NullFormatter())
     else:
@@ -446,7 +460,7 @@ def convergence_figure(rows: Sequence[Mapping], names: Sequence[str] = (
 # One-at-a-time sweeps (the seed's Fig. errorsourse)
 
 JOINT_COLOUR = {"theta2_deg": BLUE, "theta4_deg": VERMILLION, "depth_mm": GREEN}
-JOINT_SEED_NAME = {"theta2_deg": r"t2 ($\theta_2$)", "theta4_deg": r"t4 ($\theta_4$)",
+JOINT_SEED_NAME = {"theta2_deg": "t2 (θ₂)", "theta4_deg": "t4 (θ₄)",
                    "depth_mm": "Z"}
 
 
@@ -484,6 +498,11 @@ def plot_sweep(table, fits, source: str, *, outputs: Sequence[str] = ("theta2_de
                 ax.plot(xs, f["slope"].iloc[0] * xs + f["intercept"].iloc[0], color=c,
                         ls=LINESTYLES[j % len(LINESTYLES)], lw=0.9)
     ax.axhline(0, color="0.8", lw=0.5, zorder=0)
+    ys = sub[list(outputs)].to_numpy(dtype=float) if len(sub) else np.zeros(1)
+    if np.nanmax(np.abs(ys)) < FLAT:  # rounding noise only: do not magnify it
+        ax.set_ylim(-1, 1)
+        ax.text(0.5, 0.8, "no effect (|error| < 1e-9)", transform=ax.transAxes,
+                ha="center", va="center", fontsize=7, color="0.3")
     ax.set_title(source_label(source, _seed_number(source)), loc="left")
     ax.set_xlabel(f"input error ({_source_unit(source)})")
     units = {OUTPUT_UNITS.get(o, "") for o in outputs}
@@ -562,8 +581,8 @@ def plot_sobol(indices: Mapping[str, Mapping], *, output: str, min_total: float 
     h = 0.38
     hi_all = 1.0
     lo_all = 0.0
-    for off, key, colour, label in ((h / 2, "first", SKY, r"first order $S_i$"),
-                                    (-h / 2, "total", BLUE, r"total $S_{Ti}$")):
+    for off, key, colour, label in ((h / 2, "first", SKY, "first-order index"),
+                                    (-h / 2, "total", BLUE, "total index")):
         vals = np.array([indices[s].get(key) or 0.0 for s in keep], dtype=float)
         ci = np.array([indices[s].get(f"{key}_ci") or [np.nan, np.nan] for s in keep],
                       dtype=float).reshape(-1, 2)
@@ -579,9 +598,9 @@ def plot_sobol(indices: Mapping[str, Mapping], *, output: str, min_total: float 
     ax.set_xlim(min(-0.05, lo_all - 0.02), max(1.05, hi_all + 0.02))
     ax.axvline(0, color="0.5", lw=0.5)
     ax.set_xlabel("Sobol' index (fraction of variance)")
-    ax.set_title(output_label(output, unit=False), loc="left")
+    ax.set_title(output_label(output, unit=False) + ("\n" if left else ""), loc="left")
     if left:
-        ax.set_title(f"{left} more with $S_T$ ≤ {min_total:g}", loc="right", fontsize=7,
+        ax.set_title(f"{left} more with total ≤ {min_total:g}", loc="right", fontsize=7,
                      color="0.3")
     if len(keep):
         ax.set_ylim(-0.6, len(keep) - 0.4)
@@ -625,7 +644,7 @@ def plot_tolerance_curves(curves: Mapping, current_sd: Mapping[str, float], *,
     per limit]}, "unit": {source: unit}}; current_sd {source: current SD}. Sources
     without a current SD, or whose allowed SD is unbounded at every limit, are left out.
     """
-    ax = _axes(ax, 2.8)
+    ax = _axes(ax, 4.0)
     limits = np.asarray(curves.get("limits", []), dtype=float)
     out = curves.get("output", "")
     ratios = {}
@@ -643,13 +662,15 @@ def plot_tolerance_curves(curves: Mapping, current_sd: Mapping[str, float], *,
         ax.plot(limits[ok], r[ok], color=CYCLE[j % len(CYCLE)],
                 ls=LINESTYLES[(j // len(CYCLE)) % len(LINESTYLES)],
                 marker=MARKERS[j % len(MARKERS)], ms=2.5, label=s)
-    ax.axhline(1.0, color="0.3", lw=0.8, ls="--")
-    ax.text(1.0, 1.0, "current SD ", transform=ax.get_yaxis_transform(), ha="right",
-            va="bottom", fontsize=7, color="0.3")
+    ax.axhline(1.0, color="0.3", lw=0.8, ls="--", label="allowed = current SD")
     vals = np.concatenate([r[np.isfinite(r) & (r > 0)] for _, r in ratios.values()]) \
         if ratios else np.array([1.0])
     if vals.max() / max(vals.min(), 1e-300) > 10:
         ax.set_yscale("log")
+        _plain_log_ticks(ax.yaxis, min(vals.min(), 1.0), max(vals.max(), 1.0))
+    if limits.size > 1 and limits.min() > 0 and limits.max() / limits.min() > 4:
+        ax.set_xscale("log")
+        _plain_log_ticks(ax.xaxis, limits.min(), limits.max())
     parts = [o.strip() for o in str(out).split(" and ") if o.strip()]
     names = " and ".join(f"|{output_label(o, unit=False)}|" for o in parts)
     unit = "/".join(dict.fromkeys(OUTPUT_UNITS.get(o, "?") for o in parts))
@@ -659,8 +680,41 @@ def plot_tolerance_curves(curves: Mapping, current_sd: Mapping[str, float], *,
     if p is not None:
         ax.set_title(f"each source alone, P(within limit) ≥ {p:g}", loc="left")
     if order:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), handlelength=2.4)
+        ax.legend(**_below(ax, 0.36), ncol=2, handlelength=2.4, columnspacing=1.0)
     return ax
+
+
+def _below(ax: Axes, inches: float) -> dict:
+    """Legend keywords placing it centred ``inches`` below the bottom of the axes."""
+    offset = mpl.transforms.ScaledTranslation(0, -inches, ax.figure.dpi_scale_trans)
+    return {"loc": "upper center", "bbox_to_anchor": (0.5, 0.0),
+            "bbox_transform": ax.transAxes + offset}
+
+
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _power_of_ten(v, _pos=None) -> str:
+    """10⁻³ in plain Unicode (no mathtext: PDFs then embed a single font)."""
+    if v <= 0:
+        return ""
+    k = math.log10(v)
+    if abs(k - round(k)) > 1e-9:
+        return f"{v:g}"
+    return "10" + str(int(round(k))).translate(_SUPERSCRIPT)
+
+
+def _plain_log_ticks(axis, lo: float, hi: float):
+    """Ticks 1, 2, 5 x 10^k between lo and hi, written as plain numbers."""
+    ks = range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
+    ticks = [m * 10.0**k for k in ks for m in (1, 2, 5) if lo / 1.5 <= m * 10.0**k <= hi * 1.5]
+    if len(ticks) > 7:
+        ticks = [t for t in ticks if round(t / 10 ** math.floor(math.log10(t))) in (1, 5)]
+    if len(ticks) > 7:
+        ticks = [t for t in ticks if round(t / 10 ** math.floor(math.log10(t))) == 1]
+    axis.set_major_locator(mpl.ticker.FixedLocator(ticks))
+    axis.set_major_formatter(mpl.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(mpl.ticker.NullFormatter())
 
 
 @_styled
@@ -699,12 +753,15 @@ def plot_allocation(specs: Sequence[Mapping], *, ax: Axes | None = None) -> Axes
             colours = [VERMILLION if v > 1 else BLUE for v in np.nan_to_num(vals)]
         else:
             colours = CYCLE[k % len(CYCLE)]
-        ax.barh(y + off, np.where(np.isfinite(vals), vals, 0.0), height=h * 0.9, left=0,
-                color=colours, label=sp.get("label", f"spec {k + 1}"))
+        # Bars grow from the line at 1: right of it the source must improve by the factor.
+        v = np.where(np.isfinite(vals) & (vals > 0), vals, 1.0)
+        ax.barh(y + off, v - 1.0, height=h * 0.9, left=1.0, color=colours,
+                label=sp.get("label", f"spec {k + 1}"))
     ax.set_xscale("log")
     if vals_all:
         lo, hi = min(vals_all + [1.0]), max(vals_all + [1.0])
         ax.set_xlim(lo / 1.6, hi * 1.6)
+        _plain_log_ticks(ax.xaxis, lo / 1.6, hi * 1.6)
     ax.axvline(1.0, color=BLACK, lw=0.9)
     ax.set_yticks(y, sources)
     if len(sources):
@@ -714,11 +771,12 @@ def plot_allocation(specs: Sequence[Mapping], *, ax: Axes | None = None) -> Axes
             va="bottom", fontsize=7, color=VERMILLION)
     ax.text(1.0, 1.0, "← has margin  ", transform=ax.get_xaxis_transform(), ha="right",
             va="bottom", fontsize=7, color=BLUE)
+    below = _below(ax, 0.32)
     if n_spec > 1:
-        ax.legend(loc="lower right")
+        ax.legend(**below)
     else:
         ax.legend(handles=[Patch(color=VERMILLION, label="must improve (> 1)"),
-                           Patch(color=BLUE, label="meets now (≤ 1)")], loc="lower right")
+                           Patch(color=BLUE, label="meets now (≤ 1)")], **below)
     return ax
 
 
@@ -836,9 +894,9 @@ def plot_fundus_map(table, column: str, *, label: str, cmap: str = "viridis",
                 c.set_path_effects(halo)
             handles.append(Line2D([], [], color=VERMILLION, lw=1.0, ls="--",
                                   path_effects=halo, label="tilt-limit boundary"))
-    ax.text(np.radians(112.5), float(re[-1]) * 1.12, r"180° − $\theta$", fontsize=7,
+    ax.text(np.radians(112.5), float(re[-1]) * 1.12, "180° − θ", fontsize=7,
             ha="left", va="center", color="0.2")
     if handles:
-        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.06), ncol=1)
+        ax.legend(handles=handles, **_below(ax, 0.3), ncol=1)
     return ax
 
