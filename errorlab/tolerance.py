@@ -11,9 +11,11 @@ same base draws serve every candidate tolerance (common random numbers: one comp
 model, monotone estimates).
 
 1. Linear model. With J from ``linearise``, an output is y = y0 + J (x - x0) and the
-   tip error |d0 + J_d (x - x0)|. P(spec) under the linear model is estimated on a
-   fixed set of Gaussian surrogate draws (exact for normal sources, an approximation
-   for uniform ones), and the largest scale that meets the spec is found by bisection.
+   tip error |d0 + J_d (x - x0)|. P(spec) under the linear model is exact for one
+   signed output (a normal with SD sqrt(J Sigma J^T)); for norms and joint specs it is
+   estimated on 50 000 fixed Gaussian surrogate draws. Sources are treated as normal
+   with their SD (an approximation for uniform ones). The largest scale that meets the
+   spec is found by bisection.
 2. Allocation across all sources: equal contribution (sigma_i proportional to
    1 / sqrt(a_i), with a_i = sum over targets and outputs of (J_i / limit)^2, so every
    source adds the same share of the root-sum-square) or weighted by a cost c_i per
@@ -96,7 +98,7 @@ class _Evaluator:
         self.lin = lin
         # Gaussian surrogate draws of the sources' deviations, in units of their SD.
         rng = np.random.default_rng(seed + 7919)
-        g = rng.standard_normal((n, len(PERTURBATION_FIELDS)))
+        g = rng.standard_normal((max(n, 50_000), len(PERTURBATION_FIELDS)))
         if problem.correlation is not None:
             from .propagate.linear import source_covariance
 
@@ -106,6 +108,8 @@ class _Evaluator:
             g = g @ np.linalg.cholesky(corr).T
         self.g = g
         self.base_sd = np.array([problem.distributions[n].sd_equivalent for n in self.names])
+        self.full_sd = np.zeros(len(PERTURBATION_FIELDS))
+        self.full_sd[self.cols] = self.base_sd
 
     def _x(self, scales, x0):
         x = np.array(x0)
@@ -127,6 +131,23 @@ class _Evaluator:
         lin = self.lin
         sd = np.zeros(len(PERTURBATION_FIELDS))
         sd[self.cols] = self.base_sd * np.asarray(scales)
+        if len(spec.outputs) == 1 and spec.outputs[0] not in NORMS:
+            # one signed output: y ~ N(y0, J Sigma J^T) exactly under the linear model
+            from scipy.stats import norm
+
+            from .propagate.linear import source_covariance
+
+            _, cov0 = source_covariance(self.problem)
+            base = np.where(self.full_sd > 0, self.full_sd, 1.0)
+            corr = cov0 / np.outer(base, base)
+            cov = corr * np.outer(sd, sd)
+            j = lin.jacobian[:, OUTPUTS.index(spec.outputs[0]), :]
+            s = np.sqrt(np.einsum("ti,ij,tj->t", j, cov, j))
+            mu, lim = lin.mean[:, OUTPUTS.index(spec.outputs[0])], spec.limits[0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p = np.where(s > 0, norm.cdf((lim - mu) / s) - norm.cdf((-lim - mu) / s),
+                             (np.abs(mu) <= lim).astype(float))
+            return float(p.min())
         dx = self.g * sd  # (n, 21)
         ok = np.ones((dx.shape[0], lin.jacobian.shape[0]), dtype=bool)
         for o, lim in zip(spec.outputs, spec.limits, strict=True):

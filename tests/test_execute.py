@@ -7,6 +7,7 @@ the robot's x axis is the world X and the instrument's chord length from p in a 
 is -2 p.u.
 """
 
+import jax
 import numpy as np
 import pytest
 
@@ -25,6 +26,7 @@ RCM = np.array([0.0, RHO, ZT])
 POLE = np.array([0.0, 0.0, -R])
 d2r, r2d = np.radians, np.degrees
 SC = make_scenario([[180.0, 0.0]], [180.0, 0.0])
+SIM = jax.jit(simulate)  # shares its compilation with test_plan and errorlab.paper
 
 
 def rotx(a):
@@ -44,7 +46,7 @@ def rodrigues(n, a):
 
 
 def run(**p):
-    return simulate(SC, Perturbation(**p))
+    return SIM(SC, Perturbation(**p))
 
 
 def out_scalars(trial):
@@ -224,8 +226,9 @@ def test_instrument_pointing_out_of_the_eye_misses():
 
 
 def test_landing_offset_is_the_tip_error():
-    trial = simulate(make_scenario([[160.0, 40.0], [170.0, 300.0]], [165.0, 10.0]),
-                     Perturbation(trocar_yaw_deg=3.0, eye_detection_y_deg=1.0))
+    sc = make_scenario([[160.0, 40.0], [170.0, 300.0], [150.0, 100.0], [175.0, 200.0]],
+                       [165.0, 10.0])
+    trial = SIM(sc, Perturbation(trocar_yaw_deg=3.0, eye_detection_y_deg=1.0))
     o = trial.outcome
     np.testing.assert_allclose(np.linalg.norm(np.asarray(o.landing_offset_mm), axis=1),
                                np.asarray(o.tip_error_mm), atol=1e-12)
@@ -246,7 +249,7 @@ def test_soft_selection_nominal_lands_between_trocars():
     # weights are about (0, 0.46, 0.54).
     sc = make_scenario([[156.0, 180.0]], [156.0, 180.0],
                        planner=PlannerConfig(trocar_selection="soft"))
-    trial = simulate(sc)
+    trial = simulate(sc)  # eager: the only soft-selection run of the suite
     w = np.asarray(trial.plan.trocar_weights)
     assert w[1] > 0.2 and w[2] > 0.2  # the blend is real here
     rcm = np.asarray(trial.plan.rcm_world)

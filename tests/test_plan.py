@@ -5,6 +5,7 @@ The expected values come from docs/model.md sections 2, 5-8 written out here in 
 target on an axis to the view centre) and from hand-made vectors in the robot frame.
 """
 
+import jax
 import numpy as np
 import pytest
 
@@ -20,6 +21,7 @@ from errorlab.plan import (
 )
 from errorlab.robot import LEVER_MM
 from errorlab.scene import (
+    Perturbation,
     TrocarLayout,
     displace_on_sphere,
     tilt_matrix,
@@ -33,6 +35,15 @@ RHO = 3.0 / np.sin(np.radians(20.0))
 ZT = np.sqrt(R**2 - RHO**2)
 CFG = PlannerConfig()
 d2r, r2d = np.radians, np.degrees
+
+# One compiled simulate per scenario structure. The tests use one target (side 3) or four
+# targets (sides 3 and 9) so that they share three compilations (jax caches them across
+# jit wrappers of simulate, here and in the other test modules).
+SIM = jax.jit(simulate)
+
+
+def plan_of(sc):
+    return SIM(sc, Perturbation()).plan
 
 
 # --- NumPy rotations of model.md section 1 -------------------------------------------------
@@ -214,15 +225,15 @@ def test_theta_ini_posterior_pole(side):
     by_inscribed = 0.5 * r2d(np.arcsin(RHO / R))
     assert by_chord == pytest.approx(by_inscribed, abs=1e-12)
     assert by_chord == pytest.approx(23.2, abs=0.05)
-    sc = make_scenario([[180.0, 0.0]], [180.0, 0.0], layout=TrocarLayout(side=side))
-    plan = simulate(sc).plan
+    sc = make_scenario([[180.0, 0.0]] * 4, [180.0, 0.0], layout=TrocarLayout(side=side))
+    plan = plan_of(sc)
     assert float(plan.theta_ini_deg) == pytest.approx(by_chord, abs=1e-10)
     assert not bool(plan.theta_ini_limited)
     assert int(plan.trocar_index) == 1  # the main trocar (x = 0, like the pole)
     assert float(plan.gamma_deg) == pytest.approx(0.0, abs=1e-10)
-    assert float(plan.theta2_deg[0]) == pytest.approx(0.0, abs=1e-10)
-    assert float(plan.theta4_deg[0]) == pytest.approx(0.0, abs=1e-10)
-    assert float(plan.depth_mm[0]) == pytest.approx(np.hypot(RHO, R + ZT), abs=1e-10)
+    np.testing.assert_allclose(np.asarray(plan.theta2_deg), 0.0, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(plan.theta4_deg), 0.0, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(plan.depth_mm), np.hypot(RHO, R + ZT), atol=1e-10)
     # gamma = 0: exact root s0 = -b = -0.172 mm; the grid point with the closer centre is
     # -0.2 (u = s0 + b = -0.028) rather than -0.1 (u = +0.072).
     assert float(plan.initial_position_mm) == pytest.approx(-0.2, abs=1e-12)
@@ -237,13 +248,13 @@ def test_trocar_selection_toward_6_oclock(side, expected):
     s10, c10 = np.sin(d2r(10.0)), np.cos(d2r(10.0))
     dx = np.abs(np.array([-3 * c10, 0.0, 3 * c10]) + ZT * s10 - R * np.sin(d2r(20.0)))
     assert int(np.argmin(dx)) == 2
-    plan = simulate(make_scenario([[150.0, 180.0]], [150.0, 180.0],
-                                  layout=TrocarLayout(side=side))).plan
+    plan = plan_of(make_scenario([[150.0, 180.0]] * 4, [150.0, 180.0],
+                                 layout=TrocarLayout(side=side)))
     assert int(plan.trocar_index) == expected
     assert plan_by_hand([[150.0, 180.0]], [150.0, 180.0], side)["sel"] == expected
     # 20 deg toward +X: c'_x = r sin 10 = 2.10 is closer to the main trocar (1.45)
-    plan = simulate(make_scenario([[160.0, 180.0]], [160.0, 180.0],
-                                  layout=TrocarLayout(side=side))).plan
+    plan = plan_of(make_scenario([[160.0, 180.0]] * 4, [160.0, 180.0],
+                                 layout=TrocarLayout(side=side)))
     assert int(plan.trocar_index) == 1
 
 
@@ -268,7 +279,7 @@ SCENARIOS = [
 
 @pytest.mark.parametrize("targets, centre, side", SCENARIOS)
 def test_plan_against_hand_pipeline(targets, centre, side):
-    plan = simulate(make_scenario(targets, centre, layout=TrocarLayout(side=side))).plan
+    plan = plan_of(make_scenario(targets, centre, layout=TrocarLayout(side=side)))
     h = plan_by_hand(targets, centre, side)
     assert float(plan.alpha_deg) == pytest.approx(h["alpha"], abs=1e-9)
     assert float(plan.beta_deg) == pytest.approx(h["beta"], abs=1e-9)
@@ -288,7 +299,7 @@ def test_seed_example_gamma_and_position():
     # Seed Sec. exfunction3-5: gamma = -4.19 deg and 5.90 mm for the centre (150, 140).
     h = plan_by_hand([[150.0, 140.0]], [150.0, 140.0], 3)
     assert abs(h["gamma"] - (-4.19)) < 0.1
-    plan = simulate(make_scenario([[150.0, 140.0]], [150.0, 140.0])).plan
+    plan = plan_of(make_scenario([[150.0, 140.0]], [150.0, 140.0]))
     assert float(plan.gamma_deg) == pytest.approx(h["gamma"], abs=1e-9)
     assert float(plan.initial_position_mm) == pytest.approx(5.90, abs=1e-12)
     # the working angle reported for that position (model.md 7)
@@ -305,7 +316,7 @@ def test_theta_ini_limit_binds():
     targets, centre = [[120.0, 270.0]], [120.0, 270.0]
     h = plan_by_hand(targets, centre, 3)
     assert h["theta_ini_req"] > 31.0  # the hand pipeline says the limit binds
-    plan = simulate(make_scenario(targets, centre)).plan
+    plan = plan_of(make_scenario(targets, centre))
     assert bool(plan.theta_ini_limited)
     assert float(plan.theta_ini_required_deg) == pytest.approx(h["theta_ini_req"], abs=1e-9)
     assert float(plan.theta_ini_deg) == pytest.approx(31.0, abs=1e-12)
@@ -345,15 +356,15 @@ def test_joint_angle_signs_in_the_robot_frame():
 def test_outside_visible_flag():
     # Centre at the pole: the view centre is the pole; 15 deg is inside the 20 deg half-angle,
     # 25 deg is outside.
-    plan = simulate(make_scenario([[165.0, 0.0], [155.0, 0.0], [161.0, 200.0], [159.0, 90.0]],
-                                  [180.0, 0.0])).plan
+    plan = plan_of(make_scenario([[165.0, 0.0], [155.0, 0.0], [161.0, 200.0], [159.0, 90.0]],
+                                 [180.0, 0.0]))
     np.testing.assert_array_equal(np.asarray(plan.outside_visible), [False, True, False, True])
 
 
 def test_depth_and_working_angle_flags():
     targets = [[150.0, 140.0], [125.0, 200.0], [178.0, 10.0], [110.0, 100.0]]
     sc = make_scenario(targets, [150.0, 140.0], planner=PlannerConfig(max_depth_mm=18.0))
-    plan = simulate(sc).plan
+    plan = plan_of(sc)
     h = plan_by_hand(targets, [150.0, 140.0], 3)
     np.testing.assert_array_equal(np.asarray(plan.depth_out_of_range), h["depth"] > 18.0)
     assert np.any(h["depth"] > 18.0) and np.any(h["depth"] <= 18.0)

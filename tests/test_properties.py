@@ -1,7 +1,8 @@
 """Properties of the planner and the truth model over random targets (fixed NumPy seed).
 
-Targets have theta in [150, 180] deg and any phi. One jitted, vmapped trial function is
-compiled per scenario structure (side, through_image) and sample shape, and reused.
+Targets have theta in [150, 180] deg and any phi: N = 64 scenarios of four targets and a
+centre each, run one by one through a jitted simulate (one compilation per scenario structure,
+shared with the other test modules), plus one vmapped function over 10^5 targets.
 
 Symmetries (docs/model.md sections 2, 5-8), derived here:
 
@@ -29,6 +30,7 @@ Symmetries (docs/model.md sections 2, 5-8), derived here:
 """
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -43,30 +45,28 @@ from errorlab.eye import (
     point_to_polar,
     polar_to_point,
 )
-from errorlab.scene import PERTURBATION_FIELDS, Perturbation, TrocarLayout, perturbation_from_vector
+from errorlab.robot import RobotModel
+from errorlab.scene import PERTURBATION_FIELDS, Perturbation, TrocarLayout
 from errorlab.workflow import make_scenario, simulate
 
 R = 12.1
 N = 64  # random scenarios per property
-T = 3  # targets per scenario
+T = 4  # targets per scenario
 RNG_SEED = 20240611
 
+# The scenarios are run one by one through one jitted simulate: with four targets (and, for
+# the image, initial_position "exact") the compilations are the ones test_plan and
+# test_gradients use too (jax caches them across jit wrappers of simulate).
+SIM = jax.jit(simulate)
 BASE = {
     (3, False): make_scenario([[170.0, 0.0]] * T, [170.0, 0.0]),
     (9, False): make_scenario([[170.0, 0.0]] * T, [170.0, 0.0], layout=TrocarLayout(side=9)),
-    # a wide image so that every target (up to 30 deg from the pole, the fovea 6.8 deg off
-    # it) is a click inside the disc
+    # a 90 deg image: every target (up to 30 deg from the pole, the fovea 6.8 deg off it) is
+    # a click inside the disc
     (3, True): make_scenario([[170.0, 0.0]] * T, [170.0, 0.0], through_image=True,
-                             image=FundusImage(d_pixel=1200.0, fov_deg=120.0)),
+                             image=FundusImage(d_pixel=1000.0, fov_deg=90.0),
+                             robot=RobotModel(initial_position="exact")),
 }
-
-
-def _trial(sc, targets, centre, x):
-    sc = dataclasses.replace(sc, targets_deg=targets, centre_deg=centre)
-    return simulate(sc, perturbation_from_vector(x))
-
-
-SIM = jax.jit(jax.vmap(_trial, in_axes=(None, 0, 0, 0)))
 
 SD = dict(robot_alignment_z_deg=2.0, instrument_offset_x_mm=0.3, instrument_offset_y_mm=0.3,
           joint_offset_theta2_deg=1.0, joint_offset_theta4_deg=1.0, joint_offset_depth_mm=0.3,
@@ -84,16 +84,32 @@ def random_targets(rng, n, t):
     return np.stack([th, ph], axis=-1)
 
 
-@pytest.fixture(scope="module")
-def sample():
-    rng = np.random.default_rng(RNG_SEED)
-    return dict(targets=random_targets(rng, N, T), centre=random_targets(rng, N, 1)[:, 0],
-                x=rng.normal(size=(N, len(PERTURBATION_FIELDS))) * SD_VEC)
+_RNG = np.random.default_rng(RNG_SEED)
+TARGETS = random_targets(_RNG, N, T)
+CENTRES = random_targets(_RNG, N, 1)[:, 0]
+PERTURBATIONS = _RNG.normal(size=(N, len(PERTURBATION_FIELDS))) * SD_VEC
+
+
+def perturbation(x):
+    return Perturbation(**{n: float(v) for n, v in zip(PERTURBATION_FIELDS, x, strict=True)})
+
+
+def scenario(key, targets, centre):
+    return dataclasses.replace(BASE[key], targets_deg=jnp.asarray(targets, dtype=float),
+                               centre_deg=jnp.asarray(centre, dtype=float))
 
 
 def run(key, targets, centre, x=None):
+    """Trials of N scenarios, stacked along a leading axis (NumPy)."""
     x = np.zeros((len(targets), len(PERTURBATION_FIELDS))) if x is None else x
-    return SIM(BASE[key], jnp.asarray(targets), jnp.asarray(centre), jnp.asarray(x))
+    trials = [SIM(scenario(key, t, c), perturbation(xi))
+              for t, c, xi in zip(targets, centre, x, strict=True)]
+    return jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *trials)
+
+
+@functools.cache
+def nominal(key):
+    return run(key, TARGETS, CENTRES)
 
 
 def wrap180(a):
@@ -102,21 +118,20 @@ def wrap180(a):
 
 # --- no perturbation: every error zero -----------------------------------------------------
 @pytest.mark.parametrize("key", list(BASE))
-def test_nominal_every_error_zero(key, sample):
-    tr = run(key, sample["targets"], sample["centre"])
+def test_nominal_every_error_zero(key):
+    tr = nominal(key)
     o = tr.outcome
     for name in ("theta2_error_deg", "theta4_error_deg", "depth_error_mm", "tip_error_mm",
                  "tip_gap_mm", "landing_offset_mm"):
-        assert np.max(np.abs(np.asarray(getattr(o, name)))) < 1e-9, name
-    assert not np.any(np.asarray(o.misses_retina))
+        assert np.max(np.abs(getattr(o, name))) < 1e-9, name
+    assert not np.any(o.misses_retina)
     # the view centre reaches the target centre wherever the tilt limit does not bind
-    limited = np.asarray(tr.plan.tilt_limited)
+    limited = tr.plan.tilt_limited
     assert 0 < limited.sum() < N  # both cases occur in the sample
-    assert np.max(np.asarray(o.visible_centre_error_mm)[~limited]) < 1e-9
-    assert np.min(np.asarray(o.visible_centre_error_mm)[limited]) > 1e-6
+    assert np.max(o.visible_centre_error_mm[~limited]) < 1e-9
+    assert np.min(o.visible_centre_error_mm[limited]) > 1e-6
     # the truth model's visible flag agrees with the planner's
-    np.testing.assert_array_equal(np.asarray(o.outside_visible),
-                                  np.asarray(tr.plan.outside_visible))
+    np.testing.assert_array_equal(o.outside_visible, tr.plan.outside_visible)
 
 
 # --- round trips ---------------------------------------------------------------------------
@@ -160,81 +175,82 @@ def _roty(a):
 
 
 @pytest.mark.parametrize("key", [(3, False), (9, False)])
-def test_planned_tip_on_the_retina(key, sample):
-    plan = run(key, sample["targets"], sample["centre"]).plan
-    t2, t4 = np.radians(np.asarray(plan.theta2_deg)), np.radians(np.asarray(plan.theta4_deg))
+def test_planned_tip_on_the_retina(key):
+    plan = nominal(key).plan
+    t2, t4 = np.radians(plan.theta2_deg), np.radians(plan.theta4_deg)
     local = np.einsum("ntij,ntjk,k->nti", _rotx(t4), _roty(t2), np.array([0.0, 0.0, -1.0]))
-    u = np.einsum("nij,ntj->nti", np.asarray(plan.robot_frame), local)
-    tip = np.asarray(plan.rcm_world)[:, None, :] + np.asarray(plan.depth_mm)[..., None] * u
+    u = np.einsum("nij,ntj->nti", plan.robot_frame, local)
+    tip = plan.rcm_world[:, None, :] + plan.depth_mm[..., None] * u
     np.testing.assert_allclose(np.linalg.norm(tip, axis=-1), R, atol=1e-9)
     # and it is the target, tilted by R = roty(beta) rotx(alpha)
-    a, b = np.radians(np.asarray(plan.alpha_deg)), np.radians(np.asarray(plan.beta_deg))
-    rot = _roty(b) @ _rotx(a)
-    tg = np.asarray(polar_to_point(np.radians(sample["targets"][..., 0]),
-                                   np.radians(sample["targets"][..., 1]), R))
+    rot = _roty(np.radians(plan.beta_deg)) @ _rotx(np.radians(plan.alpha_deg))
+    tg = np.asarray(polar_to_point(np.radians(TARGETS[..., 0]), np.radians(TARGETS[..., 1]), R))
     np.testing.assert_allclose(tip, np.einsum("nij,ntj->nti", rot, tg), atol=1e-9)
     # the RCM is a trocar on the sphere
-    np.testing.assert_allclose(np.linalg.norm(np.asarray(plan.rcm_world), axis=-1), R, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(plan.rcm_world, axis=-1), R, atol=1e-12)
 
 
 # --- symmetries (derivation in the module docstring) ---------------------------------------
-def test_mirror_between_sides(sample):
-    tg, c = sample["targets"], sample["centre"]
-    mirror = lambda a: np.stack([a[..., 0], (360.0 - a[..., 1]) % 360.0], axis=-1)  # noqa: E731
-    p3 = run((3, False), tg, c).plan
-    p9 = run((9, False), mirror(tg), mirror(c)).plan
-    np.testing.assert_allclose(np.asarray(p9.theta2_deg), -np.asarray(p3.theta2_deg), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(p9.theta4_deg), np.asarray(p3.theta4_deg), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(p9.depth_mm), np.asarray(p3.depth_mm), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(p9.alpha_deg), -np.asarray(p3.alpha_deg), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(p9.beta_deg), np.asarray(p3.beta_deg), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(p9.theta_ini_deg), np.asarray(p3.theta_ini_deg),
-                               atol=1e-9)
-    np.testing.assert_allclose(np.asarray(p9.gamma_deg), -np.asarray(p3.gamma_deg), atol=1e-9)
-    np.testing.assert_array_equal(np.asarray(p9.trocar_index), 2 - np.asarray(p3.trocar_index))
-    # the property is not trivial: theta2 does change sign across the sample
-    assert np.min(np.asarray(p3.theta2_deg)) < -1.0 < 1.0 < np.max(np.asarray(p3.theta2_deg))
+def mirror(a):
+    """(theta, phi) -> (theta, -phi): the reflection My = diag(1, -1, 1)."""
+    return np.stack([a[..., 0], (360.0 - a[..., 1]) % 360.0], axis=-1)
+
+
+def turn(a):
+    """(theta, phi) -> (theta, phi + 180): the rotation rotz(pi)."""
+    return np.stack([a[..., 0], (a[..., 1] + 180.0) % 360.0], axis=-1)
+
+
+def test_mirror_between_sides():
+    p3 = nominal((3, False)).plan
+    p9 = run((9, False), mirror(TARGETS), mirror(CENTRES)).plan
+    np.testing.assert_allclose(p9.theta2_deg, -p3.theta2_deg, atol=1e-9)
+    np.testing.assert_allclose(p9.theta4_deg, p3.theta4_deg, atol=1e-9)
+    np.testing.assert_allclose(p9.depth_mm, p3.depth_mm, atol=1e-9)
+    np.testing.assert_allclose(p9.alpha_deg, -p3.alpha_deg, atol=1e-9)
+    np.testing.assert_allclose(p9.beta_deg, p3.beta_deg, atol=1e-9)
+    np.testing.assert_allclose(p9.theta_ini_deg, p3.theta_ini_deg, atol=1e-9)
+    np.testing.assert_allclose(p9.gamma_deg, -p3.gamma_deg, atol=1e-9)
+    np.testing.assert_array_equal(p9.trocar_index, 2 - p3.trocar_index)
+    # the property is not trivial: theta2 takes both signs across the sample
+    assert np.min(p3.theta2_deg) < -1.0 < 1.0 < np.max(p3.theta2_deg)
 
 
 NEGATED_UNDER_RZ = ("eye_tilt_x_deg", "eye_tilt_y_deg", "eye_detection_x_deg",
                     "eye_detection_y_deg", "microscope_level_x_deg", "microscope_level_y_deg")
 
 
-def test_rotation_by_180_about_z_with_side_swap(sample):
-    tg, c, x = sample["targets"], sample["centre"], sample["x"]
-    turn = lambda a: np.stack([a[..., 0], (a[..., 1] + 180.0) % 360.0], axis=-1)  # noqa: E731
+@pytest.mark.parametrize("perturbed", [False, True])
+def test_rotation_by_180_about_z_with_side_swap(perturbed):
     sign = np.array([-1.0 if f in NEGATED_UNDER_RZ else 1.0 for f in PERTURBATION_FIELDS])
-    for xs in (np.zeros_like(x), x):
-        a = run((3, False), tg, c, xs)
-        b = run((9, False), turn(tg), turn(c), xs * sign)
-        for name in ("theta2_deg", "theta4_deg", "depth_mm", "theta_ini_deg", "gamma_deg"):
-            np.testing.assert_allclose(np.asarray(getattr(b.plan, name)),
-                                       np.asarray(getattr(a.plan, name)), atol=1e-9, err_msg=name)
-        np.testing.assert_array_equal(np.asarray(b.plan.trocar_index),
-                                      np.asarray(a.plan.trocar_index))
-        np.testing.assert_allclose(np.asarray(b.plan.alpha_deg), -np.asarray(a.plan.alpha_deg),
-                                   atol=1e-9)
-        for name in ("theta2_error_deg", "theta4_error_deg", "depth_error_mm", "tip_error_mm",
-                     "tip_gap_mm", "visible_centre_error_mm"):
-            np.testing.assert_allclose(np.asarray(getattr(b.outcome, name)),
-                                       np.asarray(getattr(a.outcome, name)), atol=1e-9,
-                                       err_msg=name)
-    # with the perturbation the errors are not zero, so the comparison has teeth
-    assert np.mean(np.abs(np.asarray(a.outcome.theta2_error_deg))) > 0.1
+    x = PERTURBATIONS if perturbed else np.zeros_like(PERTURBATIONS)
+    a = run((3, False), TARGETS, CENTRES, x) if perturbed else nominal((3, False))
+    b = run((9, False), turn(TARGETS), turn(CENTRES), x * sign)
+    for name in ("theta2_deg", "theta4_deg", "depth_mm", "theta_ini_deg", "gamma_deg"):
+        np.testing.assert_allclose(getattr(b.plan, name), getattr(a.plan, name), atol=1e-9,
+                                   err_msg=name)
+    np.testing.assert_array_equal(b.plan.trocar_index, a.plan.trocar_index)
+    np.testing.assert_allclose(b.plan.alpha_deg, -a.plan.alpha_deg, atol=1e-9)
+    np.testing.assert_allclose(b.plan.beta_deg, -a.plan.beta_deg, atol=1e-9)
+    for name in ("theta2_error_deg", "theta4_error_deg", "depth_error_mm", "tip_error_mm",
+                 "tip_gap_mm", "visible_centre_error_mm"):
+        np.testing.assert_allclose(getattr(b.outcome, name), getattr(a.outcome, name),
+                                   atol=1e-9, err_msg=name)
+    if perturbed:  # the errors are not zero, so the comparison has teeth
+        assert np.mean(np.abs(a.outcome.theta2_error_deg)) > 0.1
 
 
-def test_function1_sources_do_nothing_with_polar_targets(sample):
-    tg, c = sample["targets"], sample["centre"]
+def test_function1_sources_do_nothing_with_polar_targets():
     x = np.zeros((N, len(PERTURBATION_FIELDS)))
     x[:, PERTURBATION_FIELDS.index("kappa_deg")] = 2.0
     x[:, PERTURBATION_FIELDS.index("d_pixel_percent")] = -3.0
-    nominal, perturbed = run((3, False), tg, c), run((3, False), tg, c, x)
-    for a, b in zip(jax.tree_util.tree_leaves(nominal), jax.tree_util.tree_leaves(perturbed),
-                    strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    perturbed = run((3, False), TARGETS, CENTRES, x)
+    for a, b in zip(jax.tree_util.tree_leaves(nominal((3, False))),
+                    jax.tree_util.tree_leaves(perturbed), strict=True):
+        np.testing.assert_array_equal(a, b)
     # through the image the same perturbation does act
-    img = run((3, True), tg, c, x).outcome
-    assert np.mean(np.abs(np.asarray(img.tip_error_mm))) > 0.05
+    img = run((3, True), TARGETS, CENTRES, x).outcome
+    assert np.mean(np.abs(img.tip_error_mm)) > 0.05
 
 
 # --- vmap over 10^5 targets, jit against eager --------------------------------------------
@@ -243,43 +259,39 @@ _SC1 = make_scenario([[150.0, 140.0]], [150.0, 140.0])
 
 
 @jax.jit
-def _theta2_many(t):
+def _many(t):
     def one(t1):
         tr = simulate(dataclasses.replace(_SC1, targets_deg=t1[None], centre_deg=t1))
-        return tr.plan.theta2_deg[0], tr.plan.theta4_deg[0], tr.plan.depth_mm[0], \
-            tr.outcome.tip_error_mm[0]
+        return (tr.plan.theta2_deg[0], tr.plan.theta4_deg[0], tr.plan.depth_mm[0],
+                tr.outcome.tip_error_mm[0])
     return jax.vmap(one)(t)
 
 
 def test_vmap_1e5_targets_equals_loop():
     rng = np.random.default_rng(RNG_SEED + 3)
     t = random_targets(rng, VMAP_N, 1)[:, 0]
-    t2, t4, z, tip = (np.asarray(v) for v in _theta2_many(jnp.asarray(t)))
+    t2, t4, z, tip = (np.asarray(v) for v in _many(jnp.asarray(t)))
     assert t2.shape == (VMAP_N,) and np.all(np.isfinite(t2))
     assert np.max(tip) < 1e-9  # every one of the 10^5 nominal plans lands
     for i in rng.choice(VMAP_N, 5, replace=False):
-        plan = simulate(make_scenario([t[i]], t[i])).plan
+        plan = SIM(make_scenario([t[i]], t[i]), Perturbation()).plan
         assert float(plan.theta2_deg[0]) == pytest.approx(t2[i], abs=1e-10)
         assert float(plan.theta4_deg[0]) == pytest.approx(t4[i], abs=1e-10)
         assert float(plan.depth_mm[0]) == pytest.approx(z[i], abs=1e-10)
 
 
-def test_jit_equals_eager(sample):
-    # SIM is jit(vmap(simulate)); eager simulate on the same scenario and perturbation.
-    tg, c, x = sample["targets"], sample["centre"], sample["x"]
-    jitted = run((3, True), tg, c, x)
-    for i in (0, 7, 31):
-        sc = make_scenario(tg[i], c[i], through_image=True,
-                           image=FundusImage(d_pixel=1200.0, fov_deg=120.0))
-        eager = simulate(sc, perturbation_from_vector(x[i]))
-        for a, b in zip(jax.tree_util.tree_leaves(eager), jax.tree_util.tree_leaves(jitted),
-                        strict=True):
-            a, b = np.asarray(a), np.asarray(b)[i]
-            if a.dtype == bool or np.issubdtype(a.dtype, np.integer):
-                np.testing.assert_array_equal(a, b)
-            else:
-                np.testing.assert_allclose(a, b, atol=1e-10, rtol=1e-12)
-        assert float(np.max(np.asarray(eager.outcome.tip_error_mm))) > 1e-3
+def test_jit_equals_eager():
+    sc = make_scenario([[155.0, 120.0]], [160.0, 110.0])
+    p = perturbation(PERTURBATIONS[5])
+    eager, jitted = simulate(sc, p), SIM(sc, p)
+    for a, b in zip(jax.tree_util.tree_leaves(eager), jax.tree_util.tree_leaves(jitted),
+                    strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.dtype == bool or np.issubdtype(a.dtype, np.integer):
+            np.testing.assert_array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, atol=1e-10, rtol=1e-12)
+    assert float(np.max(np.asarray(eager.outcome.tip_error_mm))) > 1e-3
 
 
 @pytest.mark.xfail(strict=True, raises=TypeError,

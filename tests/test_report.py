@@ -66,14 +66,15 @@ def _sensitivities(rng, unit):
     return out
 
 
-def _outputs(rng, draws, linear_only=False):
+def _outputs(rng, draws, linear_only=False, sensitivities=True):
     outs = {}
     for name in OUTPUTS:
         x = draws[name]
         o = {"unit": OUTPUT_UNITS[name], "meaning": f"meaning of {name}",
              "mean": float(x.mean()), "sd": float(x.std()),
-             "linear": {"mean": float(x.mean()), "sd": float(x.std())},
-             "sensitivities": _sensitivities(rng, OUTPUT_UNITS[name])}
+             "linear": {"mean": float(x.mean()), "sd": float(x.std())}}
+        if sensitivities:
+            o["sensitivities"] = _sensitivities(rng, OUTPUT_UNITS[name])
         if not linear_only:
             o.update(sem=float(x.std() / np.sqrt(x.size)),
                      quantiles={f"{q:g}": float(np.quantile(x, q)) for q in (0.05, 0.5, 0.95)},
@@ -136,9 +137,10 @@ def test_montecarlo_report_with_comparison_convergence_and_variant(tmp_path):
     rng = np.random.default_rng(0)
     study = _study("montecarlo", compare={"experiment": "function5"})
     mc, draws = _histograms(rng)
-    outs = _outputs(rng, draws)
+    # (the tornado chart of the sensitivities is drawn in test_linear_report)
+    outs = _outputs(rng, draws, sensitivities=False)
     vmc, vdraws = _histograms(np.random.default_rng(1))
-    vouts = _outputs(rng, vdraws)
+    vouts = _outputs(rng, vdraws, sensitivities=False)
     summary = _base_summary(study)
     summary["outputs"] = outs
     summary["flags"] = {"trocar_switched": 0.01, "tilt_limited": 0.0}
@@ -159,14 +161,11 @@ def test_montecarlo_report_with_comparison_convergence_and_variant(tmp_path):
               "convergence": pd.DataFrame(summary["convergence"])}
     extras = {"mc": mc, "variants": {"phantom": vmc}}
     files = write_report(tmp_path, study, summary, tables, extras)
-    html, md = _check_report(tmp_path, files, summary, n_figures=4)
-    for stem in ("distributions", "tornado", "convergence", "distributions_phantom"):
+    html, md = _check_report(tmp_path, files, summary, n_figures=3)
+    for stem in ("distributions", "convergence", "distributions_phantom"):
         assert f"figures/{stem}.png" in files["figures"]
     assert "Validation" in html and "0.23 ± 0.99" in html and "silicon_phantom" in html
     assert 'href="per_target.csv"' in html and "(per_target.csv)" in md
-    assert "trocar_roll_deg" in html  # listed as a source, ...
-    sens = html.split('id="sensitivities"')[1].split("<h2")[0]
-    assert "1e-17" not in sens and "1.00e-17" not in sens  # ... but its noise is left out
     assert "(deg)" in md  # units in the markdown headers
 
 
@@ -219,6 +218,9 @@ def test_linear_report(tmp_path):
     files = write_report(tmp_path, study, summary, {}, {"lin": None})
     html, _ = _check_report(tmp_path, files, summary, n_figures=1)
     assert "figures/tornado.png" in files["figures"] and "linearised" in html
+    assert "trocar_roll_deg" in html  # listed as a source, ...
+    sens = html.split('id="sensitivities"')[1].split("<h2")[0]
+    assert "trocar_roll_deg" not in sens  # ... but its 1e-17 contribution (noise) is left out
 
 
 def _sobol_indices(rng):

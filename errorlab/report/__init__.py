@@ -140,14 +140,17 @@ def _header(r: _Report, study, summary):
         r.doc.add(Para("Command that produced this report:"), Code(str(cmd)))
     an = summary.get("analysis", {})
     n_t = _n_targets(study, summary)
-    rows = [("targets", n_t, "")]
-    if n_t:
-        rows.append(("target directions (θ, φ)", _targets_text(study, summary), "deg"))
+    if "map" in summary and "map" in r.tables:
+        rows = [("grid points (each planned as its own target)", len(r.tables["map"]), "")]
+    else:
+        rows = [("targets", n_t, "")]
+        if n_t:
+            rows.append(("target directions (θ, φ)", _targets_text(study, summary), "deg"))
     n_src = len(summary.get("sources", {}))
     rows.append(("error sources named", n_src, ""))
     if kind in ("montecarlo", "tolerance", "sobol", "map"):
         rows += [("samples", an.get("samples"), "sobol: base samples" if kind == "sobol"
-                  else "per target"),
+                  else "per grid point" if kind == "map" else "per target"),
                  ("sampler", str(an.get("sampler")) if kind != "sobol" else "saltelli", ""),
                  ("seed", an.get("seed"), "")]
     if "sobol" in summary:
@@ -265,9 +268,10 @@ def _outputs(r: _Report, study, summary, extras):
     outs = summary["outputs"]
     mc = extras.get("mc")
     an = summary.get("analysis", {})
-    is_mc = mc is not None and getattr(mc, "pooled_counts", None) is not None
+    has_hist = mc is not None and getattr(mc, "pooled_counts", None) is not None
+    is_mc = has_hist or any("quantiles" in o for o in outs.values())
     r.section("Output errors", "outputs")
-    if is_mc:
+    if has_hist:
         cmp = next((c for c in _comparisons(summary) if c.get("variant", "base") == "base"),
                    None)
         seed_txt = (f" Red squares and bands: the seed's measured mean ± SD "

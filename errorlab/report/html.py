@@ -349,7 +349,9 @@ def _md_table(t: TableBlock) -> str:
     out = []
     if t.title:
         out.append(f"**{t.title}**\n")
-    head = [f"{c} ({u})" if u else c for c, u in zip(t.columns, t.units, strict=True)]
+    # "→ unit" (the unit is in that column of the row) needs no header note in markdown.
+    head = [f"{c} ({u})" if u and not u.startswith("→") else c
+            for c, u in zip(t.columns, t.units, strict=True)]
     out.append("| " + " | ".join(_md_escape(h) for h in head) + " |")
     out.append("|" + "|".join("---:" if n else "---" for n in t.numeric) + "|")
     for row in t.rows:
