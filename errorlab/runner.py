@@ -101,12 +101,16 @@ def _sensitivities(lin, k: int) -> dict:
     """Per source: d output / d source (mean over targets) and |J| sigma (RSS over
     targets / sqrt(T), i.e. the RMS contribution)."""
     out = {}
+    # Rounding noise (|J| ~ 1e-17 where a source cannot act) is not a sensitivity.
+    floor_j = 1e-12 * max(1.0, float(np.max(np.abs(lin.jacobian[:, k, :]))))
+    floor_c = 1e-12 * max(1e-300, float(np.max(lin.contribution_sd[:, k, :])))
     for i, n in enumerate(PERTURBATION_FIELDS):
-        j = lin.jacobian[:, k, i]
-        c = lin.contribution_sd[:, k, i]
+        j = np.where(np.abs(lin.jacobian[:, k, i]) > floor_j, lin.jacobian[:, k, i], 0.0)
+        c = np.where(lin.contribution_sd[:, k, i] > floor_c, lin.contribution_sd[:, k, i], 0.0)
         if np.all(j == 0) and np.all(c == 0):
             continue
-        out[n] = {"per_unit": float(np.mean(j)), "per_unit_by_target": j.tolist(),
+        out[n] = {"per_unit": float(np.mean(j)), "per_unit_rms": float(np.sqrt(np.mean(j**2))),
+                  "per_unit_by_target": j.tolist(),
                   "sd_contribution": float(np.sqrt(np.mean(c**2))),
                   "unit": f"{OUTPUT_UNITS[OUTPUTS[k]]}/{REGISTRY[n].unit}"}
     return out

@@ -89,7 +89,12 @@ def fit_lines(table: pd.DataFrame, outputs=JOINTS) -> pd.DataFrame:
             slope, intercept = np.polyfit(x, y, 1)
             resid = y - (slope * x + intercept)
             ss = np.sum((y - y.mean()) ** 2)
-            r2 = 1.0 - np.sum(resid**2) / ss if ss > 1e-24 else 1.0
+            # a joint the source does not move (|y| ~ 1e-16) is fitted exactly by a
+            # flat line: R^2 = 1 rather than the ratio of two rounding errors
+            flat = np.max(np.abs(y - y.mean())) < 1e-9
+            r2 = 1.0 if flat else 1.0 - np.sum(resid**2) / ss
+            if flat:
+                slope = 0.0
             out.append({"source": src, "target": tgt, "output": k, "slope": slope,
                         "intercept": intercept, "r2": r2,
                         "max_deviation": float(np.max(np.abs(resid)))})
