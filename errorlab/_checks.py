@@ -12,8 +12,16 @@ import numpy as np
 
 
 def is_concrete(*values) -> bool:
-    leaves = jax.tree_util.tree_leaves(values)
-    return not any(isinstance(v, jax.core.Tracer) for v in leaves)
+    """True when every leaf is a number or a concrete array (not a tracer, and not one
+    of the placeholder objects JAX passes when it rebuilds a pytree)."""
+    import numbers
+
+    for v in jax.tree_util.tree_leaves(values):
+        if isinstance(v, jax.core.Tracer):
+            return False
+        if not isinstance(v, numbers.Number | np.ndarray | np.generic | jax.Array):
+            return False
+    return True
 
 
 def _fmt(v) -> str:

@@ -102,10 +102,13 @@ def execute(plan: Plan, world: World, visible_half_angle_rad) -> Outcome:
     t4 = jnp.radians(plan.theta4_deg) + world.joint_offset_theta4 + world.bend_y
     depth = plan.depth_mm + world.joint_offset_depth_mm
     u = instrument_direction(frame, t2, t4)
-    # The RCM lies on the sphere |p| = r, so the line p + s u meets it again at
-    # s = -2 p.u (the other root is s = 0).
-    s_hit = -2.0 * jnp.einsum("i,ti->t", rcm, u)
-    misses = s_hit <= 0.0
+    # Where the line rcm + s u leaves the sphere |p| = r: the larger root of
+    # s^2 + 2 (rcm.u) s + |rcm|^2 - r^2 = 0. For an RCM on the sphere this is -2 rcm.u;
+    # the general form also serves the soft trocar blend, which lies inside the eye.
+    pu = jnp.einsum("i,ti->t", rcm, u)
+    disc = jnp.maximum(pu**2 + world.radius_mm**2 - jnp.sum(rcm * rcm), 0.0)
+    s_hit = -pu + jnp.sqrt(disc)
+    misses = s_hit <= 1e-9
     s_hit = jnp.where(misses, depth, s_hit)
     hit = rcm + s_hit[:, None] * u
     offset = hit - targets_w

@@ -9,7 +9,8 @@ binding actuator as one lever: an instrument angle theta about the RCM moves it 
     theta2_min(s0) = arctan((-S - s0 - b) / L),  theta2_max(s0) = arctan((S - s0 - b) / L),
 
 and the centre of the working angle is their mean. L and b are calibrated by least
-squares to the seed's four measured working-angle limits (``calibrate_robot``); the
+squares (``calibrate_robot``) to five rows: the seed's four measured working-angle
+limits and the working-angle centre its planner gave for the chosen 5.90 mm; the
 stroke S = 13.5 mm is the seed's. theta4 is assumed to use the same lever and stroke,
 centred (its initial position is not adjusted by the seed).
 """

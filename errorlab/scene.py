@@ -21,6 +21,9 @@ errors (which move only the belief) can perturb them separately.
 
 from __future__ import annotations
 
+import numbers
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -62,8 +65,12 @@ class TrocarLayout:
     def __post_init__(self):
         side_azimuth_rad(self.side)
         check_positive("ring_radius_mm", self.ring_radius_mm, unit="mm")
-        if is_concrete(self.offsets_deg):
-            off = np.atleast_1d(np.asarray(self.offsets_deg, dtype=float))
+        offsets = self.offsets_deg
+        numeric = all(isinstance(v, numbers.Number | np.generic | np.ndarray | jax.Array)
+                      for v in (offsets if isinstance(offsets, tuple | list) else [offsets]))
+        # JAX rebuilds pytrees with placeholder leaves (jit lowering, tree_map): skip then
+        if numeric and is_concrete(offsets):
+            off = np.atleast_1d(np.asarray(offsets, dtype=float))
             if off.size < 1:
                 raise ValueError("offsets_deg is empty (allowed: at least one trocar)")
             d = np.abs(np.subtract.outer(off, off)) + np.eye(off.size) * 1e9

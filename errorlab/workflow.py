@@ -53,7 +53,8 @@ class Scenario:
     """A planning problem: targets and every nominal parameter.
 
     targets_deg : (T, 2) polar (theta, phi) of the targets [deg], theta from the
-        anterior pole (180 = posterior pole), phi from 3 o'clock toward 6 o'clock.
+        anterior pole (180 = posterior pole), phi the clock angle (0 at 12 o'clock,
+        90 at 3 o'clock, clockwise as seen from the microscope).
     centre_deg : (2,) the "centre of the target" Functions 3-4 aim at.
     through_image : if True the targets are clicks on ``image`` (made from the polar
         angles with the nominal eye) and go through Function 1, so the reconstruction
@@ -82,7 +83,7 @@ def make_scenario(targets_deg, centre_deg=None, **kwargs) -> Scenario:
     if centre_deg is None:
         p = np.asarray(polar_to_point(np.radians(t[:, 0]), np.radians(t[:, 1]), 1.0)).mean(0)
         centre_deg = np.degrees([np.arctan2(np.hypot(p[0], p[1]), p[2]),
-                                 np.mod(np.arctan2(p[0], p[1]), 2 * np.pi)])
+                                 np.mod(np.arctan2(p[1], -p[0]), 2 * np.pi)])
     c = np.asarray(centre_deg, dtype=float)
     check_polar(c[0], c[1])
     sc = Scenario(targets_deg=jnp.asarray(t), centre_deg=jnp.asarray(c), **kwargs)
@@ -93,10 +94,13 @@ def make_scenario(targets_deg, centre_deg=None, **kwargs) -> Scenario:
         d = np.hypot(px[:, 0] - sc.image.centre_x_px, px[:, 1] - sc.image.centre_y_px)
         if np.any(d > sc.image.d_pixel / 2):
             i = int(np.argmax(d))
+            what = "the centre" if i == len(t) else f"target {i}"
+            tp = c if i == len(t) else t[i]
             raise ValueError(
-                f"target {i} (theta, phi) = ({t[min(i, len(t) - 1), 0]:g}, "
-                f"{t[min(i, len(t) - 1), 1]:g}) deg lies outside the fundus image "
-                f"(field of view {float(sc.image.fov_deg):g} deg)"
+                f"{what} (theta, phi) = ({tp[0]:g}, {tp[1]:g}) deg images {d[i]:.4g} px "
+                f"from the image centre, outside the fundus image (allowed: <= D_pixel/2 "
+                f"= {float(sc.image.d_pixel) / 2:g} px; a wider fov_deg than "
+                f"{float(sc.image.fov_deg):g} deg shows more of the retina)"
             )
     return sc
 

@@ -5,6 +5,8 @@ The expected values come from docs/model.md sections 2, 5-8 written out here in 
 target on an axis to the view centre) and from hand-made vectors in the robot frame.
 """
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -17,6 +19,7 @@ from errorlab.plan import (
     instrument_direction,
     joint_angles,
     robot_frame,
+    select_trocar,
     visible_centre_body,
 )
 from errorlab.robot import LEVER_MM
@@ -36,14 +39,30 @@ ZT = np.sqrt(R**2 - RHO**2)
 CFG = PlannerConfig()
 d2r, r2d = np.radians, np.degrees
 
-# One compiled simulate per scenario structure. The tests use one target (side 3) or four
-# targets (sides 3 and 9) so that they share three compilations (jax caches them across
-# jit wrappers of simulate, here and in the other test modules).
+# One compiled simulate per scenario structure (jax caches the compilation across jit
+# wrappers of simulate, here, in the other test modules and in errorlab.paper). Every run has
+# one target, so this module compiles it twice (sides 3 and 9).
 SIM = jax.jit(simulate)
+PER_TARGET = ("theta2_deg", "theta4_deg", "depth_mm", "outside_working_angle",
+              "outside_visible", "depth_out_of_range")
 
 
 def plan_of(sc):
-    return SIM(sc, Perturbation()).plan
+    """The plan of a scenario, run target by target: the targets do not interact (Functions
+    3-4 depend on the centre only), so the per-target fields are concatenated and the others
+    must agree exactly between the runs."""
+    plans = [SIM(dataclasses.replace(sc, targets_deg=sc.targets_deg[j:j + 1]),
+                 Perturbation()).plan for j in range(sc.targets_deg.shape[0])]
+    fields = {}
+    for name in plans[0]._fields:
+        vals = [np.asarray(getattr(p, name)) for p in plans]
+        if name in PER_TARGET:
+            fields[name] = np.concatenate(vals)
+        else:
+            for v in vals[1:]:
+                np.testing.assert_array_equal(v, vals[0], err_msg=name)
+            fields[name] = vals[0]
+    return plans[0]._replace(**fields)
 
 
 # --- NumPy rotations of model.md section 1 -------------------------------------------------
@@ -225,7 +244,7 @@ def test_theta_ini_posterior_pole(side):
     by_inscribed = 0.5 * r2d(np.arcsin(RHO / R))
     assert by_chord == pytest.approx(by_inscribed, abs=1e-12)
     assert by_chord == pytest.approx(23.2, abs=0.05)
-    sc = make_scenario([[180.0, 0.0]] * 4, [180.0, 0.0], layout=TrocarLayout(side=side))
+    sc = make_scenario([[180.0, 0.0]], [180.0, 0.0], layout=TrocarLayout(side=side))
     plan = plan_of(sc)
     assert float(plan.theta_ini_deg) == pytest.approx(by_chord, abs=1e-10)
     assert not bool(plan.theta_ini_limited)
@@ -239,6 +258,23 @@ def test_theta_ini_posterior_pole(side):
     assert float(plan.initial_position_mm) == pytest.approx(-0.2, abs=1e-12)
 
 
+def test_select_trocar_ties_and_soft_weights():
+    # Two trocars 3 mm either side of the centre along X: a tie, the first index wins.
+    tro = np.array([[-3.0, RHO, ZT], [3.0, RHO, ZT]])
+    c = np.array([0.0, 0.0, -R])
+    ch = select_trocar(tro, c, PlannerConfig())
+    assert int(ch.index) == 0
+    np.testing.assert_allclose(np.asarray(ch.rcm_world), tro[0], atol=1e-15)
+    # soft: w_i = softmax(-(dx_i / T)^2); dx = (-1, 0.5) mm, T = 0.3 mm by hand
+    c = np.array([2.0, 0.0, -R])
+    tro3 = np.array([[1.0, RHO, ZT], [2.5, RHO, ZT]])
+    ch = select_trocar(tro3, c, PlannerConfig(trocar_selection="soft"))
+    e = np.exp(-np.array([(-1.0 / 0.3) ** 2, (0.5 / 0.3) ** 2]))
+    np.testing.assert_allclose(np.asarray(ch.weights), e / e.sum(), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(ch.rcm_world), (e / e.sum()) @ tro3, rtol=1e-12)
+    assert int(ch.index) == 1
+
+
 @pytest.mark.parametrize("side, expected", [(3, 2), (9, 0)])
 def test_trocar_selection_toward_6_oclock(side, expected):
     # Centre (150, 180): 30 deg toward +X (6 o'clock), so beta = 10 (limited). After tilting,
@@ -248,12 +284,12 @@ def test_trocar_selection_toward_6_oclock(side, expected):
     s10, c10 = np.sin(d2r(10.0)), np.cos(d2r(10.0))
     dx = np.abs(np.array([-3 * c10, 0.0, 3 * c10]) + ZT * s10 - R * np.sin(d2r(20.0)))
     assert int(np.argmin(dx)) == 2
-    plan = plan_of(make_scenario([[150.0, 180.0]] * 4, [150.0, 180.0],
+    plan = plan_of(make_scenario([[150.0, 180.0]], [150.0, 180.0],
                                  layout=TrocarLayout(side=side)))
     assert int(plan.trocar_index) == expected
     assert plan_by_hand([[150.0, 180.0]], [150.0, 180.0], side)["sel"] == expected
     # 20 deg toward +X: c'_x = r sin 10 = 2.10 is closer to the main trocar (1.45)
-    plan = plan_of(make_scenario([[160.0, 180.0]] * 4, [160.0, 180.0],
+    plan = plan_of(make_scenario([[160.0, 180.0]], [160.0, 180.0],
                                  layout=TrocarLayout(side=side)))
     assert int(plan.trocar_index) == 1
 
@@ -376,8 +412,6 @@ def test_depth_and_working_angle_flags():
     assert np.any(expected) and not np.all(expected)
 
 
-@pytest.mark.xfail(strict=True, reason="make_scenario's default centre uses phi = atan2(x, y) "
-                   "instead of model.md's atan2(y, -x): it is off by -90 deg")
 def test_default_centre_is_mean_direction():
     # One target: its mean direction is itself.
     sc = make_scenario([[150.0, 140.0]])

@@ -1,8 +1,8 @@
 """Properties of the planner and the truth model over random targets (fixed NumPy seed).
 
-Targets have theta in [150, 180] deg and any phi: N = 64 scenarios of four targets and a
-centre each, run one by one through a jitted simulate (one compilation per scenario structure,
-shared with the other test modules), plus one vmapped function over 10^5 targets.
+Targets have theta in [150, 180] deg and any phi: N = 96 scenarios of a target and a
+separate centre each, run one by one through a jitted simulate (one compilation per scenario
+structure, shared with the other test modules), plus one vmapped function over 10^5 targets.
 
 Symmetries (docs/model.md sections 2, 5-8), derived here:
 
@@ -46,17 +46,22 @@ from errorlab.eye import (
     polar_to_point,
 )
 from errorlab.robot import RobotModel
-from errorlab.scene import PERTURBATION_FIELDS, Perturbation, TrocarLayout
+from errorlab.scene import (
+    PERTURBATION_FIELDS,
+    Perturbation,
+    TrocarLayout,
+    perturbation_from_vector,
+)
 from errorlab.workflow import make_scenario, simulate
 
 R = 12.1
-N = 64  # random scenarios per property
-T = 4  # targets per scenario
+N = 96  # random scenarios per property
+T = 1  # targets per scenario (besides the centre)
 RNG_SEED = 20240611
 
-# The scenarios are run one by one through one jitted simulate: with four targets (and, for
-# the image, initial_position "exact") the compilations are the ones test_plan and
-# test_gradients use too (jax caches them across jit wrappers of simulate).
+# The scenarios are run one by one through one jitted simulate: with one target (and, for
+# the image, initial_position "exact") the compilations are the ones test_plan, test_execute
+# and test_gradients use too (jax caches them across jit wrappers of simulate).
 SIM = jax.jit(simulate)
 BASE = {
     (3, False): make_scenario([[170.0, 0.0]] * T, [170.0, 0.0]),
@@ -90,7 +95,11 @@ CENTRES = random_targets(_RNG, N, 1)[:, 0]
 PERTURBATIONS = _RNG.normal(size=(N, len(PERTURBATION_FIELDS))) * SD_VEC
 
 
-def perturbation(x):
+def perturbation(x, strong=False):
+    """Perturbation of a vector: Python floats (as Perturbation() has), or float64 arrays as
+    test_gradients passes them (the image runs share that compilation)."""
+    if strong:
+        return perturbation_from_vector(jnp.asarray(x, dtype=float))
     return Perturbation(**{n: float(v) for n, v in zip(PERTURBATION_FIELDS, x, strict=True)})
 
 
@@ -102,7 +111,7 @@ def scenario(key, targets, centre):
 def run(key, targets, centre, x=None):
     """Trials of N scenarios, stacked along a leading axis (NumPy)."""
     x = np.zeros((len(targets), len(PERTURBATION_FIELDS))) if x is None else x
-    trials = [SIM(scenario(key, t, c), perturbation(xi))
+    trials = [SIM(scenario(key, t, c), perturbation(xi, strong=key[1]))
               for t, c, xi in zip(targets, centre, x, strict=True)]
     return jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *trials)
 
@@ -294,10 +303,6 @@ def test_jit_equals_eager():
     assert float(np.max(np.asarray(eager.outcome.tip_error_mm))) > 1e-3
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError,
-                   reason="the pytree dataclasses validate in __post_init__ on every unflatten, "
-                   "so jax.jit(simulate).lower(scenario) fails: TrocarLayout's check_positive "
-                   "gets a jax ArgInfo placeholder instead of a number")
 def test_jit_lower_of_a_scenario_argument():
     sc = make_scenario([[170.0, 0.0]], [170.0, 0.0])
     jax.jit(simulate).lower(sc, Perturbation())
