@@ -30,9 +30,17 @@ import jax.numpy as jnp
 
 from . import _fastmath as fm
 from ._pytree import pytree_dataclass
-from .plan import Plan, instrument_direction, joint_angles, visible_centre_body, wider_than
-from .rotations import axis_angle, rotx, roty, rotz
-from .scene import tilt_matrix, trocar_frame
+from .plan import (
+    Plan,
+    from_robot,
+    instrument_local,
+    joint_angles_local,
+    to_robot,
+    visible_centre_body,
+    wider_than,
+)
+from .rotations import axis_angle, rotate, rotate_x, rotate_y, rotate_z, rotz
+from .scene import tilt_apply, trocar_frame
 
 
 @pytree_dataclass
@@ -90,18 +98,33 @@ def true_robot_frame(plan: Plan, rcm_world, world: World):
     return rotz(world.robot_alignment_z) @ r_trocar @ plan.robot_frame
 
 
-def execute(plan: Plan, world: World, visible_half_angle_rad) -> Outcome:
+def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> Outcome:
     """Run the plan in the true world (see the module docstring)."""
-    rot = tilt_matrix(world.alpha, world.beta)
-    trocars_w = jnp.einsum("ij,nj->ni", rot, world.trocars_body)
+    a, b = world.alpha, world.beta
+    trocars_w = tilt_apply(a, b, world.trocars_body)
     rcm = jnp.einsum("n,ni->i", plan.trocar_weights, trocars_w)
-    targets_w = jnp.einsum("ij,tj->ti", rot, world.targets_body)
-    frame = true_robot_frame(plan, rcm, world)
+    targets_w = tilt_apply(a, b, world.targets_body)
+    # The true robot frame F_w = rotz(dpsi) rot(n, yaw) rot(t, roll) F (true_robot_frame)
+    # applied to vectors one rotation at a time: elementwise, no 3x3 products.
+    t_ax, _, n_ax = trocar_frame(rcm)
+    theta_ini = jnp.radians(plan.theta_ini_deg)
+
+    def frame_apply(w):
+        v = from_robot(theta_ini, side, w)
+        v = rotate(t_ax, world.trocar_roll, v)
+        v = rotate(n_ax, world.trocar_yaw, v)
+        return rotate_z(world.robot_alignment_z, v)
+
+    def frame_apply_t(v):
+        v = rotate_z(-world.robot_alignment_z, v)
+        v = rotate(n_ax, -world.trocar_yaw, v)
+        v = rotate(t_ax, -world.trocar_roll, v)
+        return to_robot(theta_ini, side, v)
 
     t2 = jnp.radians(plan.theta2_deg) + world.joint_offset_theta2 + world.bend_x
     t4 = jnp.radians(plan.theta4_deg) + world.joint_offset_theta4 + world.bend_y
     depth = plan.depth_mm + world.joint_offset_depth_mm
-    u = instrument_direction(frame, t2, t4)
+    u = frame_apply(instrument_local(t2, t4))
     # Where the line rcm + s u leaves the sphere |p| = r: the larger root of
     # s^2 + 2 (rcm.u) s + |rcm|^2 - r^2 = 0. For an RCM on the sphere this is -2 rcm.u;
     # the general form also serves the soft trocar blend, which lies inside the eye.
@@ -115,15 +138,15 @@ def execute(plan: Plan, world: World, visible_half_angle_rad) -> Outcome:
     tip_error = jnp.linalg.norm(offset, axis=-1)
     gap = s_hit - depth
 
-    r2, r4, rz = joint_angles(targets_w - rcm, frame)
+    r2, r4, rz = joint_angles_local(frame_apply_t(targets_w - rcm))
     need2 = r2 - world.joint_offset_theta2 - world.bend_x
     need4 = r4 - world.joint_offset_theta4 - world.bend_y
     needz = rz - world.joint_offset_depth_mm
 
     vis_body = visible_centre_body(world.alpha, world.beta, world.radius_mm)
-    level = rotx(world.microscope_level_x) @ roty(world.microscope_level_y)
-    vis_w = level @ (rot @ vis_body)
-    centre_w = rot @ world.centre_body
+    vis_w = rotate_x(world.microscope_level_x,
+                     rotate_y(world.microscope_level_y, tilt_apply(a, b, vis_body)))
+    centre_w = tilt_apply(a, b, world.centre_body)
     outside = wider_than(targets_w, vis_w[None, :], visible_half_angle_rad)
     return Outcome(
         theta2_error_deg=plan.theta2_deg - jnp.degrees(need2),

@@ -18,8 +18,8 @@ from ._checks import check_interval, check_positive
 from ._fastmath import sincos
 from ._pytree import pytree_dataclass, static_field
 from .robot import RobotModel, initial_position, theta4_limit_rad, working_angle_rad
-from .rotations import rotx, roty, rotz
-from .scene import side_rotation_rad, tilt_matrix
+from .rotations import rotate_x, rotate_z, rotx, roty, rotz
+from .scene import side_rotation_rad, tilt_apply
 
 E_INSTRUMENT = (0.0, 0.0, -1.0)  # the seed's v_z-unit: the instrument points down its axis
 
@@ -111,6 +111,31 @@ def robot_frame(theta_ini, side: int):
     Eq. (reverserotate) rotx(theta_ini) v is the transpose of this for the 3 o'clock side.
     """
     return rotz(jnp.asarray(side_rotation_rad(side))) @ rotx(-theta_ini)
+
+
+def to_robot(theta_ini, side: int, v_world):
+    """F^T v = rotx(theta_ini) rotz(-psi_side) v, without forming F (elementwise)."""
+    return rotate_x(theta_ini, rotate_z(-jnp.asarray(side_rotation_rad(side)), v_world))
+
+
+def from_robot(theta_ini, side: int, w):
+    """F w = rotz(psi_side) rotx(-theta_ini) w."""
+    return rotate_z(jnp.asarray(side_rotation_rad(side)), rotate_x(-theta_ini, w))
+
+
+def joint_angles_local(w):
+    """(theta2, theta4, Z) of a robot-frame vector w (see ``joint_angles``)."""
+    k = jnp.linalg.norm(w, axis=-1)
+    theta2 = fm.asin(jnp.clip(-w[..., 0] / k, -1.0, 1.0))
+    theta4 = fm.atan2(w[..., 1], -w[..., 2])
+    return theta2, theta4, k
+
+
+def instrument_local(theta2, theta4):
+    """rotx(theta4) roty(theta2) (0, 0, -1) = (-s2, c2 s4, -c2 c4), elementwise."""
+    s2, c2 = sincos(theta2)
+    s4, c4 = sincos(theta4)
+    return jnp.stack([-s2, c2 * s4, -c2 * c4], axis=-1)
 
 
 def joint_angles(v_world, frame):
@@ -218,27 +243,26 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
     (Eqs. (reverserotate), (targetangle), (finalangle), (accessibility)).
     """
     a, b = (tilt.alpha, tilt.beta) if tilt_for_robot is None else tilt_for_robot
-    rot = tilt_matrix(a, b)
-    trocars_w = jnp.einsum("ij,nj->ni", rot, trocars_body)
-    centre_w = rot @ centre_body
-    targets_w = jnp.einsum("ij,tj->ti", rot, targets_body)
+    trocars_w = tilt_apply(a, b, trocars_body)
+    centre_w = tilt_apply(a, b, centre_body)
+    targets_w = tilt_apply(a, b, targets_body)
     choice = select_trocar(trocars_w, centre_w, config)
 
     v_c = centre_w - choice.rcm_world
-    v_side = rotz(-jnp.asarray(side_rotation_rad(side))) @ v_c
+    v_side = rotate_z(-jnp.asarray(side_rotation_rad(side)), v_c)
     ini_req = fm.atan2(-v_side[1], -v_side[2])
     lo = jnp.radians(config.theta_ini_deg - config.theta_ini_range_deg)
     hi = jnp.radians(config.theta_ini_deg + config.theta_ini_range_deg)
     ini = jnp.clip(ini_req, lo, hi)
     frame = robot_frame(ini, side)
 
-    gamma, _, _ = joint_angles(v_c, frame)
+    gamma, _, _ = joint_angles_local(to_robot(ini, side, v_c))
     init = initial_position(robot, gamma)
     t2_lo, t2_hi = working_angle_rad(robot, init.position_mm)
     t4_lim = theta4_limit_rad(robot)
 
     v_t = targets_w - choice.rcm_world
-    theta2, theta4, depth = joint_angles(v_t, frame)
+    theta2, theta4, depth = joint_angles_local(to_robot(ini, side, v_t))
     outside = (theta2 < t2_lo) | (theta2 > t2_hi) | (jnp.abs(theta4) > t4_lim)
     half = jnp.radians(config.visible_half_angle_deg)
     outside_visible = wider_than(targets_body, tilt.visible_centre_body, half)

@@ -8,6 +8,7 @@ All functions broadcast over leading axes of ``a``.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from ._fastmath import sincos
@@ -49,3 +50,53 @@ def axis_angle(axis, a):
     s, c = sincos(a)
     return eye + s * k + (1.0 - c) * (k @ k)
 
+
+
+# Rotations applied to vectors without forming matrices. Under vmap a 3x3 product is
+# a batched dot that XLA's CPU backend runs as many tiny GEMMs; these closed forms
+# are elementwise and fuse (``errorlab bench``).
+def _parts(v):
+    return v[..., 0], v[..., 1], v[..., 2]
+
+
+def _sc(a):
+    return sincos(a)
+
+
+def _out(parts):
+    # Materialise each rotated vector: left to itself XLA's CPU fusion recomputes a
+    # component in every consumer, and nested rotations multiply that (each component
+    # feeds three at the next level) - 100x slower in errorlab bench without this.
+    return jax.lax.optimization_barrier(jnp.stack(parts, axis=-1))
+
+
+def rotate_x(a, v):
+    """rotx(a) @ v, broadcasting a (...) over v (..., 3)."""
+    s, c = _sc(a)
+    x, y, z = _parts(v)
+    return _out([x, c * y - s * z, s * y + c * z])
+
+
+def rotate_y(a, v):
+    """roty(a) @ v."""
+    s, c = _sc(a)
+    x, y, z = _parts(v)
+    return _out([c * x + s * z, y, -s * x + c * z])
+
+
+def rotate_z(a, v):
+    """rotz(a) @ v."""
+    s, c = _sc(a)
+    x, y, z = _parts(v)
+    return _out([c * x - s * y, s * x + c * y, z])
+
+
+def rotate(axis, a, v):
+    """axis_angle(axis, a) @ v by Rodrigues: v c + (k x v) s + k (k . v)(1 - c)."""
+    s, c = _sc(a)
+    kx, ky, kz = _parts(axis)
+    x, y, z = _parts(v)
+    d = (kx * x + ky * y + kz * z) * (1 - c)
+    return _out([x * c + (ky * z - kz * y) * s + kx * d,
+                 y * c + (kz * x - kx * z) * s + ky * d,
+                 z * c + (kx * y - ky * x) * s + kz * d])

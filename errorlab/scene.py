@@ -30,7 +30,7 @@ import numpy as np
 from ._checks import check_positive, is_concrete
 from ._fastmath import sincos
 from ._pytree import pytree_dataclass, static_field
-from .rotations import axis_angle, rotx, roty, rotz
+from .rotations import rotate_x, rotate_y, rotx, roty
 
 RING_RADIUS_MM = 3.0 / np.sin(np.radians(20.0))
 SIDES = (3, 9)
@@ -105,15 +105,30 @@ def trocar_frame(p):
 
 def displace_on_sphere(p, ring_mm, meridian_mm):
     """Move sclera point(s) p along the ring (about Z, arc ``ring_mm``, toward +t) and
-    along the meridian (about t, arc ``meridian_mm``, positive = away from the limbus)."""
-    rho = jnp.linalg.norm(p[..., :2], axis=-1)
-    radius = jnp.linalg.norm(p, axis=-1)
-    # A ring arc of +ring_mm moves toward +t = p x ez, i.e. by -ring_mm/rho about +Z.
-    q = jnp.einsum("...ij,...j->...i", rotz(-ring_mm / rho), p)
-    t, _, _ = trocar_frame(q)
-    # d/da of a rotation about t = p x ez is t x p = ez |p|^2 - p z, which points to +Z
-    # (anterior); the posterior (away from the limbus) direction is the negative angle.
-    return jnp.einsum("...ij,...j->...i", axis_angle(t, -meridian_mm / radius), q)
+    along the meridian (about t, arc ``meridian_mm``, positive = away from the limbus).
+
+    Closed forms of rotz(-ring_mm / rho) and of Rodrigues' rotation about
+    t = (q x ez) / |q x ez| (t is perpendicular to q, so q' = q cos a + (t x q) sin a,
+    with t x q = (ez |q|^2 - q q_z) / rho_q): elementwise, no 3x3 products.
+    """
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    rho = jnp.hypot(x, y)
+    s1, c1 = sincos(ring_mm / rho)
+    # rotz(-b) (x, y) = (x cos b + y sin b, -x sin b + y cos b) moves toward +t = p x ez
+    qx, qy = x * c1 + y * s1, -x * s1 + y * c1
+    q2 = x * x + y * y + z * z
+    radius = jnp.sqrt(q2)
+    # d/da of a rotation about t is t x q, which points to +Z (anterior); the posterior
+    # direction (away from the limbus) is the negative angle.
+    s2, c2 = sincos(-meridian_mm / radius)
+    k = s2 / rho
+    return jnp.stack([qx * c2 - k * qx * z, qy * c2 - k * qy * z, z * c2 + k * (q2 - z * z)],
+                     axis=-1)
+
+
+def tilt_apply(alpha_rad, beta_rad, v):
+    """roty(beta) rotx(alpha) v, elementwise (the hot-path form of ``tilt_matrix``)."""
+    return rotate_y(beta_rad, rotate_x(alpha_rad, v))
 
 
 def tilt_matrix(alpha_rad, beta_rad):

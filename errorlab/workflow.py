@@ -182,7 +182,7 @@ def simulate(sc: Scenario, p: Perturbation = Perturbation()) -> Trial:
         microscope_level_x=rad(p.microscope_level_x_deg),
         microscope_level_y=rad(p.microscope_level_y_deg),
     )
-    out = execute(plan, world, rad(sc.planner.visible_half_angle_deg))
+    out = execute(plan, world, rad(sc.planner.visible_half_angle_deg), sc.layout.side)
     return Trial(plan, out)
 
 
