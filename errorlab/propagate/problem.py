@@ -126,11 +126,11 @@ class Problem:
         z = jnp.asarray(z)
         if self.correlation is not None:
             z = z @ jnp.asarray(self._cholesky_full()).T
-        x = jnp.broadcast_to(jnp.asarray(self._fixed_vector()), z.shape[:-1] + (21,))
-        for j, name in enumerate(self.random_names):
-            col = PERTURBATION_FIELDS.index(name)
-            x = x.at[..., col].set(self.distributions[name].from_normal(z[..., j]))
-        return x
+        fixed = self._fixed_vector()
+        random = {name: j for j, name in enumerate(self.random_names)}
+        cols = [self.distributions[n].from_normal(z[..., random[n]]) if n in random
+                else jnp.full(z.shape[:-1], fixed[i]) for i, n in enumerate(PERTURBATION_FIELDS)]
+        return jnp.stack(cols, axis=-1)
 
     def perturbations_from_unit(self, u):
         """(n, d) points of the unit cube (QMC) -> (n, 21) perturbation vectors."""
