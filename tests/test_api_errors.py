@@ -56,7 +56,8 @@ def test_non_positive_d_pixel():
 
 def test_target_outside_the_image_through_image():
     # 60 deg from the pole cannot be clicked on a 45 deg image
-    with raises("target 0 (theta, phi) = (120, 0) deg lies outside the fundus image"):
+    with raises("target 0 (theta, phi) = (120, 0) deg images 1134 px from the image centre, "
+                "outside the fundus image (allowed: <= D_pixel/2 = 500 px"):
         make_scenario([[120.0, 0.0]], [170.0, 0.0], through_image=True)
 
 

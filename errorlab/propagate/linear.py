@@ -60,14 +60,21 @@ def source_covariance(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     return sd, sd[:, None] * corr * sd[None, :]
 
 
-def _outputs_and_vectors(problem: Problem, nominal_index):
-    def f(x):
-        trial = simulate(problem.scenario, perturbation_from_vector(x))
-        outs, _ = _trial_arrays(trial, nominal_index)
-        o = trial.outcome
-        vis = jnp.broadcast_to(o.visible_offset_mm, o.landing_offset_mm.shape)
-        return outs, jnp.stack([o.landing_offset_mm, vis], axis=1)  # (T, 2, 3)
-    return f
+def _outputs_and_vectors(scenario, nominal_index, x):
+    trial = simulate(scenario, perturbation_from_vector(x))
+    outs, _ = _trial_arrays(trial, nominal_index)
+    o = trial.outcome
+    vis = jnp.broadcast_to(o.visible_offset_mm, o.landing_offset_mm.shape)
+    return outs, jnp.stack([o.landing_offset_mm, vis], axis=1)  # (T, 2, 3)
+
+
+@jax.jit
+def _value_and_jacobian(scenario, nominal_index, x):
+    """Shared by every problem of the same scenario structure (one compilation)."""
+    def f(v):
+        return _outputs_and_vectors(scenario, nominal_index, v)
+
+    return f(x), jax.jacfwd(f)(x)
 
 
 def _gauss3(n_log2: int = 16) -> np.ndarray:
@@ -101,18 +108,16 @@ def norm_moments(d0: np.ndarray, cov: np.ndarray):
 def vector_jacobians(problem: Problem):
     """(J_v (2, T, 3, 21), v0 (2, T, 3)) for the vectors behind NORMS."""
     x0 = jnp.asarray(problem.nominal_vector())
-    nominal = problem.nominal_trocar()
-    f = _outputs_and_vectors(problem, nominal)
-    v0, jv = jax.jit(lambda x: (f(x)[1], jax.jacfwd(lambda y: f(y)[1])(x)))(x0)
+    (_, v0), (_, jv) = _value_and_jacobian(problem.scenario,
+                                           jnp.int32(problem.nominal_trocar()), x0)
     return np.moveaxis(np.asarray(jv), 1, 0), np.moveaxis(np.asarray(v0), 1, 0)
 
 
 def linearise(problem: Problem) -> LinearResult:
     """First-order propagation of the problem's sources (see module docstring)."""
     x0 = jnp.asarray(problem.nominal_vector())
-    nominal = problem.nominal_trocar()
-    f = _outputs_and_vectors(problem, nominal)
-    (mean, vec0), (jac, jac_v) = jax.jit(lambda x: (f(x), jax.jacfwd(f)(x)))(x0)
+    (mean, vec0), (jac, jac_v) = _value_and_jacobian(
+        problem.scenario, jnp.int32(problem.nominal_trocar()), x0)
     mean, vec0 = np.array(mean), np.asarray(vec0)
     jac, jac_v = np.array(jac), np.asarray(jac_v)  # (T, K, 21), (T, 2, 3, 21)
     sd, cov_x = source_covariance(problem)

@@ -62,6 +62,20 @@ def _trial_arrays(trial, nominal_index):
     return outs, flags
 
 
+def evaluate_scenario(scenario: Scenario, nominal_index, x) -> Evaluation:
+    """Outputs and flags of the workflow for perturbation vectors x (n, 21)."""
+    def one(v):
+        return _trial_arrays(simulate(scenario, perturbation_from_vector(v)), nominal_index)
+
+    outs, flags = jax.vmap(one)(x)
+    return Evaluation(outs, flags)
+
+
+# Module-level, so every problem with a scenario of the same structure (static fields,
+# shapes) shares one compiled model: the distributions only enter the draws.
+_evaluate_jit = jax.jit(evaluate_scenario)
+
+
 @dataclasses.dataclass(frozen=True)
 class Problem:
     """Scenario + source distributions (+ correlation) to propagate.
@@ -146,20 +160,12 @@ class Problem:
 
     def evaluate(self, x) -> Evaluation:
         """Outputs and flags for perturbation vectors x (n, 21) (vmapped simulate)."""
-        nominal = self.nominal_trocar()
-
-        def one(v):
-            return _trial_arrays(simulate(self.scenario, perturbation_from_vector(v)), nominal)
-
-        outs, flags = jax.vmap(one)(jnp.asarray(x))
-        return Evaluation(outs, flags)
+        return evaluate_scenario(self.scenario, self.nominal_trocar(), jnp.asarray(x))
 
     def evaluate_jit(self, x) -> Evaluation:
         """``evaluate`` compiled once per problem (and input shape)."""
-        cache = self.__dict__.setdefault("_compiled", {})
-        if "evaluate" not in cache:
-            cache["evaluate"] = jax.jit(self.evaluate)
-        return cache["evaluate"](x if isinstance(x, jax.Array) else jnp.asarray(x))
+        x = x if isinstance(x, jax.Array) else jnp.asarray(x)
+        return _evaluate_jit(self.scenario, jnp.int32(self.nominal_trocar()), x)
 
     def evaluate_rows(self, x, chunk: int) -> Evaluation:
         """``evaluate`` of many rows in padded chunks of one compiled shape (the one

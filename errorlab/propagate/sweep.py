@@ -10,14 +10,13 @@ least ``LARGER`` times the largest of the others.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from ..scene import PERTURBATION_FIELDS, perturbation_from_vector
+from ..scene import PERTURBATION_FIELDS
 from ..sources import get_source
-from ..workflow import Scenario, make_scenario, simulate
+from ..workflow import Scenario, make_scenario
 from .problem import OUTPUTS
 
 SEED_TARGETS_DEG = ((170.0, 0.0), (170.0, 90.0), (170.0, 180.0), (170.0, 270.0))
@@ -57,17 +56,10 @@ def run_sweep(scenario: Scenario, sweeps: dict) -> pd.DataFrame:
             values.append(float(v))
     xs = jnp.asarray(np.array(rows))
 
-    @jax.jit
-    def run(x):
-        def one(v):
-            o = simulate(scenario, perturbation_from_vector(v)).outcome
-            return jnp.stack([o.theta2_error_deg, o.theta4_error_deg, o.depth_error_mm,
-                              o.tip_error_mm, o.tip_gap_mm,
-                              jnp.broadcast_to(o.visible_centre_error_mm,
-                                               o.tip_error_mm.shape)], axis=-1)
-        return jax.vmap(one)(x)
+    from .problem import Problem
 
-    outs = np.asarray(run(xs))  # (n, T, K)
+    p = Problem(scenario, {})
+    outs = np.asarray(p.evaluate_jit(xs).outputs)  # (n, T, K)
     t = np.asarray(scenario.targets_deg)
     frames = []
     for j in range(outs.shape[1]):
