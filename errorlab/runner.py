@@ -174,7 +174,25 @@ def comparison(experiment: str | None, outputs: dict, variant: str = "base") -> 
         rows[name] = {"seed_mean": seed_val[0], "seed_sd": seed_val[1],
                       "errorlab_mean": o["mean"], "errorlab_sd": o["sd"]}
     return _f({"experiment": experiment, "variant": variant, "label": m.label,
-               "section": m.section, "note": m.note, "rows": rows})
+               "section": m.section, "note": m.note + ". " + comparison_verdict(rows),
+               "verdict": comparison_verdict(rows), "rows": rows})
+
+
+def comparison_verdict(rows: dict) -> str:
+    """One sentence: which share of the measured spread the model explains, and which
+    measured biases it does not (a bias is 'unexplained' when it exceeds twice the
+    standard error of a 16-sample mean of the measured SD and the model predicts none)."""
+    sym = {"theta2_deg": "theta2", "theta4_deg": "theta4", "depth_mm": "Z"}
+    shares = ", ".join(f"{sym[k]} {r['errorlab_sd'] / r['seed_sd']:.0%}"
+                       for k, r in rows.items() if r["seed_sd"] > 0)
+    biased = [f"{sym[k]} ({r['seed_mean']:+.2f})" for k, r in rows.items()
+              if abs(r["seed_mean"] - r["errorlab_mean"]) > 2 * r["seed_sd"] / 4.0]
+    text = f"The modelled sources give these shares of the measured SD: {shares}"
+    if biased:
+        text += ("; the measured mean errors of " + ", ".join(biased) + " are not explained: "
+                 "no modelled source has a non-zero mean, and depth changes only through "
+                 "the eye radius, kappa or the depth joint")
+    return text + "."
 
 
 def sensitivity_table(lin) -> pd.DataFrame:

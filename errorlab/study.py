@@ -87,7 +87,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "sampler": (str, "random", "random|sobol|lhs", "sampling method"),
         "chunk_size": (int, 16384, "", "samples per compiled call"),
         "quantiles": (list, [0.05, 0.5, 0.95], "", "reported quantiles"),
-        "keep_samples": (bool, False, "", "write every sample (samples.csv, N <= 2e5)"),
+        "keep_samples": (bool, False, "", "write every sample (samples.csv; <= 2e6 rows)"),
         "compare_linear": (bool, True, "", "also run the linearised propagation"),
         "bootstrap": (int, 200, "", "bootstrap resamples (sobol)"),
         "convergence": (bool, False, "", "error of the mean vs N for random/sobol/lhs"),
@@ -337,6 +337,9 @@ def parse_study(data: dict, path: str = "<study>", text: str = "",
         raise _err(path, "analysis.chunk_size", an["chunk_size"], "an integer >= 1")
     if an["seed"] < 0:
         raise _err(path, "analysis.seed", an["seed"], "an integer >= 0")
+    if an["keep_samples"] and an["samples"] * len(scenario.targets_deg) > 2_000_000:
+        raise _err(path, "analysis.keep_samples", True, "false for more than 2e6 rows "
+                   "(samples x targets); the statistics do not need the samples")
     q = an["quantiles"]
     if not all(isinstance(x, _NUM) and 0 < x < 1 for x in q):
         raise _err(path, "analysis.quantiles", q, "numbers in (0, 1)")

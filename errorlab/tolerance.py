@@ -13,7 +13,7 @@ model, monotone estimates).
 1. Linear model. With J from ``linearise``, an output is y = y0 + J (x - x0) and the
    tip error |d0 + J_d (x - x0)|. P(spec) under the linear model is exact for one
    signed output (a normal with SD sqrt(J Sigma J^T)); for norms and joint specs it is
-   estimated on 50 000 fixed Gaussian surrogate draws. Sources are treated as normal
+   estimated on 20 000 fixed Gaussian surrogate draws. Sources are treated as normal
    with their SD (an approximation for uniform ones). The largest scale that meets the
    spec is found by bisection.
 2. Allocation across all sources: equal contribution (sigma_i proportional to
@@ -98,7 +98,7 @@ class _Evaluator:
         self.lin = lin
         # Gaussian surrogate draws of the sources' deviations, in units of their SD.
         rng = np.random.default_rng(seed + 7919)
-        g = rng.standard_normal((max(n, 50_000), len(PERTURBATION_FIELDS)))
+        g = rng.standard_normal((max(n, 20_000), len(PERTURBATION_FIELDS)))
         if problem.correlation is not None:
             from .propagate.linear import source_covariance
 
@@ -154,30 +154,33 @@ class _Evaluator:
             k = OUTPUTS.index(o)
             if o in NORMS:
                 jv = lin.vector_jacobian[NORMS.index(o)]  # (T, 3, 21)
-                d = lin.vector_nominal[NORMS.index(o)][None] + np.einsum("tai,ni->nta", jv, dx)
-                ok &= np.linalg.norm(d, axis=-1) <= lim
+                t = jv.shape[0]
+                d = (dx @ jv.reshape(t * 3, -1).T).reshape(-1, t, 3)  # BLAS, not einsum
+                d += lin.vector_nominal[NORMS.index(o)][None]
+                ok &= np.sum(d * d, axis=-1) <= lim * lim
             else:
                 y = lin.mean[None, :, k] + dx @ lin.jacobian[:, k, :].T
                 ok &= np.abs(y) <= lim
         return float(ok.mean(axis=0).min())
 
 
-def _bisect(pred, start: float = 1.0, iters: int = 40, rtol: float = 1e-4) -> float:
+def _bisect(pred, start: float = 1.0, iters: int = 40, rtol: float = 1e-4,
+            factor: float = 4.0) -> float:
     """Largest s > 0 with pred(s) True, for pred decreasing in s (geometric bisection).
 
     Returns inf when pred holds at 1e6 * start (the source does not bound the spec) and
     0 when it fails at 1e-9 * start (nothing meets it).
     """
     if pred(start):
-        lo, hi = start, 4.0 * start
+        lo, hi = start, factor * start
         while pred(hi):
-            lo, hi = hi, 4.0 * hi
+            lo, hi = hi, factor * hi
             if hi > 1e6 * start:
                 return float("inf")
     else:
-        lo, hi = start / 4.0, start
+        lo, hi = start / factor, start
         while not pred(lo):
-            lo, hi = lo / 4.0, lo
+            lo, hi = lo / factor, lo
             if lo < 1e-9 * start:
                 return 0.0
     for _ in range(iters):
@@ -243,7 +246,7 @@ def run_tolerance(study, problem: Problem, lin=None, progress: bool = False) -> 
                     e2 = np.zeros(m)
                     e2[i] = c * s_lin
                     return mc_meets(e2)
-                c = _bisect(mc_ok, iters=8, rtol=1e-2)
+                c = _bisect(mc_ok, iters=8, rtol=1e-2, factor=1.25)
                 s_mc = c * s_lin if np.isfinite(c) else float("inf")
             else:
                 s_mc = s_lin
@@ -265,7 +268,7 @@ def run_tolerance(study, problem: Problem, lin=None, progress: bool = False) -> 
         def mc_common(c, scales_lin=scales_lin):
             return mc_meets(c * scales_lin)
 
-        c = _bisect(mc_common, iters=10, rtol=5e-3)
+        c = _bisect(mc_common, iters=10, rtol=5e-3, factor=1.25)
         scales_mc = c * scales_lin
         x_fresh = perturbation_samples(problem, n, seed + 1_000_003)
         k, nn = ev.mc_pass(spec, scales_mc, x0=x_fresh)
@@ -312,7 +315,7 @@ def run_tolerance(study, problem: Problem, lin=None, progress: bool = False) -> 
                 e[i] = s
                 return ev.linear_probability(sp, e) >= sp.probability
 
-            vals.append(_bisect(ok) * ev.base_sd[i])
+            vals.append(_bisect(ok, rtol=1e-3) * ev.base_sd[i])
         curves[nm] = vals
     summary = {"specs": out_specs, "headline": headline,
                "curves": {"output": " and ".join(base.outputs), "probability": base.probability,
