@@ -89,6 +89,10 @@ class Problem:
     correlation: Correlation | None = None
 
     def __post_init__(self):
+        # The nominal trocar, once, outside any trace (evaluate() is traced often; the
+        # compiled nominal plan is shared with nominal_plan()).
+        self.__dict__.setdefault("_compiled", {})["nominal_trocar"] = int(
+            simulate_jit(self.scenario).plan.trocar_index)
         for name, dist in self.distributions.items():
             get_source(name)
             if not isinstance(dist, Distribution):
@@ -152,11 +156,7 @@ class Problem:
 
     def nominal_trocar(self):
         """Trocar the nominal plan chooses (cached: evaluate() is traced often)."""
-        cache = self.__dict__.setdefault("_compiled", {})
-        if "nominal_trocar" not in cache:
-            with jax.ensure_compile_time_eval():  # may be first asked inside a trace
-                cache["nominal_trocar"] = int(simulate_jit(self.scenario).plan.trocar_index)
-        return cache["nominal_trocar"]
+        return self.__dict__["_compiled"]["nominal_trocar"]
 
     def evaluate(self, x) -> Evaluation:
         """Outputs and flags for perturbation vectors x (n, 21) (vmapped simulate)."""
