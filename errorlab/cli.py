@@ -167,6 +167,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("errorlab: interrupted; nothing written", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into head & co.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover
