@@ -39,7 +39,7 @@ from .plan import (
     visible_centre_body,
     wider_than,
 )
-from .rotations import axis_angle, rotate, rotate_x, rotate_y, rotate_z, rotz
+from .rotations import rotate, rotate_x, rotate_y, rotate_z
 from .scene import tilt_apply, trocar_frame
 
 
@@ -91,20 +91,13 @@ class Outcome(NamedTuple):
     outside_visible: jnp.ndarray  # (T,) bool, with the true tilt and microscope
 
 
-def true_robot_frame(plan: Plan, rcm_world, world: World):
-    """Planned frame turned by the trocar-frame error and the alignment about Z."""
-    t, _, n = trocar_frame(rcm_world)
-    r_trocar = axis_angle(n, world.trocar_yaw) @ axis_angle(t, world.trocar_roll)
-    return rotz(world.robot_alignment_z) @ r_trocar @ plan.robot_frame
-
-
 def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> Outcome:
     """Run the plan in the true world (see the module docstring)."""
     a, b = world.alpha, world.beta
     trocars_w = tilt_apply(a, b, world.trocars_body)
     rcm = jnp.einsum("n,ni->i", plan.trocar_weights, trocars_w)
     targets_w = tilt_apply(a, b, world.targets_body)
-    # The true robot frame F_w = rotz(dpsi) rot(n, yaw) rot(t, roll) F (true_robot_frame)
+    # The true robot frame F_w = rotz(dpsi) rot(n, yaw) rot(t, roll) F (docs/model.md 9)
     # applied to vectors one rotation at a time: elementwise, no 3x3 products.
     t_ax, _, n_ax = trocar_frame(rcm)
     theta_ini = jnp.radians(plan.theta_ini_deg)

@@ -214,11 +214,6 @@ class Plan(NamedTuple):
     depth_out_of_range: jnp.ndarray  # (T,) bool
 
 
-def angle_between(a, b):
-    """Angle [rad] between vectors, robust near 0 and pi (atan2 of |a x b| and a.b)."""
-    return fm.atan2(jnp.linalg.norm(jnp.cross(a, b), axis=-1), jnp.sum(a * b, axis=-1))
-
-
 def wider_than(a, b, half_angle_rad):
     """angle(a, b) > half_angle, as a.b < cos(half) |a| |b| (no inverse trig: this
     flag is evaluated for every sample and target)."""

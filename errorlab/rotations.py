@@ -59,10 +59,6 @@ def _parts(v):
     return v[..., 0], v[..., 1], v[..., 2]
 
 
-def _sc(a):
-    return sincos(a)
-
-
 def _out(parts):
     # Materialise each rotated vector: left to itself XLA's CPU fusion recomputes a
     # component in every consumer, and nested rotations multiply that (each component
@@ -72,28 +68,28 @@ def _out(parts):
 
 def rotate_x(a, v):
     """rotx(a) @ v, broadcasting a (...) over v (..., 3)."""
-    s, c = _sc(a)
+    s, c = sincos(a)
     x, y, z = _parts(v)
     return _out([x, c * y - s * z, s * y + c * z])
 
 
 def rotate_y(a, v):
     """roty(a) @ v."""
-    s, c = _sc(a)
+    s, c = sincos(a)
     x, y, z = _parts(v)
     return _out([c * x + s * z, y, -s * x + c * z])
 
 
 def rotate_z(a, v):
     """rotz(a) @ v."""
-    s, c = _sc(a)
+    s, c = sincos(a)
     x, y, z = _parts(v)
     return _out([c * x - s * y, s * x + c * y, z])
 
 
 def rotate(axis, a, v):
     """axis_angle(axis, a) @ v by Rodrigues: v c + (k x v) s + k (k . v)(1 - c)."""
-    s, c = _sc(a)
+    s, c = sincos(a)
     kx, ky, kz = _parts(axis)
     x, y, z = _parts(v)
     d = (kx * x + ky * y + kz * z) * (1 - c)

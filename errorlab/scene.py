@@ -175,8 +175,3 @@ def perturbation_from_vector(x) -> Perturbation:
     """Perturbation from an array whose last axis follows ``PERTURBATION_FIELDS``."""
     x = jnp.asarray(x)
     return Perturbation(**{name: x[..., i] for i, name in enumerate(PERTURBATION_FIELDS)})
-
-
-def perturbation_to_vector(p: Perturbation):
-    return jnp.stack([jnp.asarray(getattr(p, n), dtype=float) for n in PERTURBATION_FIELDS],
-                     axis=-1)

@@ -171,3 +171,28 @@ def test_linear_study_kind(tmp_path):
     # d/dx arctan(x / 15 mm) at 0 = 1/15 rad/mm (seed Eq. (error2), 35 - 20 mm)
     assert sens["per_unit"] == pytest.approx(np.degrees(1 / 15.0), rel=1e-9)
     assert summary["outputs"]["theta2_deg"]["sd"] == pytest.approx(0.5 * np.degrees(1 / 15))
+
+
+def test_keep_samples_refused_for_huge_runs(tmp_path):
+    text = GOOD.replace("samples = 3000", "samples = 2000000\nkeep_samples = true")
+    with pytest.raises(InputError, match="analysis.keep_samples"):
+        load_study(_write(tmp_path, text))
+
+
+def test_reports_command_with_no_studies(tmp_path, capsys):
+    out = tmp_path / "reports"
+    assert main(["reports", "--studies", str(tmp_path), "--out", str(out)]) == 2
+    assert "no study files" in capsys.readouterr().err and not out.exists()
+
+
+def test_comparison_verdict_names_shares_and_biases():
+    from errorlab.runner import comparison_verdict
+
+    rows = {"theta2_deg": {"seed_mean": 0.1, "seed_sd": 2.0, "errorlab_mean": 0.0,
+                           "errorlab_sd": 1.0},
+            "depth_mm": {"seed_mean": 1.8, "seed_sd": 1.5, "errorlab_mean": 0.0,
+                         "errorlab_sd": 0.02}}
+    v = comparison_verdict(rows)
+    assert "theta2 50%" in v and "Z 1%" in v
+    # 1.8 mm exceeds two standard errors (2 * 1.5 / 4) of the measured mean; 0.1 does not
+    assert "Z (+1.80)" in v and "theta2 (+0.10)" not in v

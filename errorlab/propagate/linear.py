@@ -105,14 +105,6 @@ def norm_moments(d0: np.ndarray, cov: np.ndarray):
     return mean, np.sqrt(np.clip(second - mean**2, 0.0, None))
 
 
-def vector_jacobians(problem: Problem):
-    """(J_v (2, T, 3, 21), v0 (2, T, 3)) for the vectors behind NORMS."""
-    x0 = jnp.asarray(problem.nominal_vector())
-    (_, v0), (_, jv) = _value_and_jacobian(problem.scenario,
-                                           jnp.int32(problem.nominal_trocar()), x0)
-    return np.moveaxis(np.asarray(jv), 1, 0), np.moveaxis(np.asarray(v0), 1, 0)
-
-
 def linearise(problem: Problem) -> LinearResult:
     """First-order propagation of the problem's sources (see module docstring)."""
     x0 = jnp.asarray(problem.nominal_vector())

@@ -181,6 +181,3 @@ class Problem:
             outs.append(np.asarray(ev.outputs)[:chunk - pad])
             flags.append(np.asarray(ev.flags)[:chunk - pad])
         return Evaluation(np.concatenate(outs), np.concatenate(flags))
-
-    def with_distributions(self, distributions: dict) -> Problem:
-        return dataclasses.replace(self, distributions=distributions)
