@@ -31,13 +31,18 @@ def _poly(z, coef):
     return acc
 
 
+def sincos_reduced(r):
+    """(sin r, cos r) for |r| <= pi/4 (the polynomials alone, no reduction)."""
+    z = r * r
+    return r + r * z * _poly(z, _SIN), 1.0 - 0.5 * z + z * z * _poly(z, _COS)
+
+
 def _sincos64(x):
     k = jnp.round(x * _TWO_OVER_PI)
     r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_2T
-    z = r * r
-    s = r + r * z * _poly(z, _SIN)
-    c = 1.0 - 0.5 * z + z * z * _poly(z, _COS)
-    q = jnp.mod(k, 4.0)
+    s, c = sincos_reduced(r)
+    # k mod 4 by floor, not jnp.mod: XLA's CPU backend calls fmod per element (30 ns).
+    q = k - 4.0 * jnp.floor(0.25 * k)
     sin = jnp.where(q == 0, s, jnp.where(q == 1, c, jnp.where(q == 2, -s, -c)))
     cos = jnp.where(q == 0, c, jnp.where(q == 1, -s, jnp.where(q == 2, -c, s)))
     return sin, cos

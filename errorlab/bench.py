@@ -5,14 +5,16 @@ at its default distribution and the exact initial-position solve (the same arith
 in all three implementations). Timed after compilation, in one process, so the
 ratios compare like with like on the same (noisy) machine:
 
-* errorlab: ``jax.random`` draws -> perturbations -> vmapped workflow -> on-device
-  reduction, in chunks of 65536 samples (``lax``-free Python loop over chunks);
+* errorlab: Philox normals -> perturbations -> vmapped workflow -> on-device
+  reduction, in chunks of 16384 samples (a Python loop over chunks);
 * the per-sample NumPy loop of ``errorlab.reference`` (what a researcher writes first),
   on a subset;
 * the vectorised NumPy version of ``errorlab.reference``.
 
 Peak memory: the process's peak RSS after N/4 and after N samples (flat in N means
-the two agree up to allocator noise).
+the two agree up to allocator noise). The random normals alone are timed for
+errorlab's Philox/Box-Muller generator and for ``jax.random.normal`` (threefry), the
+reason errorlab has its own.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ def reference_params() -> dict:
     return p
 
 
-def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 65536,
+def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 16384,
               image: bool = True) -> dict:
     from .reference import simulate_loop, simulate_vectorised
 
@@ -99,6 +101,7 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 6
     loop_rate = loop_samples / (time.perf_counter() - t0)
 
     res = {
+        **_rng_rates(problem),
         "samples": n_done, "targets_per_sample": len(SEED_TARGETS_DEG),
         "sources_active": problem.dimension, "dtype": "float64",
         "device": str(jax.devices()[0]), "devices": len(jax.devices()), "cpu_count": _cpus(),
@@ -119,6 +122,32 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 6
     return res
 
 
+def _rng_rates(problem: Problem, blocks: int = 64, repeat: int = 5) -> dict:
+    """ns per standard normal: errorlab's Philox/Box-Muller and jax.random.normal."""
+    d = problem.dimension
+
+    @jax.jit
+    def philox(b):
+        return jnp.sum(normal_draws(problem, 0, b), axis=0)
+
+    @jax.jit
+    def threefry(b):
+        base = jax.random.key(0)
+        one = jax.vmap(lambda i: jax.random.normal(jax.random.fold_in(base, i), (BLOCK, d)))
+        return jnp.sum(one(b), axis=(0, 1))
+
+    out = {}
+    ids = jnp.arange(blocks)
+    for name, f in (("rng_philox_ns_per_normal", philox),
+                    ("rng_threefry_ns_per_normal", threefry)):
+        jax.block_until_ready(f(ids))
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            jax.block_until_ready(f(ids))
+        out[name] = (time.perf_counter() - t0) / repeat / (blocks * BLOCK * d) * 1e9
+    return out
+
+
 def _cpus() -> int:
     import os
 
@@ -136,6 +165,8 @@ def format_bench(r: dict) -> str:
         f"  NumPy per-sample loop   {r['reference_loop_samples_per_s']:>14,.0f} samples/s"
         f"   (errorlab is {r['speedup_vs_loop']:.0f}x)",
         f"  peak RSS {r['peak_rss_mb']:.0f} MB (after N/4: {r['peak_rss_mb_at_quarter']:.0f} MB)",
+        f"  random normals: Philox/Box-Muller {r['rng_philox_ns_per_normal']:.1f} ns, "
+        f"jax.random.normal {r['rng_threefry_ns_per_normal']:.1f} ns per value",
     ]
     if "image_locate_2000px_s" in r:
         lines.append(f"  image: locate a 2000 x 2000 px image in "

@@ -335,8 +335,8 @@ def parse_study(data: dict, path: str = "<study>", text: str = "",
         raise _err(path, "analysis.samples", an["samples"], "an integer >= 2")
     if an["chunk_size"] < 1:
         raise _err(path, "analysis.chunk_size", an["chunk_size"], "an integer >= 1")
-    if an["seed"] < 0:
-        raise _err(path, "analysis.seed", an["seed"], "an integer >= 0")
+    if not 0 <= an["seed"] < 2**63:
+        raise _err(path, "analysis.seed", an["seed"], "an integer in [0, 2**63)")
     if an["keep_samples"] and an["samples"] * len(scenario.targets_deg) > 2_000_000:
         raise _err(path, "analysis.keep_samples", True, "false for more than 2e6 rows "
                    "(samples x targets); the statistics do not need the samples")

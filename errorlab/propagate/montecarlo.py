@@ -1,10 +1,11 @@
 """Monte Carlo and quasi-Monte Carlo propagation, streamed in chunks.
 
-Randomness. Samples come in fixed blocks of ``BLOCK`` samples. Block b of a run with
-seed s draws source j from ``normal(fold_in(fold_in(key(s), b), SOURCE_INDEX[j]))``,
-so a sample's values depend only on (seed, sample index, source) - not on the chunk
-size, and not on which other sources are active (adding a source does not shift
-the draws of the others). QMC samplers (scrambled Sobol', Latin hypercube) give row
+Randomness. Sample k of source j in a run with seed s is the k-th standard normal
+of Philox stream ``SOURCE_INDEX[j]`` under key s (``philox``: counter-based, so the
+value is a pure function of (s, j, k)). A sample's values therefore depend on
+nothing else - not on the chunk size, and not on which other sources are active
+(adding a source does not shift the draws of the others). Chunks are whole blocks
+of ``BLOCK`` samples. QMC samplers (scrambled Sobol', Latin hypercube) give row
 i of one fixed sequence (``qmc.unit_samples``), mapped through the inverse CDFs.
 
 Statistics. Each chunk is reduced on the host into mergeable accumulators
@@ -27,6 +28,7 @@ import numpy as np
 from .._devices import sharding_for
 from ..sources import SOURCE_INDEX
 from . import stats
+from .philox import block_normals, seed_key
 from .problem import FLAGS, OUTPUTS, Problem
 from .qmc import unit_samples
 
@@ -48,19 +50,16 @@ class MonteCarloResult(NamedTuple):
     pooled_counts: np.ndarray | None = None  # (K, n_bins + 2) with under/overflow bins
 
 
-def normal_draws(problem: Problem, seed: int, block_ids):
-    """Standard normals for the given blocks, shape (len(block_ids) * BLOCK, d)."""
-    base = jax.random.key(jnp.asarray(seed, dtype=jnp.uint32))
+def normal_draws(problem: Problem, seed, block_ids):
+    """Standard normals for the given blocks, shape (len(block_ids) * BLOCK, d).
+
+    Column j is the Philox stream of source ``problem.random_names[j]``, numbered by
+    its registry index (``philox.block_normals``)."""
     ids = [SOURCE_INDEX[n] for n in problem.random_names]
-
-    def one(b):
-        kb = jax.random.fold_in(base, b)
-        cols = [jax.random.normal(jax.random.fold_in(kb, i), (BLOCK,), dtype=jnp.float64)
-                for i in ids]
-        return jnp.stack(cols, axis=-1) if cols else jnp.zeros((BLOCK, 0))
-
-    z = jax.vmap(one)(jnp.asarray(block_ids))
-    return z.reshape(-1, len(ids))
+    block_ids = jnp.asarray(block_ids)
+    if not ids:
+        return jnp.zeros((block_ids.shape[0] * BLOCK, 0))
+    return block_normals(seed_key(seed), block_ids, ids, BLOCK)
 
 
 def perturbation_samples(problem: Problem, n: int, seed: int, sampler: str = "random",
@@ -124,7 +123,7 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
     n_samples : number of samples (for "sobol" a power of two keeps the balance
         properties of the sequence).
     seed : the run's seed; the same seed gives the same samples for any chunk size.
-    sampler : "random" (jax.random), "sobol" (scrambled, scipy.stats.qmc) or "lhs".
+    sampler : "random" (Philox normals), "sobol" (scrambled, scipy.stats.qmc) or "lhs".
     chunk_size : samples per compiled call, rounded up to a multiple of BLOCK.
     thresholds : {output: [t, ...]} for P(|error| <= t).
     keep_samples : also return every sample as a pandas DataFrame (small runs).

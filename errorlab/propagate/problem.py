@@ -148,7 +148,9 @@ class Problem:
         random = {name: j for j, name in enumerate(self.random_names)}
         cols = [self.distributions[n].from_normal(z[..., random[n]]) if n in random
                 else jnp.full(z.shape[:-1], fixed[i]) for i, n in enumerate(PERTURBATION_FIELDS)]
-        return jnp.stack(cols, axis=-1)
+        # Materialised: fused into the model, XLA recomputes the draws in every consumer
+        # of a source (25 % of a Monte Carlo step in ``errorlab bench``).
+        return jax.lax.optimization_barrier(jnp.stack(cols, axis=-1))
 
     def perturbations_from_unit(self, u):
         """(n, d) points of the unit cube (QMC) -> (n, 21) perturbation vectors."""
