@@ -98,7 +98,8 @@ def _exact_position(robot: RobotModel, gamma_rad):
     continuous through gamma = 0 is u = -t (L^2 + S^2) / (L + sqrt(L^2 + t^2 (L^2 + S^2))).
     """
     lev, s = robot.lever_mm, robot.stroke_mm
-    t = jnp.tan(2.0 * gamma_rad)
+    s2g, c2g = fm.sincos(2.0 * gamma_rad)  # tan as sin/cos: XLA's f64 tan is scalar
+    t = s2g / c2g
     q = lev**2 + s**2
     u = -t * q / (lev + jnp.sqrt(lev**2 + t**2 * q))
     return u - robot.stroke_offset_mm

@@ -97,3 +97,28 @@ def test_sincos_turn_matches_numpy():
 def test_seed_out_of_range(seed):
     with pytest.raises(ValueError, match="seed"):
         seed_key(seed)
+
+
+def test_draws_follow_the_documented_counter_layout():
+    # docs/model.md section 11, evaluated in NumPy for a few (seed, source, sample).
+    from errorlab.propagate.montecarlo import BLOCK, normal_draws
+    from errorlab.propagate.problem import Problem
+    from errorlab.sources import REGISTRY, SOURCE_INDEX
+    from errorlab.workflow import make_scenario
+
+    names = ("trocar_roll_deg", "kappa_deg", "microscope_level_y_deg")
+    problem = Problem(make_scenario([[150.0, 140.0]]), {n: REGISTRY[n].default for n in names})
+    seed = 2**33 + 12345
+    z = np.asarray(normal_draws(problem, seed, jnp.array([3])))  # samples 3072..4095
+    key = (np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32))
+    for col, name in enumerate(problem.random_names):
+        for k in (3 * BLOCK, 3 * BLOCK + 1, 3 * BLOCK + 777):
+            m = k // 2
+            x = [int(w) for w in philox4x32(
+                (np.uint32(m & 0xFFFFFFFF), np.uint32(m >> 32),
+                 np.uint32(SOURCE_INDEX[name]), np.uint32(0)), key)]
+            u1 = 1.0 - ((x[0] << 20) | (x[1] >> 12)) * 2.0**-52
+            u2 = ((x[2] << 20) | (x[3] >> 12)) * 2.0**-52
+            r = np.sqrt(-2.0 * np.log(u1))
+            want = r * (np.cos(2 * np.pi * u2) if k % 2 == 0 else np.sin(2 * np.pi * u2))
+            assert z[k - 3 * BLOCK, col] == pytest.approx(want, abs=1e-14)
