@@ -52,6 +52,7 @@ def _write(tmp_path, text, name="s.toml"):
     (("[[170, 0], [170, 180]]", "[[80, 0], [170, 180]]"), "scenario.targets_deg[0]",
      "[90, 180]"),
     (("kind = \"montecarlo\"", "kind = \"magic\""), "study.kind", "montecarlo"),
+    (("seed = 4", "seed = 9223372036854775808"), "analysis.seed", "[0, 2**63)"),
     (("experiment = \"function5\"", "experiment = \"mars\""), "compare.experiment",
      "whole_workflow"),
 ])
