@@ -29,6 +29,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from . import _fastmath as fm
+from ._fastmath import sincos
 from ._pytree import pytree_dataclass
 from .plan import (
     Plan,
@@ -39,7 +40,7 @@ from .plan import (
     visible_centre_body,
     wider_than,
 )
-from .rotations import rotate, rotate_x, rotate_y, rotate_z
+from .rotations import negate_angle, rotate, rotate_x, rotate_y, rotate_z
 from .scene import tilt_apply, trocar_frame
 
 
@@ -100,19 +101,22 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     # The true robot frame F_w = rotz(dpsi) rot(n, yaw) rot(t, roll) F (docs/model.md 9)
     # applied to vectors one rotation at a time: elementwise, no 3x3 products.
     t_ax, _, n_ax = trocar_frame(rcm)
-    theta_ini = jnp.radians(plan.theta_ini_deg)
+    # Each angle's (sin, cos) once: the inverse frame rotates by the negated angles.
+    ini = sincos(jnp.radians(plan.theta_ini_deg))
+    roll, yaw = sincos(world.trocar_roll), sincos(world.trocar_yaw)
+    dpsi = sincos(world.robot_alignment_z)
 
     def frame_apply(w):
-        v = from_robot(theta_ini, side, w)
-        v = rotate(t_ax, world.trocar_roll, v)
-        v = rotate(n_ax, world.trocar_yaw, v)
-        return rotate_z(world.robot_alignment_z, v)
+        v = from_robot(ini, side, w)
+        v = rotate(t_ax, roll, v)
+        v = rotate(n_ax, yaw, v)
+        return rotate_z(dpsi, v)
 
     def frame_apply_t(v):
-        v = rotate_z(-world.robot_alignment_z, v)
-        v = rotate(n_ax, -world.trocar_yaw, v)
-        v = rotate(t_ax, -world.trocar_roll, v)
-        return to_robot(theta_ini, side, v)
+        v = rotate_z(negate_angle(dpsi), v)
+        v = rotate(n_ax, negate_angle(yaw), v)
+        v = rotate(t_ax, negate_angle(roll), v)
+        return to_robot(ini, side, v)
 
     t2 = jnp.radians(plan.theta2_deg) + world.joint_offset_theta2 + world.bend_x
     t4 = jnp.radians(plan.theta4_deg) + world.joint_offset_theta4 + world.bend_y

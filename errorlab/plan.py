@@ -18,7 +18,7 @@ from ._checks import check_interval, check_positive
 from ._fastmath import sincos
 from ._pytree import pytree_dataclass, static_field
 from .robot import RobotModel, initial_position, theta4_limit_rad, working_angle_rad
-from .rotations import rotate_x, rotate_z, rotx, roty, rotz
+from .rotations import negate_angle, rotate_x, rotate_z, rotx, roty, rotz
 from .scene import side_rotation_rad, tilt_apply
 
 E_INSTRUMENT = (0.0, 0.0, -1.0)  # the seed's v_z-unit: the instrument points down its axis
@@ -81,8 +81,11 @@ def visible_centre_body(alpha, beta, radius_mm):
     of the view once the eye is tilted by (alpha, beta) (D6).
     """
     r = jnp.asarray(radius_mm)
-    sa, ca = sincos(2 * alpha)
-    sb, cb = sincos(2 * beta)
+    # Double angles from sincos(alpha), sincos(beta), which tilt_apply needs anyway.
+    s1, c1 = sincos(alpha)
+    sa, ca = 2.0 * s1 * c1, (c1 - s1) * (c1 + s1)
+    s1, c1 = sincos(beta)
+    sb, cb = 2.0 * s1 * c1, (c1 - s1) * (c1 + s1)
     return r * jnp.stack([sb * ca, -sa, -ca * cb], axis=-1)
 
 
@@ -114,13 +117,14 @@ def robot_frame(theta_ini, side: int):
 
 
 def to_robot(theta_ini, side: int, v_world):
-    """F^T v = rotx(theta_ini) rotz(-psi_side) v, without forming F (elementwise)."""
+    """F^T v = rotx(theta_ini) rotz(-psi_side) v, without forming F (elementwise);
+    theta_ini [rad] or its (sin, cos)."""
     return rotate_x(theta_ini, rotate_z(-jnp.asarray(side_rotation_rad(side)), v_world))
 
 
 def from_robot(theta_ini, side: int, w):
     """F w = rotz(psi_side) rotx(-theta_ini) w."""
-    return rotate_z(jnp.asarray(side_rotation_rad(side)), rotate_x(-theta_ini, w))
+    return rotate_z(jnp.asarray(side_rotation_rad(side)), rotate_x(negate_angle(theta_ini), w))
 
 
 def joint_angles_local(w):

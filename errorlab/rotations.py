@@ -66,30 +66,44 @@ def _out(parts):
     return jax.lax.optimization_barrier(jnp.stack(parts, axis=-1))
 
 
+def angle_sincos(a):
+    """(sin a, cos a) of an angle [rad], or the pair itself if ``a`` is one already:
+    the rotations below take either, so a caller that rotates by a and by -a (a
+    frame and its inverse) evaluates the trigonometry once."""
+    return a if isinstance(a, tuple) else sincos(a)
+
+
+def negate_angle(a):
+    """-a, for an angle or a (sin, cos) pair."""
+    if isinstance(a, tuple):
+        return -a[0], a[1]
+    return -a
+
+
 def rotate_x(a, v):
-    """rotx(a) @ v, broadcasting a (...) over v (..., 3)."""
-    s, c = sincos(a)
+    """rotx(a) @ v, broadcasting a (...) over v (..., 3); a an angle or (sin, cos)."""
+    s, c = angle_sincos(a)
     x, y, z = _parts(v)
     return _out([x, c * y - s * z, s * y + c * z])
 
 
 def rotate_y(a, v):
     """roty(a) @ v."""
-    s, c = sincos(a)
+    s, c = angle_sincos(a)
     x, y, z = _parts(v)
     return _out([c * x + s * z, y, -s * x + c * z])
 
 
 def rotate_z(a, v):
     """rotz(a) @ v."""
-    s, c = sincos(a)
+    s, c = angle_sincos(a)
     x, y, z = _parts(v)
     return _out([c * x - s * y, s * x + c * y, z])
 
 
 def rotate(axis, a, v):
     """axis_angle(axis, a) @ v by Rodrigues: v c + (k x v) s + k (k . v)(1 - c)."""
-    s, c = sincos(a)
+    s, c = angle_sincos(a)
     kx, ky, kz = _parts(axis)
     x, y, z = _parts(v)
     d = (kx * x + ky * y + kz * z) * (1 - c)

@@ -112,15 +112,27 @@ def displace_on_sphere(p, ring_mm, meridian_mm):
     with t x q = (ez |q|^2 - q q_z) / rho_q): elementwise, no 3x3 products.
     """
     x, y, z = p[..., 0], p[..., 1], p[..., 2]
-    rho = jnp.hypot(x, y)
+    return _displace(x, y, z, jnp.hypot(x, y), x * x + y * y + z * z, ring_mm, meridian_mm)
+
+
+def displaced_trocars(layout: TrocarLayout, radius_mm, ring_mm, meridian_mm):
+    """``displace_on_sphere(trocar_positions(layout, radius_mm), ring_mm, meridian_mm)``
+    with the trigonometry evaluated once: every trocar of a layout lies at the same
+    distance rho from the Z axis and |p| from the centre, so both arcs are the same
+    angle for all of them."""
+    p = trocar_positions(layout, radius_mm)
+    rho = jnp.asarray(layout.ring_radius_mm, dtype=p.dtype)
+    q2 = rho * rho + p[0, 2] * p[0, 2]
+    return _displace(p[..., 0], p[..., 1], p[..., 2], rho, q2, ring_mm, meridian_mm)
+
+
+def _displace(x, y, z, rho, q2, ring_mm, meridian_mm):
     s1, c1 = sincos(ring_mm / rho)
     # rotz(-b) (x, y) = (x cos b + y sin b, -x sin b + y cos b) moves toward +t = p x ez
     qx, qy = x * c1 + y * s1, -x * s1 + y * c1
-    q2 = x * x + y * y + z * z
-    radius = jnp.sqrt(q2)
     # d/da of a rotation about t is t x q, which points to +Z (anterior); the posterior
     # direction (away from the limbus) is the negative angle.
-    s2, c2 = sincos(-meridian_mm / radius)
+    s2, c2 = sincos(-meridian_mm / jnp.sqrt(q2))
     k = s2 / rho
     return jnp.stack([qx * c2 - k * qx * z, qy * c2 - k * qy * z, z * c2 + k * (q2 - z * z)],
                      axis=-1)

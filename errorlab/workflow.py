@@ -45,7 +45,7 @@ from .eye import (
 )
 from .plan import Plan, PlannerConfig, eye_tilt, plan_robot
 from .robot import RobotModel
-from .scene import Perturbation, TrocarLayout, displace_on_sphere, trocar_positions
+from .scene import Perturbation, TrocarLayout, displaced_trocars
 
 
 @pytree_dataclass
@@ -159,10 +159,10 @@ def simulate(sc: Scenario, p: Perturbation = Perturbation()) -> Trial:
     b_bel = b_true + rad(p.eye_detection_y_deg)
 
     # Function 2: trocar poses, planted (world and belief) and detected (belief).
-    tro_true = displace_on_sphere(trocar_positions(sc.layout, r_true),
-                                  p.trocar_placement_ring_mm, p.trocar_placement_meridian_mm)
-    tro_bel = displace_on_sphere(
-        trocar_positions(sc.layout, r_nom),
+    tro_true = displaced_trocars(sc.layout, r_true, p.trocar_placement_ring_mm,
+                                 p.trocar_placement_meridian_mm)
+    tro_bel = displaced_trocars(
+        sc.layout, r_nom,
         p.trocar_placement_ring_mm + p.trocar_detection_ring_mm,
         p.trocar_placement_meridian_mm + p.trocar_detection_meridian_mm,
     )

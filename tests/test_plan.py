@@ -27,6 +27,7 @@ from errorlab.scene import (
     Perturbation,
     TrocarLayout,
     displace_on_sphere,
+    displaced_trocars,
     tilt_matrix,
     trocar_frame,
     trocar_positions,
@@ -227,6 +228,20 @@ def test_displace_on_sphere():
     assert np.arccos(np.dot(p, q) / R**2) * R == pytest.approx(0.4, abs=1e-10)
     ang0 = np.arctan2(RHO, ZT)  # polar angle from the anterior pole
     assert np.arctan2(np.hypot(q[0], q[1]), q[2]) == pytest.approx(ang0 + 0.4 / R, abs=1e-12)
+
+
+@pytest.mark.parametrize("side", [3, 9])
+def test_displaced_trocars_equal_displacing_each(side):
+    # The shared-angle form equals moving every trocar on its own, for random arcs,
+    # radii and layouts (including the degenerate eye smaller than the ring: z = 0).
+    rng = np.random.default_rng(side)
+    for radius in (12.1, 11.3, 8.0):
+        lay = TrocarLayout(side=side, offsets_deg=(-25.0, 0.0, 15.0, 40.0),
+                           ring_radius_mm=float(rng.uniform(7.5, 9.5)))
+        for ring, meridian in rng.normal(0.0, 0.8, size=(5, 2)):
+            want = displace_on_sphere(trocar_positions(lay, radius), ring, meridian)
+            got = displaced_trocars(lay, radius, ring, meridian)
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=0, atol=1e-13)
 
 
 def test_tilt_matrix():
