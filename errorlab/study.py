@@ -83,7 +83,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "analysis": {
         "samples": (int, 100_000, "", "Monte Carlo samples (sobol: base samples N)"),
-        "seed": (int, 0, "", "random seed"),
+        "seed": (int, 0, "0 <= seed < 2**63", "random seed"),
         "sampler": (str, "random", "random|sobol|lhs", "sampling method"),
         "chunk_size": (int, 16384, "", "samples per compiled call"),
         "quantiles": (list, [0.05, 0.5, 0.95], "", "reported quantiles"),

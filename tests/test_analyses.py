@@ -130,5 +130,6 @@ def test_bench_smoke_keys():
 
     r = run_bench(samples=65536, loop_samples=20, image=False)
     for k in ("samples_per_s", "reference_loop_samples_per_s",
-              "reference_vectorised_samples_per_s", "peak_rss_mb"):
+              "reference_vectorised_samples_per_s", "peak_rss_mb",
+              "rng_philox_ns_per_normal", "rng_threefry_ns_per_normal"):
         assert r[k] > 0

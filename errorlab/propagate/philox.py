@@ -5,12 +5,12 @@ Why not ``jax.random.normal``: on XLA's CPU backend its threefry bits cost about
 the 21 draws of one sample took 1.2 us on one core, a third of the whole Monte Carlo
 step (``errorlab bench`` measures both generators side by side). Philox4x32-10
 (Salmon, Moraes, Dror and Shaw, "Parallel random numbers: as easy as 1, 2, 3",
-SC'11; the generator of cuRAND, Random123 and ``jax.random``'s ``rbg`` on some
-backends) is a counter-based generator built from 32 x 32 -> 64-bit multiplies,
-which XLA vectorises; Box-Muller turns two uniforms into two normals with one log,
-one square root and one sincos, all vectorised. Statistical quality: Philox4x32-10
-passes TestU01's BigCrush (the paper's Table 2); ``tests/test_philox.py`` checks the
-Random123 known-answer vectors bit for bit and the normals' distribution.
+SC'11; one of the generators of cuRAND and Random123) is a counter-based generator
+built from 32 x 32 -> 64-bit multiplies, which XLA vectorises; Box-Muller turns two
+uniforms into two normals with one log, one square root and one sincos, all
+vectorised. Statistical quality: Philox4x32-10 passes TestU01's BigCrush (Salmon et
+al.); ``tests/test_philox.py`` checks the Random123 known-answer vectors bit for bit
+and the normals' distribution.
 
 Every output is a pure function of (seed, stream, counter), with no state:
 
