@@ -35,12 +35,12 @@ from .plan import (
     Plan,
     from_robot,
     instrument_local,
-    joint_angles_local,
+    joint_sincos_local,
     to_robot,
     visible_centre_body,
     wider_than,
 )
-from .rotations import negate_angle, rotate, rotate_x, rotate_y, rotate_z
+from .rotations import angle_sum, negate_angle, rotate, rotate_x, rotate_y, rotate_z
 from .scene import tilt_apply, trocar_frame
 
 
@@ -57,6 +57,14 @@ def bend_angle_rad(offset_mm, instrument: Instrument):
     return fm.atan(offset_mm / (instrument.length_mm - instrument.insert_mm))
 
 
+def bend_sincos(offset_mm, instrument: Instrument):
+    """(sin, cos) of ``bend_angle_rad``: (t, 1) / sqrt(1 + t^2), t = x_error / (l - l_ins).
+    The execution only rotates by the bend, so it needs no arctan."""
+    t = offset_mm / (instrument.length_mm - instrument.insert_mm)
+    c = 1.0 / jnp.sqrt(1.0 + t * t)
+    return t * c, c
+
+
 @pytree_dataclass
 class World:
     """The true state of one trial (radians and mm)."""
@@ -70,8 +78,8 @@ class World:
     robot_alignment_z: jnp.ndarray
     trocar_roll: jnp.ndarray
     trocar_yaw: jnp.ndarray
-    bend_x: jnp.ndarray
-    bend_y: jnp.ndarray
+    bend_x: jnp.ndarray  # instrument bend added to theta2 [rad], or its (sin, cos)
+    bend_y: jnp.ndarray  # ... added to theta4
     joint_offset_theta2: jnp.ndarray
     joint_offset_theta4: jnp.ndarray
     joint_offset_depth_mm: jnp.ndarray
@@ -95,14 +103,14 @@ class Outcome(NamedTuple):
 def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> Outcome:
     """Run the plan in the true world (see the module docstring)."""
     a, b = world.alpha, world.beta
-    trocars_w = tilt_apply(a, b, world.trocars_body)
-    rcm = jnp.einsum("n,ni->i", plan.trocar_weights, trocars_w)
+    # The chosen trocar is a (one-hot or soft) blend of the trocars; tilting is linear.
+    rcm = tilt_apply(a, b, jnp.sum(plan.trocar_weights[:, None] * world.trocars_body, axis=0))
     targets_w = tilt_apply(a, b, world.targets_body)
     # The true robot frame F_w = rotz(dpsi) rot(n, yaw) rot(t, roll) F (docs/model.md 9)
     # applied to vectors one rotation at a time: elementwise, no 3x3 products.
     t_ax, _, n_ax = trocar_frame(rcm)
     # Each angle's (sin, cos) once: the inverse frame rotates by the negated angles.
-    ini = sincos(jnp.radians(plan.theta_ini_deg))
+    ini = (plan.theta_ini_sincos[..., 0], plan.theta_ini_sincos[..., 1])
     roll, yaw = sincos(world.trocar_roll), sincos(world.trocar_yaw)
     dpsi = sincos(world.robot_alignment_z)
 
@@ -118,10 +126,15 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
         v = rotate(t_ax, negate_angle(roll), v)
         return to_robot(ini, side, v)
 
-    t2 = jnp.radians(plan.theta2_deg) + world.joint_offset_theta2 + world.bend_x
-    t4 = jnp.radians(plan.theta4_deg) + world.joint_offset_theta4 + world.bend_y
+    # Commanded joints = planned + kinematic offset + bend, by their (sin, cos): the
+    # planned angles are known that way (plan.joint_sincos_local), so only the two
+    # offsets need a sincos per sample.
+    cmd2 = angle_sum((plan.theta2_sincos[..., 0], plan.theta2_sincos[..., 1]),
+                     world.joint_offset_theta2, world.bend_x)
+    cmd4 = angle_sum((plan.theta4_sincos[..., 0], plan.theta4_sincos[..., 1]),
+                     world.joint_offset_theta4, world.bend_y)
     depth = plan.depth_mm + world.joint_offset_depth_mm
-    u = frame_apply(instrument_local(t2, t4))
+    u = frame_apply(instrument_local(cmd2, cmd4))
     # Where the line rcm + s u leaves the sphere |p| = r: the larger root of
     # s^2 + 2 (rcm.u) s + |rcm|^2 - r^2 = 0. For an RCM on the sphere this is -2 rcm.u;
     # the general form also serves the soft trocar blend, which lies inside the eye.
@@ -135,10 +148,12 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     tip_error = jnp.linalg.norm(offset, axis=-1)
     gap = s_hit - depth
 
-    r2, r4, rz = joint_angles_local(frame_apply_t(targets_w - rcm))
-    need2 = r2 - world.joint_offset_theta2 - world.bend_x
-    need4 = r4 - world.joint_offset_theta4 - world.bend_y
-    needz = rz - world.joint_offset_depth_mm
+    # The joint-space error, planned minus required = (planned + offsets) - true joint
+    # angle = commanded - true: the angle of the pair cmd (-) true, in (-180, 180] deg.
+    true2, true4, true_depth = joint_sincos_local(frame_apply_t(targets_w - rcm))
+    err2 = fm.atan2(*angle_sum(cmd2, negate_angle(true2)))
+    err4 = fm.atan2(*angle_sum(cmd4, negate_angle(true4)))
+    needz = true_depth - world.joint_offset_depth_mm
 
     vis_body = visible_centre_body(world.alpha, world.beta, world.radius_mm)
     vis_w = rotate_x(world.microscope_level_x,
@@ -146,8 +161,8 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     centre_w = tilt_apply(a, b, world.centre_body)
     outside = wider_than(targets_w, vis_w[None, :], visible_half_angle_rad)
     return Outcome(
-        theta2_error_deg=plan.theta2_deg - jnp.degrees(need2),
-        theta4_error_deg=plan.theta4_deg - jnp.degrees(need4),
+        theta2_error_deg=jnp.degrees(err2),
+        theta4_error_deg=jnp.degrees(err4),
         depth_error_mm=plan.depth_mm - needz,
         tip_error_mm=tip_error,
         landing_offset_mm=offset,

@@ -17,8 +17,14 @@ from . import _fastmath as fm
 from ._checks import check_interval, check_positive
 from ._fastmath import sincos
 from ._pytree import pytree_dataclass, static_field
-from .robot import RobotModel, initial_position, theta4_limit_rad, working_angle_rad
-from .rotations import negate_angle, rotate_x, rotate_z, rotx, roty, rotz
+from .robot import (
+    RobotModel,
+    initial_position,
+    theta4_limit_rad,
+    working_angle_rad,
+    working_angle_sin,
+)
+from .rotations import angle_sincos, negate_angle, rotate_x, rotx, roty, rotz, unit_pair
 from .scene import side_rotation_rad, tilt_apply
 
 E_INSTRUMENT = (0.0, 0.0, -1.0)  # the seed's v_z-unit: the instrument points down its axis
@@ -116,29 +122,53 @@ def robot_frame(theta_ini, side: int):
     return rotz(jnp.asarray(side_rotation_rad(side))) @ rotx(-theta_ini)
 
 
+def turn_to_side(side: int, v):
+    """rotz(psi_side) v, which equals rotz(-psi_side) v: psi_side is 0 or pi, so this is
+    v or (-x, -y, z), exactly (in floating point sin(pi) is 1.2e-16, not 0)."""
+    if side_rotation_rad(side) == 0.0:
+        return v
+    return v * jnp.asarray([-1.0, -1.0, 1.0], dtype=v.dtype)
+
+
 def to_robot(theta_ini, side: int, v_world):
     """F^T v = rotx(theta_ini) rotz(-psi_side) v, without forming F (elementwise);
     theta_ini [rad] or its (sin, cos)."""
-    return rotate_x(theta_ini, rotate_z(-jnp.asarray(side_rotation_rad(side)), v_world))
+    return rotate_x(theta_ini, turn_to_side(side, v_world))
 
 
 def from_robot(theta_ini, side: int, w):
     """F w = rotz(psi_side) rotx(-theta_ini) w."""
-    return rotate_z(jnp.asarray(side_rotation_rad(side)), rotate_x(negate_angle(theta_ini), w))
+    return turn_to_side(side, rotate_x(negate_angle(theta_ini), w))
+
+
+def joint_sincos_local(w):
+    """((sin, cos) theta2, (sin, cos) theta4, Z) of a robot-frame vector w, without
+    inverse trigonometry.
+
+    From w = Z (-sin t2, cos t2 sin t4, -cos t2 cos t4) (see ``joint_angles``):
+    Z = |w|, sin t2 = -w_x / Z, cos t2 = rho / Z >= 0 (theta2 in [-90, 90] deg) with
+    rho = |(w_y, w_z)|, and (sin, cos) t4 = (w_y, -w_z) / rho. The planner's joint
+    angles only ever enter the execution through their sin and cos (and the flags
+    through monotone comparisons), so the hot path never evaluates the angles.
+    """
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    rho2 = y * y + z * z
+    k = jnp.sqrt(x * x + rho2)
+    t4 = unit_pair(y, -z)
+    return (-x / k, jnp.sqrt(rho2) / k), t4, k
 
 
 def joint_angles_local(w):
     """(theta2, theta4, Z) of a robot-frame vector w (see ``joint_angles``)."""
-    k = jnp.linalg.norm(w, axis=-1)
-    theta2 = fm.asin(jnp.clip(-w[..., 0] / k, -1.0, 1.0))
-    theta4 = fm.atan2(w[..., 1], -w[..., 2])
-    return theta2, theta4, k
+    t2, t4, k = joint_sincos_local(w)
+    return fm.atan2(*t2), fm.atan2(*t4), k
 
 
 def instrument_local(theta2, theta4):
-    """rotx(theta4) roty(theta2) (0, 0, -1) = (-s2, c2 s4, -c2 c4), elementwise."""
-    s2, c2 = sincos(theta2)
-    s4, c4 = sincos(theta4)
+    """rotx(theta4) roty(theta2) (0, 0, -1) = (-s2, c2 s4, -c2 c4), elementwise; each
+    angle [rad] or its (sin, cos)."""
+    s2, c2 = angle_sincos(theta2)
+    s4, c4 = angle_sincos(theta4)
     return jnp.stack([-s2, c2 * s4, -c2 * c4], axis=-1)
 
 
@@ -203,6 +233,7 @@ class Plan(NamedTuple):
     robot_frame: jnp.ndarray
     theta_ini_required_deg: jnp.ndarray
     theta_ini_deg: jnp.ndarray
+    theta_ini_sincos: jnp.ndarray  # (2,) sin, cos of theta_ini, exact from the geometry
     theta_ini_limited: jnp.ndarray
     gamma_deg: jnp.ndarray
     initial_position_mm: jnp.ndarray
@@ -212,6 +243,8 @@ class Plan(NamedTuple):
     theta4_limit_deg: jnp.ndarray
     theta2_deg: jnp.ndarray  # (T,)
     theta4_deg: jnp.ndarray  # (T,)
+    theta2_sincos: jnp.ndarray  # (T, 2) sin, cos of theta2 (what execute uses)
+    theta4_sincos: jnp.ndarray  # (T, 2)
     depth_mm: jnp.ndarray  # (T,)
     outside_working_angle: jnp.ndarray  # (T,) bool
     outside_visible: jnp.ndarray  # (T,) bool
@@ -248,21 +281,31 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
     choice = select_trocar(trocars_w, centre_w, config)
 
     v_c = centre_w - choice.rcm_world
-    v_side = rotate_z(-jnp.asarray(side_rotation_rad(side)), v_c)
+    v_side = turn_to_side(side, v_c)
     ini_req = fm.atan2(-v_side[1], -v_side[2])
     lo = jnp.radians(config.theta_ini_deg - config.theta_ini_range_deg)
     hi = jnp.radians(config.theta_ini_deg + config.theta_ini_range_deg)
     ini = jnp.clip(ini_req, lo, hi)
+    below, above = ini_req < lo, ini_req > hi
+    # (sin, cos) of the limited tilt: of v_side itself within the range, of the limit
+    # outside it (what execute rotates by; no sincos of the angle per sample).
+    in_range = unit_pair(-v_side[1], -v_side[2])
+    ini_sc = tuple(jnp.where(below, at_lo, jnp.where(above, at_hi, v))
+                   for at_lo, at_hi, v in zip(sincos(lo), sincos(hi), in_range, strict=True))
     frame = robot_frame(ini, side)
 
-    gamma, _, _ = joint_angles_local(to_robot(ini, side, v_c))
-    init = initial_position(robot, gamma)
+    gamma_sc, _, _ = joint_sincos_local(to_robot(ini_sc, side, v_c))
+    init = initial_position(robot, gamma_sc)
     t2_lo, t2_hi = working_angle_rad(robot, init.position_mm)
     t4_lim = theta4_limit_rad(robot)
 
     v_t = targets_w - choice.rcm_world
-    theta2, theta4, depth = joint_angles_local(to_robot(ini, side, v_t))
-    outside = (theta2 < t2_lo) | (theta2 > t2_hi) | (jnp.abs(theta4) > t4_lim)
+    theta2_sc, theta4_sc, depth = joint_sincos_local(to_robot(ini_sc, side, v_t))
+    # theta2 < t2_lo as sin theta2 < sin t2_lo (both in [-90, 90] deg), |theta4| > t4_lim
+    # as cos theta4 < cos t4_lim (t4_lim in [0, 90) deg): the same flags, no arcsin.
+    sin_lo, sin_hi = working_angle_sin(robot, init.position_mm)
+    outside = ((theta2_sc[0] < sin_lo) | (theta2_sc[0] > sin_hi)
+               | (theta4_sc[1] < fm.cos(t4_lim)))
     half = jnp.radians(config.visible_half_angle_deg)
     outside_visible = wider_than(targets_body, tilt.visible_centre_body, half)
     deep = (depth > config.max_depth_mm) | (depth <= 0.0)
@@ -273,10 +316,13 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
         tilt_limited=tilt.limited, visible_centre_body=tilt.visible_centre_body,
         trocar_index=choice.index, trocar_weights=choice.weights, rcm_world=choice.rcm_world,
         robot_frame=frame, theta_ini_required_deg=deg(ini_req), theta_ini_deg=deg(ini),
-        theta_ini_limited=(ini_req < lo) | (ini_req > hi), gamma_deg=deg(gamma),
+        theta_ini_sincos=jnp.stack(ini_sc, axis=-1),
+        theta_ini_limited=below | above, gamma_deg=deg(fm.atan2(*gamma_sc)),
         initial_position_mm=init.position_mm, initial_position_at_limit=init.at_stroke_limit,
         theta2_min_deg=deg(t2_lo), theta2_max_deg=deg(t2_hi), theta4_limit_deg=deg(t4_lim),
-        theta2_deg=deg(theta2), theta4_deg=deg(theta4), depth_mm=depth,
+        theta2_deg=deg(fm.atan2(*theta2_sc)), theta4_deg=deg(fm.atan2(*theta4_sc)),
+        theta2_sincos=jnp.stack(theta2_sc, axis=-1), theta4_sincos=jnp.stack(theta4_sc, axis=-1),
+        depth_mm=depth,
         outside_working_angle=outside, outside_visible=outside_visible,
         depth_out_of_range=deep,
     )

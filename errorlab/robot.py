@@ -25,6 +25,7 @@ import numpy as np
 from . import _fastmath as fm
 from ._checks import check_positive
 from ._pytree import pytree_dataclass, static_field
+from .rotations import angle_sincos
 
 # Seed Sec. exfunction3-5: working angle of theta2 measured at the default (centre)
 # initial position and after moving to 5.90 mm, in degrees.
@@ -80,6 +81,15 @@ def working_angle_rad(robot: RobotModel, s0_mm):
     return lo, hi
 
 
+def working_angle_sin(robot: RobotModel, s0_mm):
+    """sin of (theta2_min, theta2_max), as sin(arctan t) = t / sqrt(1 + t^2): the
+    planner's reachability flag compares sines (no inverse trigonometry per sample)."""
+    u = s0_mm + robot.stroke_offset_mm
+    t_lo = (-robot.stroke_mm - u) / robot.lever_mm
+    t_hi = (robot.stroke_mm - u) / robot.lever_mm
+    return t_lo / jnp.sqrt(1.0 + t_lo * t_lo), t_hi / jnp.sqrt(1.0 + t_hi * t_hi)
+
+
 def working_centre_rad(robot: RobotModel, s0_mm):
     lo, hi = working_angle_rad(robot, s0_mm)
     return 0.5 * (lo + hi)
@@ -90,16 +100,18 @@ def theta4_limit_rad(robot: RobotModel):
     return fm.atan(robot.stroke_mm / robot.lever_mm)
 
 
-def _exact_position(robot: RobotModel, gamma_rad):
-    """s0 whose working-angle centre equals gamma (unclipped).
+def _exact_position(robot: RobotModel, gamma):
+    """s0 whose working-angle centre equals gamma (unclipped); gamma [rad] or its
+    (sin, cos).
 
     With a = (S - u)/L and c = (-S - u)/L, tan(atan a + atan c) = (a + c)/(1 - a c)
     = tan(2 gamma) gives t u^2 - 2 L u - t (L^2 + S^2) = 0 (t = tan 2 gamma), whose root
     continuous through gamma = 0 is u = -t (L^2 + S^2) / (L + sqrt(L^2 + t^2 (L^2 + S^2))).
     """
     lev, s = robot.lever_mm, robot.stroke_mm
-    s2g, c2g = fm.sincos(2.0 * gamma_rad)  # tan as sin/cos: XLA's f64 tan is scalar
-    t = s2g / c2g
+    # tan 2 gamma from (sin, cos) gamma: XLA's float64 tan runs one element at a time.
+    sg, cg = angle_sincos(gamma)
+    t = 2.0 * sg * cg / ((cg - sg) * (cg + sg))
     q = lev**2 + s**2
     u = -t * q / (lev + jnp.sqrt(lev**2 + t**2 * q))
     return u - robot.stroke_offset_mm
@@ -123,8 +135,9 @@ class InitialPosition(NamedTuple):
     at_stroke_limit: jnp.ndarray  # bool: gamma is beyond what the stroke can centre
 
 
-def initial_position(robot: RobotModel, gamma_rad) -> InitialPosition:
-    """Initial actuator position whose working-angle centre is closest to gamma.
+def initial_position(robot: RobotModel, gamma) -> InitialPosition:
+    """Initial actuator position whose working-angle centre is closest to gamma [rad]
+    (or to the angle of a (sin, cos) pair, which the planner has from the geometry).
 
     "grid": the seed's search over -13.5 ... 13.5 mm in 0.1 mm steps. The centre is
     strictly decreasing in s0, so the grid argmin is one of the two grid points
@@ -134,7 +147,7 @@ def initial_position(robot: RobotModel, gamma_rad) -> InitialPosition:
     differentiable in gamma and in the robot's parameters.
     """
     s = robot.stroke_mm
-    exact = _exact_position(robot, gamma_rad)
+    exact = _exact_position(robot, gamma)
     at_limit = jnp.abs(exact) > s
     clipped = jnp.clip(exact, -s, s)
     if robot.initial_position == "exact":
@@ -144,6 +157,7 @@ def initial_position(robot: RobotModel, gamma_rad) -> InitialPosition:
     lo_i = jnp.clip(jnp.floor(clipped / step), -n, n)
     hi_i = jnp.clip(lo_i + 1.0, -n, n)
     lo, hi = lo_i * step, hi_i * step
+    gamma_rad = fm.atan2(*gamma) if isinstance(gamma, tuple) else gamma
     e_lo = jnp.abs(working_centre_rad(robot, lo) - gamma_rad)
     e_hi = jnp.abs(working_centre_rad(robot, hi) - gamma_rad)
     # Ties go to the lower grid point, as argmin over an increasing grid does.

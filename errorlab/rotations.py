@@ -80,6 +80,26 @@ def negate_angle(a):
     return -a
 
 
+def angle_sum(*angles):
+    """(sin, cos) of the sum of angles, each an angle [rad] or a (sin, cos) pair, by the
+    addition theorem: no trigonometry for the pairs (a planned joint angle known by
+    its sin and cos plus an error angle costs one sincos, of the error)."""
+    s, c = angle_sincos(angles[0])
+    for a in angles[1:]:
+        sa, ca = angle_sincos(a)
+        s, c = s * ca + c * sa, c * ca - s * sa
+    return s, c
+
+
+def unit_pair(y, x):
+    """(sin, cos) of atan2(y, x) without inverse trigonometry: (y, x) / |(y, x)|, and
+    (0, 1) at the origin (atan2(0, 0) = 0)."""
+    r = jnp.sqrt(x * x + y * y)
+    zero = r == 0.0
+    safe = jnp.where(zero, 1.0, r)
+    return jnp.where(zero, 0.0, y / safe), jnp.where(zero, 1.0, x / safe)
+
+
 def rotate_x(a, v):
     """rotx(a) @ v, broadcasting a (...) over v (..., 3); a an angle or (sin, cos)."""
     s, c = angle_sincos(a)

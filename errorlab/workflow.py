@@ -33,7 +33,7 @@ import numpy as np
 
 from ._checks import is_concrete
 from ._pytree import pytree_dataclass, replace, static_field
-from .execute import Instrument, Outcome, World, bend_angle_rad, execute
+from .execute import Instrument, Outcome, World, bend_sincos, execute
 from .eye import (
     EyeGeometry,
     FundusImage,
@@ -174,8 +174,8 @@ def simulate(sc: Scenario, p: Perturbation = Perturbation()) -> Trial:
         targets_body=tru_pts[:-1], centre_body=tru_pts[-1],
         robot_alignment_z=rad(p.robot_alignment_z_deg),
         trocar_roll=rad(p.trocar_roll_deg), trocar_yaw=rad(p.trocar_yaw_deg),
-        bend_x=bend_angle_rad(p.instrument_offset_x_mm, sc.instrument),
-        bend_y=bend_angle_rad(p.instrument_offset_y_mm, sc.instrument),
+        bend_x=bend_sincos(p.instrument_offset_x_mm, sc.instrument),
+        bend_y=bend_sincos(p.instrument_offset_y_mm, sc.instrument),
         joint_offset_theta2=rad(p.joint_offset_theta2_deg),
         joint_offset_theta4=rad(p.joint_offset_theta4_deg),
         joint_offset_depth_mm=p.joint_offset_depth_mm,

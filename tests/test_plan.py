@@ -44,8 +44,8 @@ d2r, r2d = np.radians, np.degrees
 # wrappers of simulate, here, in the other test modules and in errorlab.paper). Every run has
 # one target, so this module compiles it twice (sides 3 and 9).
 SIM = jax.jit(simulate)
-PER_TARGET = ("theta2_deg", "theta4_deg", "depth_mm", "outside_working_angle",
-              "outside_visible", "depth_out_of_range")
+PER_TARGET = ("theta2_deg", "theta4_deg", "theta2_sincos", "theta4_sincos", "depth_mm",
+              "outside_working_angle", "outside_visible", "depth_out_of_range")
 
 
 def plan_of(sc):
