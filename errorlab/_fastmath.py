@@ -5,7 +5,8 @@ the 2-core benchmark machine, 45 % of the workflow's run time); these polynomial
 versions are plain multiply-adds that fuse and vectorise. Accuracy: Cody-Waite
 reduction by pi/2 in three parts (fdlibm's constants, exact products for |x| < 2^20)
 and the Cephes minimax polynomials on [-pi/4, pi/4]; the tests check them against
-NumPy to 4e-16 absolute on |x| <= 1e4. Derivatives are defined analytically
+NumPy to 4e-16 absolute on |x| <= 1e4. The pair is normalised at the end (see
+``_sincos64``: a fusion matter, not an accuracy one). Derivatives are defined analytically
 (custom_jvp), so jax.grad sees d sin = cos dx exactly. float32 inputs use jnp.
 """
 
@@ -46,7 +47,14 @@ def _sincos64(x):
     q = k - 4.0 * jnp.floor(0.25 * k)
     sin = jnp.where(q == 0, s, jnp.where(q == 1, c, jnp.where(q == 2, -s, -c)))
     cos = jnp.where(q == 0, c, jnp.where(q == 1, -s, jnp.where(q == 2, -c, s)))
-    return sin, cos
+    # Divided by |(sin, cos)|, which is 1 to within an ulp. The division is for XLA's
+    # CPU fusion: it inlines a producer made of cheap operations (all of the above) into
+    # every consumer, and recomputes it for every element of a consumer that broadcasts
+    # it, so the sincos of one per-sample angle ran once per coordinate of each vector
+    # it rotates. A division is an operation XLA does not duplicate; it stores the
+    # result once (errorlab bench: the model 1.36 -> 0.95 us/sample on one core).
+    n = jnp.sqrt(sin * sin + cos * cos)
+    return sin / n, cos / n
 
 
 @jax.custom_jvp

@@ -40,7 +40,17 @@ from .plan import (
     visible_centre_body,
     wider_than,
 )
-from .rotations import angle_sum, negate_angle, rotate, rotate_x, rotate_y, rotate_z
+from .rotations import (
+    angle_sum,
+    blend,
+    dot3,
+    negate_angle,
+    norm3,
+    rotate,
+    rotate_x,
+    rotate_y,
+    rotate_z,
+)
 from .scene import tilt_apply, trocar_frame
 
 
@@ -104,7 +114,7 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     """Run the plan in the true world (see the module docstring)."""
     a, b = world.alpha, world.beta
     # The chosen trocar is a (one-hot or soft) blend of the trocars; tilting is linear.
-    rcm = tilt_apply(a, b, jnp.sum(plan.trocar_weights[:, None] * world.trocars_body, axis=0))
+    rcm = tilt_apply(a, b, blend(plan.trocar_weights, world.trocars_body))
     targets_w = tilt_apply(a, b, world.targets_body)
     # The true robot frame F_w = rotz(dpsi) rot(n, yaw) rot(t, roll) F (docs/model.md 9)
     # applied to vectors one rotation at a time: elementwise, no 3x3 products.
@@ -138,14 +148,14 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     # Where the line rcm + s u leaves the sphere |p| = r: the larger root of
     # s^2 + 2 (rcm.u) s + |rcm|^2 - r^2 = 0. For an RCM on the sphere this is -2 rcm.u;
     # the general form also serves the soft trocar blend, which lies inside the eye.
-    pu = jnp.einsum("i,ti->t", rcm, u)
-    disc = jnp.maximum(pu**2 + world.radius_mm**2 - jnp.sum(rcm * rcm), 0.0)
+    pu = dot3(rcm, u)
+    disc = jnp.maximum(pu**2 + world.radius_mm**2 - dot3(rcm, rcm), 0.0)
     s_hit = -pu + jnp.sqrt(disc)
     misses = s_hit <= 1e-9
     s_hit = jnp.where(misses, depth, s_hit)
     hit = rcm + s_hit[:, None] * u
     offset = hit - targets_w
-    tip_error = jnp.linalg.norm(offset, axis=-1)
+    tip_error = norm3(offset)
     gap = s_hit - depth
 
     # The joint-space error, planned minus required = (planned + offsets) - true joint
@@ -168,7 +178,7 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
         landing_offset_mm=offset,
         tip_gap_mm=gap,
         misses_retina=misses,
-        visible_centre_error_mm=jnp.linalg.norm(vis_w - centre_w),
+        visible_centre_error_mm=norm3(vis_w - centre_w),
         visible_offset_mm=vis_w - centre_w,
         outside_visible=outside,
     )

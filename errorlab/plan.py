@@ -24,7 +24,18 @@ from .robot import (
     working_angle_rad,
     working_angle_sin,
 )
-from .rotations import angle_sincos, negate_angle, rotate_x, rotx, roty, rotz, unit_pair
+from .rotations import (
+    angle_sincos,
+    blend,
+    dot3,
+    negate_angle,
+    norm3,
+    rotate_x,
+    rotx,
+    roty,
+    rotz,
+    unit_pair,
+)
 from .scene import side_rotation_rad, tilt_apply
 
 E_INSTRUMENT = (0.0, 0.0, -1.0)  # the seed's v_z-unit: the instrument points down its axis
@@ -214,7 +225,7 @@ def select_trocar(trocars_world, centre_world, config: PlannerConfig) -> TrocarC
         weights = jax.nn.softmax(-((dx / config.selection_temperature_mm) ** 2), axis=-1)
     else:
         weights = jax.nn.one_hot(index, dx.shape[-1], dtype=trocars_world.dtype)
-    rcm = jnp.einsum("...n,...ni->...i", weights, trocars_world)
+    rcm = blend(weights, trocars_world)
     return TrocarChoice(index, weights, rcm)
 
 
@@ -254,8 +265,7 @@ class Plan(NamedTuple):
 def wider_than(a, b, half_angle_rad):
     """angle(a, b) > half_angle, as a.b < cos(half) |a| |b| (no inverse trig: this
     flag is evaluated for every sample and target)."""
-    dot = jnp.sum(a * b, axis=-1)
-    return dot < jnp.cos(half_angle_rad) * jnp.linalg.norm(a, axis=-1) * jnp.linalg.norm(b, axis=-1)
+    return dot3(a, b) < jnp.cos(half_angle_rad) * norm3(a) * norm3(b)
 
 
 def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm,

@@ -66,6 +66,24 @@ def _out(parts):
     return jax.lax.optimization_barrier(jnp.stack(parts, axis=-1))
 
 
+# Sums over a 3-axis written out: XLA's CPU backend hands small reductions to a
+# library kernel (YNNPACK) that cost a quarter of the Monte Carlo model in a profile;
+# written out they fuse with their producers.
+def dot3(a, b):
+    """a . b over the last axis (size 3)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def norm3(a):
+    """|a| over the last axis (size 3)."""
+    return jnp.sqrt(dot3(a, a))
+
+
+def blend(weights, points):
+    """sum_i weights[..., i] points[..., i, :] over a short, static axis of points."""
+    return sum(weights[..., i, None] * points[..., i, :] for i in range(points.shape[-2]))
+
+
 def angle_sincos(a):
     """(sin a, cos a) of an angle [rad], or the pair itself if ``a`` is one already:
     the rotations below take either, so a caller that rotates by a and by -a (a

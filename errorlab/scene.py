@@ -30,7 +30,7 @@ import numpy as np
 from ._checks import check_positive, is_concrete
 from ._fastmath import sincos
 from ._pytree import pytree_dataclass, static_field
-from .rotations import rotate_x, rotate_y, rotx, roty
+from .rotations import norm3, rotate_x, rotate_y, rotx, roty
 
 RING_RADIUS_MM = 3.0 / np.sin(np.radians(20.0))
 SIDES = (3, 9)
@@ -96,9 +96,9 @@ def trocar_positions(layout: TrocarLayout, radius_mm):
 
 def trocar_frame(p):
     """(t, b, n) unit vectors of the trocar frame at sclera point(s) p (see module doc)."""
-    n = p / jnp.linalg.norm(p, axis=-1, keepdims=True)
+    n = p / norm3(p)[..., None]
     t = jnp.cross(p, jnp.array([0.0, 0.0, 1.0]))
-    t = t / jnp.linalg.norm(t, axis=-1, keepdims=True)
+    t = t / norm3(t)[..., None]
     b = jnp.cross(n, t)
     return t, b, n
 

@@ -114,6 +114,10 @@ def block_normals(key, blocks, streams, block_size: int):
     u2 = _unit_from_words(x2, x3) - 1.0  # [0, 1)
     r = jnp.sqrt(-2.0 * jnp.log(u1))
     s, c = _sincos_turn(u2)
-    z = jnp.stack([r * c, r * s], axis=2)  # (B, half, 2, d): samples 2m, 2m + 1
+    # (B, half, 2, d): samples 2m, 2m + 1. A select on the parity, not a stack: XLA
+    # fuses a stack's producers into each of its operands, so the bits and the sincos
+    # were computed once per normal instead of once per pair (27 % of the draws).
+    odd = jnp.arange(2)[None, None, :, None] == 1
+    z = r[:, :, None, :] * jnp.where(odd, s[:, :, None, :], c[:, :, None, :])
     # Materialised once: fused into each consumer, XLA would redo the bits for each.
     return jax.lax.optimization_barrier(z.reshape(-1, len(streams)))
