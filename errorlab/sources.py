@@ -16,8 +16,9 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.special import ndtr, ndtri
+from jax.scipy.special import ndtri
 
+from ._fastmath import ndtr
 from .scene import PERTURBATION_FIELDS
 
 KINDS = ("normal", "uniform", "truncnormal", "fixed")

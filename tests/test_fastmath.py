@@ -1,4 +1,5 @@
-"""The vectorisable float64 sin/cos/atan2/asin against NumPy, and their derivatives."""
+"""The vectorisable float64 sin/cos/atan2/asin against NumPy, ndtr against SciPy, and
+their derivatives."""
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +32,17 @@ def test_atan2_asin_match_numpy_including_axes_and_signs():
     u = np.concatenate([RNG.uniform(-1, 1, 200_000), [-1.0, 1.0, 0.0, 1 - 1e-12]])
     np.testing.assert_allclose(np.asarray(jax.jit(fm.asin)(jnp.asarray(u))), np.arcsin(u),
                                rtol=0, atol=4.5e-16)
+
+
+def test_ndtr_matches_scipy_in_both_tails():
+    from scipy.special import ndtr
+
+    x = np.concatenate([np.linspace(-37.0, 9.0, 100_001), RNG.normal(0.0, 3.0, 100_000)])
+    got = np.asarray(jax.jit(fm.ndtr)(jnp.asarray(x)))
+    want = ndtr(x)
+    assert np.max(np.abs(got - want)) <= 2.3e-16
+    lower = x < -1.0  # the lower tail keeps its relative accuracy (erfc, not 1 - erf)
+    assert np.max(np.abs(got[lower] - want[lower]) / want[lower]) <= 4e-15
 
 
 def test_derivatives_are_the_analytic_ones():
