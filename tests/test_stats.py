@@ -203,3 +203,22 @@ def test_three_way_merge_order(perm):
     ref = merge(merge(parts[0], parts[1]), parts[2])
     got = merge(parts[perm[0]], merge(parts[perm[1]], parts[perm[2]]))
     _assert_same(got, ref, rtol=1e-13)
+
+
+@pytest.mark.parametrize("uniform", [True, False])
+def test_bin_index_equals_searchsorted_including_values_on_edges(uniform):
+    rng = np.random.default_rng(7)
+    m, n_bins = 5, 300
+    if uniform:
+        lo = rng.normal(size=m) * 1e3
+        edges = lo[:, None] + np.linspace(0.0, 1.0, n_bins + 1)[None, :] * rng.uniform(
+            1e-6, 10.0, m)[:, None]
+    else:
+        edges = np.cumsum(rng.uniform(0.01, 1.0, (m, n_bins + 1)), axis=1)
+    span = edges[:, -1] - edges[:, 0]
+    x = edges[:, 0] - 0.2 * span + rng.random((4000, m)) * 1.4 * span
+    on_edge = edges[np.arange(m), rng.integers(0, n_bins + 1, (1000, m))]
+    x = np.concatenate([x, on_edge, np.nextafter(on_edge, -np.inf), edges[:, :1].T,
+                        edges[:, -1:].T])
+    want = np.stack([np.searchsorted(edges[j], x[:, j], side="right") for j in range(m)], 1)
+    np.testing.assert_array_equal(stats._bin_index(edges, x), want)

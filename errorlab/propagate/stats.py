@@ -209,15 +209,43 @@ def init(
 Accumulator.init = staticmethod(init)
 
 
+def _bin_index(edges: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``searchsorted(edges[j], x[:, j], side="right")`` for every column j, shape (n, m).
+
+    Uniform edges (as ``edges_from_pilot`` makes them) take an O(1) path: the bin from
+    the arithmetic (x - e_0) / width, then moved by one where rounding put it next to
+    the right bin (checked against the edges themselves, so the result is the
+    searchsorted one exactly). Other edges, or an estimate that misses by more than
+    one bin, use searchsorted (1-D only, hence the loop over columns). Searchsorted
+    over 2048 bins was 60 % of a Monte Carlo run's time on the host.
+    """
+    n, m = x.shape
+    n_bins = edges.shape[-1] - 1
+    e0, width = edges[:, 0], (edges[:, -1] - edges[:, 0]) / n_bins
+    step = np.diff(edges, axis=-1)
+    if np.all(np.abs(step - width[:, None]) <= 1e-9 * width[:, None]):
+        k = np.clip(np.floor((x - e0) / width), -1.0, n_bins) + 1.0
+        idx = k.astype(np.int64)
+        # padded[j, i] = e_{i-1} and padded[j, i + 1] = e_i, with -inf, +inf at the ends.
+        padded = np.concatenate([np.full((m, 1), -np.inf), edges, np.full((m, 1), np.inf)],
+                                axis=1)
+        base = (n_bins + 3) * np.arange(m, dtype=np.int64)[None, :]
+        flat = padded.ravel()
+        idx -= x < flat[base + idx]
+        idx += x >= flat[base + idx + 1]
+        if np.all((flat[base + idx] <= x) & (x < flat[base + idx + 1])):
+            return idx
+    idx = np.empty((n, m), dtype=np.int64)
+    for j in range(m):
+        idx[:, j] = np.searchsorted(edges[j], x[:, j], side="right")
+    return idx
+
+
 def _histogram(edges: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Per-element histogram of ``x`` (shape ``(n, m)``) on ``edges`` (shape ``(m, n_bins+1)``)."""
     n, m = x.shape
     n_bins = edges.shape[-1] - 1
-    idx = np.empty((n, m), dtype=np.int64)
-    # searchsorted is 1-D only; the loop is over output elements (typically few hundred), each
-    # call being vectorised over the batch, which keeps memory O(n*m) rather than O(n*m*n_bins).
-    for j in range(m):
-        idx[:, j] = np.searchsorted(edges[j], x[:, j], side="right")
+    idx = _bin_index(edges, x)
     # side="right" puts x == e_last into overflow; close the last regular bin instead so that a
     # pilot maximum used as the top edge is counted in range.
     idx[x == edges[None, :, -1]] = n_bins
