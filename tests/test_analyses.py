@@ -125,11 +125,36 @@ def test_sobol_study_runs_and_ranks():
     assert idx["joint_offset_theta4_deg"]["total"] == pytest.approx(0.0, abs=0.02)
 
 
-def test_bench_smoke_keys():
-    from errorlab.bench import run_bench
+def test_two_host_devices_bench_and_sharded_reduction():
+    """As the command line runs: one XLA host device per core (here two, in a fresh
+    process). The bench's keys are there, and the Monte Carlo chunk reduction, which
+    then runs per device (propagate.reduce), equals the host statistics of the samples."""
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
 
-    r = run_bench(samples=65536, loop_samples=20, image=False)
-    for k in ("samples_per_s", "reference_loop_samples_per_s",
-              "reference_vectorised_samples_per_s", "peak_rss_mb",
-              "rng_philox_ns_per_normal", "rng_threefry_ns_per_normal"):
-        assert r[k] > 0
+    script = textwrap.dedent("""
+        import sys
+        from errorlab._devices import configure_host_devices
+        configure_host_devices(2)
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        assert len(jax.devices()) == 2
+        from errorlab.bench import run_bench
+        r = run_bench(samples=65536, loop_samples=20, image=False)
+        for k in ("samples_per_s", "reference_loop_samples_per_s",
+                  "reference_vectorised_samples_per_s", "peak_rss_mb",
+                  "rng_philox_ns_per_normal", "rng_threefry_ns_per_normal"):
+            assert r[k] > 0, k
+        sys.path.insert(0, sys.argv[1])
+        import test_propagation as tp
+        from errorlab.propagate.problem import Problem
+        from errorlab.workflow import make_scenario
+        tp.test_device_reduction_equals_host_statistics_of_the_samples(
+            Problem(make_scenario(tp.TARGETS, [180, 0]), tp.SMALL))
+        print("ok")
+    """)
+    done = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]

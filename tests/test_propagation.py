@@ -198,3 +198,35 @@ def test_keep_samples_table(problem):
     assert set(SMALL) <= set(df.columns) and "tip_error_mm" in df.columns
     np.testing.assert_allclose(df["tip_error_mm"].mean(),
                                r.pooled["mean"][OUTPUTS.index("tip_error_mm")], rtol=1e-10)
+
+
+def test_device_reduction_equals_host_statistics_of_the_samples(problem):
+    """The chunks are reduced on the device (propagate.reduce); the same statistics
+    from the kept samples with the host accumulators (stats.update) must agree: counts,
+    histograms and threshold counts exactly, moments to rounding. 2500 samples in
+    chunks of 1024 leave a partial last chunk (and, with two devices, a device whose
+    rows are all padding)."""
+    from errorlab.propagate import stats
+
+    thr = {"tip_error_mm": [0.05, 0.1]}
+    r = run_montecarlo(problem, 2500, seed=4, chunk_size=BLOCK, keep_samples=True,
+                       thresholds=thr)
+    df = r.samples.sort_values(["sample", "target"])
+    outs = df[list(OUTPUTS)].to_numpy().reshape(2500, len(TARGETS), len(OUTPUTS))
+    t = np.full((len(OUTPUTS), 2), np.inf)
+    t[OUTPUTS.index("tip_error_mm")] = thr["tip_error_mm"]
+    pilot = outs[:BLOCK]
+    acc = stats.update(stats.init(outs.shape[1:], stats.edges_from_pilot(pilot),
+                                  np.broadcast_to(t, outs.shape[1:] + (2,))), outs)
+    flat = outs.reshape(-1, len(OUTPUTS))
+    pooled = stats.update(stats.init(flat.shape[1:],
+                                     stats.edges_from_pilot(pilot.reshape(-1, len(OUTPUTS))), t),
+                          flat)
+    np.testing.assert_array_equal(r.pooled_counts, pooled.hist)
+    for got, want in ((r.per_target, stats.finalize(acc)), (r.pooled, stats.finalize(pooled))):
+        np.testing.assert_array_equal(got["quantiles"], want["quantiles"])
+        np.testing.assert_array_equal(got["p_within"], want["p_within"])
+        np.testing.assert_allclose(got["mean"], want["mean"], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(got["sd"], want["sd"], rtol=1e-10)
+        np.testing.assert_array_equal(got["min"], want["min"])
+        np.testing.assert_array_equal(got["max"], want["max"])

@@ -184,8 +184,8 @@ def test_edges_from_pilot():
     e = edges_from_pilot(x, n_bins=64, pad_fraction=0.25)
     assert e.shape == S + (65,)
     r = x.max(0) - x.min(0)
-    np.testing.assert_allclose(e[..., 0], x.min(0) - 0.25 * r)
-    np.testing.assert_allclose(e[..., -1], x.max(0) + 0.25 * r)
+    assert np.all(e[..., 0] <= x.min(0) - 0.25 * r)
+    assert np.all(e[..., -1] >= x.max(0) + 0.25 * r)
     const = edges_from_pilot(np.full((5, 2), 3.0))
     assert np.all(np.diff(const, axis=-1) > 0)
     assert np.all((const[:, 0] < 3.0) & (const[:, -1] > 3.0))
@@ -205,16 +205,17 @@ def test_three_way_merge_order(perm):
     _assert_same(got, ref, rtol=1e-13)
 
 
-@pytest.mark.parametrize("uniform", [True, False])
-def test_bin_index_equals_searchsorted_including_values_on_edges(uniform):
+@pytest.mark.parametrize("dyadic", [True, False])
+def test_bin_index_equals_searchsorted_including_values_on_edges(dyadic):
     rng = np.random.default_rng(7)
     m, n_bins = 5, 300
-    if uniform:
-        lo = rng.normal(size=m) * 1e3
-        edges = lo[:, None] + np.linspace(0.0, 1.0, n_bins + 1)[None, :] * rng.uniform(
-            1e-6, 10.0, m)[:, None]
+    if dyadic:
+        pilot = rng.normal(size=(50, m)) * rng.uniform(1e-5, 1e3, m) + rng.normal(size=m) * 1e3
+        edges = edges_from_pilot(pilot, n_bins=n_bins)
+        assert stats.is_dyadic(edges)
     else:
         edges = np.cumsum(rng.uniform(0.01, 1.0, (m, n_bins + 1)), axis=1)
+        assert not stats.is_dyadic(edges)
     span = edges[:, -1] - edges[:, 0]
     x = edges[:, 0] - 0.2 * span + rng.random((4000, m)) * 1.4 * span
     on_edge = edges[np.arange(m), rng.integers(0, n_bins + 1, (1000, m))]
@@ -222,3 +223,15 @@ def test_bin_index_equals_searchsorted_including_values_on_edges(uniform):
                         edges[:, -1:].T])
     want = np.stack([np.searchsorted(edges[j], x[:, j], side="right") for j in range(m)], 1)
     np.testing.assert_array_equal(stats._bin_index(edges, x), want)
+
+
+def test_pilot_edges_are_dyadic_and_cover_the_padded_range():
+    x = _sample(300)
+    for n_bins in (64, 4096):
+        e = edges_from_pilot(x, n_bins=n_bins, pad_fraction=0.25)
+        r = x.max(0) - x.min(0)
+        assert stats.is_dyadic(e)
+        assert np.all(e[..., 0] <= x.min(0) - 0.25 * r)
+        assert np.all(e[..., -1] >= x.max(0) + 0.25 * r)
+        width = e[..., 1] - e[..., 0]
+        assert np.all(width <= 2 * 1.5 * r / (n_bins - 1))  # at most twice the span / bins

@@ -8,11 +8,11 @@ nothing else - not on the chunk size, and not on which other sources are active
 of ``BLOCK`` samples. QMC samplers (scrambled Sobol', Latin hypercube) give row
 i of one fixed sequence (``qmc.unit_samples``), mapped through the inverse CDFs.
 
-Statistics. Each chunk is reduced on the host into mergeable accumulators
-(``stats``): per target and pooled over targets. Histogram edges come from the first
-block (a fixed pilot), so quantiles and counts are identical for any chunk size;
-means and SDs agree to floating-point rounding (about 1e-13 relative). Memory is
-O(chunk), independent of the number of samples.
+Statistics. Each chunk is reduced on the device (``reduce``) and merged on the host
+into mergeable accumulators (``stats``): per target and pooled over targets.
+Histogram edges come from the first block (a fixed pilot), so quantiles and counts
+are identical for any chunk size; means and SDs agree to floating-point rounding
+(about 1e-13 relative). Memory is O(chunk), independent of the number of samples.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from . import stats
 from .philox import block_normals, seed_key
 from .problem import FLAGS, OUTPUTS, Problem
 from .qmc import unit_samples
+from .reduce import ChunkReducer
 
 BLOCK = 1024
 SAMPLERS = ("random", "sobol", "lhs")
@@ -155,35 +156,40 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
             if sampler != "lhs" else _lhs_rows(problem, n_samples, seed, start, chunk)
         return run(put(jnp.asarray(u), shard_rows), seed)
 
-    acc = pooled = None
+    reducer = None
     flag_counts = np.zeros((n_targets, len(FLAGS)), dtype=np.int64)
     kept = []
     bar = _progress(n_samples, progress)
-    start = 0
-    while start < n_samples:
-        x, outs, flags = chunk_at(start)
-        take = min(chunk, n_samples - start)
-        outs = np.asarray(outs)[:take]
-        flags = np.asarray(flags)[:take]
-        if not np.all(np.isfinite(outs)):
-            bad = int(np.count_nonzero(~np.isfinite(outs)))
-            raise FloatingPointError(f"{bad} non-finite outputs in samples {start}..."
-                                     f"{start + take - 1}: the model left its domain")
-        if acc is None:
-            pilot = outs[:BLOCK]
-            acc = stats.init(outs.shape[1:], stats.edges_from_pilot(pilot),
-                             thresholds=np.broadcast_to(thr, outs.shape[1:] + thr.shape[-1:]))
-            flat_pilot = pilot.reshape(-1, pilot.shape[-1])
-            pooled = stats.init(outs.shape[2:], stats.edges_from_pilot(flat_pilot),
-                                thresholds=thr)
-        acc = stats.update(acc, outs)
-        pooled = stats.update(pooled, outs.reshape(-1, outs.shape[-1]))
-        flag_counts += flags.sum(axis=0)
-        if keep_samples:
-            kept.append((start, np.asarray(x)[:take], outs))
-        start += take
-        bar.update(take)
+    start, pending = 0, None
+    # One chunk in flight: chunk i + 1 is dispatched (draws, model, device reduction)
+    # before the host merges chunk i, so the two overlap.
+    while start < n_samples or pending is not None:
+        dispatched = None
+        if start < n_samples:
+            x, outs, flags = chunk_at(start)
+            take = min(chunk, n_samples - start)
+            if reducer is None:
+                pilot = np.asarray(outs[:min(BLOCK, take)])
+                if not np.all(np.isfinite(pilot)):
+                    bad = int(np.count_nonzero(~np.isfinite(pilot)))
+                    raise FloatingPointError(f"{bad} non-finite outputs in samples 0..."
+                                             f"{len(pilot) - 1}: the model left its domain")
+                flat_pilot = pilot.reshape(-1, pilot.shape[-1])
+                reducer = ChunkReducer(
+                    stats.init(pilot.shape[1:], stats.edges_from_pilot(pilot),
+                               thresholds=np.broadcast_to(thr, pilot.shape[1:] + thr.shape[-1:])),
+                    stats.init(pilot.shape[2:], stats.edges_from_pilot(flat_pilot),
+                               thresholds=thr))
+            dispatched = (reducer.reduce(outs, flags, take), take, start, outs)
+            if keep_samples:
+                kept.append((start, np.asarray(x)[:take], np.asarray(outs)[:take]))
+            start += take
+        if pending is not None:
+            flag_counts += reducer.absorb(*pending)
+            bar.update(pending[1])
+        pending = dispatched
     bar.close()
+    acc, pooled = reducer.per_target, reducer.pooled
     per_target = stats.finalize(acc, quantiles)
     pooled_summary = stats.finalize(pooled, quantiles)
     frac = flag_counts / n_samples

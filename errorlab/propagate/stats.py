@@ -52,7 +52,11 @@ __all__ = [
     "Accumulator",
     "edges_from_pilot",
     "finalize",
+    "from_parts",
+    "histogram_from_bins",
     "init",
+    "dyadic_bin_index",
+    "is_dyadic",
     "merge",
     "update",
 ]
@@ -209,48 +213,81 @@ def init(
 Accumulator.init = staticmethod(init)
 
 
-def _bin_index(edges: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``searchsorted(edges[j], x[:, j], side="right")`` for every column j, shape (n, m).
+def is_dyadic(edges: np.ndarray) -> bool:
+    """Whether every row of ``edges`` is (k0 + i) 2^p, i = 0 ... n_bins, for integers
+    k0 and p with |k0| + n_bins < 2^53 (what ``edges_from_pilot`` makes): then
+    ``dyadic_bin_index`` bins exactly."""
+    edges = np.asarray(edges, dtype=np.float64)
+    step = edges[..., 1] - edges[..., 0]
+    if not np.all(step > 0) or not np.all(np.frexp(step)[0] == 0.5):
+        return False
+    k0 = edges[..., 0] / step
+    if not np.all((k0 == np.floor(k0)) & (np.abs(k0) + edges.shape[-1] < 2.0**53)):
+        return False
+    i = np.arange(edges.shape[-1])
+    return bool(np.array_equal(edges, (k0[..., None] + i) * step[..., None]))
 
-    Uniform edges (as ``edges_from_pilot`` makes them) take an O(1) path: the bin from
-    the arithmetic (x - e_0) / width, then moved by one where rounding put it next to
-    the right bin (checked against the edges themselves, so the result is the
-    searchsorted one exactly). Other edges, or an estimate that misses by more than
-    one bin, use searchsorted (1-D only, hence the loop over columns). Searchsorted
-    over 2048 bins was 60 % of a Monte Carlo run's time on the host.
+
+def dyadic_bin_index(edges, x, xp=np):
+    """``searchsorted(edges[j], x[:, j], side="right")`` for every column j of x (n, m)
+    on edges (m, n_bins + 1) for which ``is_dyadic`` holds, without a search.
+
+    With e_i = (k0 + i) 2^p, x lies in [e_{i-1}, e_i) exactly when
+    floor(x / 2^p) = k0 + i - 1; dividing by a power of two is exact in binary floating
+    point, except that a tiny negative x can underflow to -0 (floor -1 is then set by
+    the sign), so the bin is floor(x / 2^p) - k0 + 1, clipped to the underflow (0) and
+    overflow (n_bins + 1) bins. ``xp`` is numpy or
+    jax.numpy: the device-side chunk reduction (``reduce``) uses this same function.
     """
-    n, m = x.shape
     n_bins = edges.shape[-1] - 1
-    e0, width = edges[:, 0], (edges[:, -1] - edges[:, 0]) / n_bins
-    step = np.diff(edges, axis=-1)
-    if np.all(np.abs(step - width[:, None]) <= 1e-9 * width[:, None]):
-        k = np.clip(np.floor((x - e0) / width), -1.0, n_bins) + 1.0
-        idx = k.astype(np.int64)
-        # padded[j, i] = e_{i-1} and padded[j, i + 1] = e_i, with -inf, +inf at the ends.
-        padded = np.concatenate([np.full((m, 1), -np.inf), edges, np.full((m, 1), np.inf)],
-                                axis=1)
-        base = (n_bins + 3) * np.arange(m, dtype=np.int64)[None, :]
-        flat = padded.ravel()
-        idx -= x < flat[base + idx]
-        idx += x >= flat[base + idx + 1]
-        if np.all((flat[base + idx] <= x) & (x < flat[base + idx + 1])):
-            return idx
-    idx = np.empty((n, m), dtype=np.int64)
-    for j in range(m):
+    step = edges[:, 1] - edges[:, 0]
+    k0 = edges[:, 0] / step
+    q = xp.floor(x / step)
+    q = xp.where(x < 0.0, xp.minimum(q, -1.0), q)
+    return xp.clip(q - k0 + 1.0, 0.0, n_bins + 1.0).astype(xp.int64)
+
+
+def _bin_index(edges: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``searchsorted(edges[j], x[:, j], side="right")`` for every column j, shape (n, m):
+    ``dyadic_bin_index`` where the edges allow it (searchsorted over 2048 bins was 60 %
+    of a Monte Carlo run's host time), else searchsorted (1-D only: a loop over columns)."""
+    if is_dyadic(edges):
+        return dyadic_bin_index(edges, x)
+    idx = np.empty(x.shape, dtype=np.int64)
+    for j in range(x.shape[1]):
         idx[:, j] = np.searchsorted(edges[j], x[:, j], side="right")
     return idx
 
 
+def histogram_from_bins(idx: np.ndarray, n_bins: int) -> np.ndarray:
+    """Counts (m, n_bins + 2) from bin indices (n, m) (``dyadic_bin_index``)."""
+    m = idx.shape[1]
+    flat = idx.astype(np.int64) + (n_bins + 2) * np.arange(m, dtype=np.int64)[None, :]
+    return np.bincount(flat.ravel(), minlength=m * (n_bins + 2)).reshape(m, n_bins + 2)
+
+
+def from_parts(like: Accumulator, count, mean, m2, minimum, maximum, hist, n_within
+               ) -> Accumulator:
+    """An accumulator of one batch from its reduced parts (computed elsewhere, e.g. on
+    the device by ``reduce``), with the edges and thresholds of ``like``."""
+    return Accumulator(
+        count=np.int64(count), mean=np.asarray(mean, dtype=np.float64),
+        m2=np.asarray(m2, dtype=np.float64), min=np.asarray(minimum, dtype=np.float64),
+        max=np.asarray(maximum, dtype=np.float64), edges=like.edges,
+        hist=np.asarray(hist, dtype=np.int64).reshape(like.hist.shape),
+        thresholds=like.thresholds,
+        n_within=np.asarray(n_within, dtype=np.int64).reshape(like.n_within.shape),
+    )
+
+
 def _histogram(edges: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Per-element histogram of ``x`` (shape ``(n, m)``) on ``edges`` (shape ``(m, n_bins+1)``)."""
-    n, m = x.shape
     n_bins = edges.shape[-1] - 1
     idx = _bin_index(edges, x)
     # side="right" puts x == e_last into overflow; close the last regular bin instead so that a
     # pilot maximum used as the top edge is counted in range.
     idx[x == edges[None, :, -1]] = n_bins
-    flat = idx + (n_bins + 2) * np.arange(m, dtype=np.int64)[None, :]
-    return np.bincount(flat.ravel(), minlength=m * (n_bins + 2)).reshape(m, n_bins + 2)
+    return histogram_from_bins(idx, n_bins)
 
 
 def update(acc: Accumulator, batch: np.ndarray) -> Accumulator:
@@ -485,23 +522,27 @@ def finalize(
 
 
 def edges_from_pilot(
-    pilot_batch: np.ndarray, n_bins: int = 2048, pad_fraction: float = 0.5
+    pilot_batch: np.ndarray, n_bins: int = 4096, pad_fraction: float = 0.5
 ) -> np.ndarray:
-    """Uniform histogram edges per output element from a pilot sample.
+    """Evenly spaced histogram edges per output element from a pilot sample.
 
-    The edges span :math:`[x_{min} - p\\,r,\\; x_{max} + p\\,r]` with :math:`r = x_{max} -
+    The edges cover :math:`[x_{min} - p\\,r,\\; x_{max} + p\\,r]` with :math:`r = x_{max} -
     x_{min}` over the pilot and :math:`p` = ``pad_fraction``, so the main run's histogram (and
     hence its quantiles) is a deterministic function of the pilot, independent of how the main
-    run is chunked.  The padding leaves room for tails the pilot did not reach; anything beyond
-    still lands in the under/overflow bins (see :func:`finalize`).
+    run is chunked. They are dyadic (``is_dyadic``): the bin width is the smallest power of
+    two w with (n_bins - 1) w >= (1 + 2p) r and the edges are integer multiples of w, so
+    every value is binned exactly by arithmetic (``dyadic_bin_index``) and the bins are up
+    to twice as wide as (1 + 2p) r / n_bins. The padding leaves room for tails the pilot
+    did not reach; anything beyond still lands in the under/overflow bins (see
+    :func:`finalize`).
 
     Parameters
     ----------
     pilot_batch : array_like
         Pilot samples, shape ``(n_pilot,) + S`` with ``n_pilot >= 1``; must be finite.
     n_bins : int, optional
-        Number of regular bins per element.  The quantile resolution is
-        :math:`(1 + 2p)\\,r / n_{bins}`.
+        Number of regular bins per element.  The quantile resolution (the bin width) is
+        between :math:`(1 + 2p)\\,r / n_{bins}` and twice that.
     pad_fraction : float, optional
         Relative padding :math:`p \\ge 0` on each side.
 
@@ -536,5 +577,7 @@ def edges_from_pilot(
     lo = np.where(degenerate, centre - 0.5 * span, lo)
     lo = lo - pad_fraction * span
     width = span * (1.0 + 2.0 * pad_fraction)
-    t = np.linspace(0.0, 1.0, n_bins + 1)
-    return lo[..., None] + width[..., None] * t
+    step = np.exp2(np.ceil(np.log2(width / max(n_bins - 1, 1))))
+    step = np.where(step * max(n_bins - 1, 1) < width, 2.0 * step, step)  # log2 rounding
+    k0 = np.floor(lo / step)
+    return (k0[..., None] + np.arange(n_bins + 1)) * step[..., None]
