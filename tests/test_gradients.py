@@ -85,9 +85,10 @@ def test_point_is_on_the_smooth_path():
     assert outputs(Z0).shape == (N_OUT,)
 
 
-def test_check_grads_fwd_and_rev():
-    # one random direction in the joint (perturbation, target angle) space per mode
-    check_grads(outputs, (jnp.asarray(Z0),), order=1, modes=("fwd", "rev"))
+def test_check_grads_rev():
+    # One random direction in the joint (perturbation, target angle) space, reverse mode;
+    # forward mode is checked column by column against central differences below.
+    check_grads(outputs, (jnp.asarray(Z0),), order=1, modes=("rev",))
 
 
 def test_jacfwd_against_central_differences(jac):
