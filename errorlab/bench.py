@@ -6,7 +6,9 @@ in all three implementations). Timed after compilation, in one process, so the
 ratios compare like with like on the same (noisy) machine:
 
 * errorlab: Philox normals -> perturbations -> vmapped workflow -> on-device
-  reduction, in chunks of 16384 samples (a Python loop over chunks);
+  sums, in chunks of 16384 samples (a Python loop over chunks); and, separately, a
+  whole ``run_montecarlo`` call with its streamed statistics (moments, histograms,
+  threshold counts, flags), as studies run it (``montecarlo_samples_per_s``);
 * the per-sample NumPy loop of ``errorlab.reference`` (what a researcher writes first),
   on a subset;
 * the vectorised NumPy version of ``errorlab.reference``.
@@ -56,6 +58,7 @@ def reference_params() -> dict:
 
 def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 16384,
               image: bool = True) -> dict:
+    from .propagate.montecarlo import run_montecarlo
     from .reference import simulate_loop, simulate_vectorised
 
     problem = bench_problem()
@@ -100,12 +103,21 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
     simulate_loop(params, x[:loop_samples])
     loop_rate = loop_samples / (time.perf_counter() - t0)
 
+    # The whole run_montecarlo call as a study makes it: draws, model, the streamed
+    # statistics (device reduction, host merge), 4 targets and 2 thresholds.
+    run_montecarlo(problem, chunk, seed=0)  # compile
+    t0 = time.perf_counter()
+    run_montecarlo(problem, n_done, seed=1, chunk_size=chunk,
+                   thresholds={"tip_error_mm": [0.5, 1.0]})
+    mc_rate = n_done / (time.perf_counter() - t0)
+
     res = {
         **_rng_rates(problem),
         "samples": n_done, "targets_per_sample": len(SEED_TARGETS_DEG),
         "sources_active": problem.dimension, "dtype": "float64",
         "device": str(jax.devices()[0]), "devices": len(jax.devices()), "cpu_count": _cpus(),
         "samples_per_s": jax_rate,
+        "montecarlo_samples_per_s": mc_rate,
         "reference_loop_samples_per_s": loop_rate,
         "reference_vectorised_samples_per_s": vec_rate,
         "speedup_vs_loop": jax_rate / loop_rate,
@@ -160,6 +172,8 @@ def format_bench(r: dict) -> str:
         f"{r['sources_active']} sources, {r['dtype']}, {r['devices']} x {r['device']}, "
         f"{r['cpu_count']} CPUs",
         f"  errorlab (JAX)          {r['samples_per_s']:>14,.0f} samples/s",
+        f"  run_montecarlo          {r['montecarlo_samples_per_s']:>14,.0f} samples/s"
+        "   (with the streamed statistics)",
         f"  NumPy vectorised        {r['reference_vectorised_samples_per_s']:>14,.0f} samples/s"
         f"   (errorlab is {r['speedup_vs_vectorised']:.1f}x)",
         f"  NumPy per-sample loop   {r['reference_loop_samples_per_s']:>14,.0f} samples/s"

@@ -128,7 +128,8 @@ def test_sobol_study_runs_and_ranks():
 def test_two_host_devices_bench_and_sharded_reduction():
     """As the command line runs: one XLA host device per core (here two, in a fresh
     process). The bench's keys are there, and the Monte Carlo chunk reduction, which
-    then runs per device (propagate.reduce), equals the host statistics of the samples."""
+    then runs per device (propagate.reduce), equals the host statistics of the samples
+    (all 21 sources active, uniform marginals included)."""
     import subprocess
     import sys
     import textwrap
@@ -143,16 +144,16 @@ def test_two_host_devices_bench_and_sharded_reduction():
         assert len(jax.devices()) == 2
         from errorlab.bench import run_bench
         r = run_bench(samples=65536, loop_samples=20, image=False)
-        for k in ("samples_per_s", "reference_loop_samples_per_s",
-                  "reference_vectorised_samples_per_s", "peak_rss_mb",
-                  "rng_philox_ns_per_normal", "rng_threefry_ns_per_normal"):
+        for k in ("samples_per_s", "montecarlo_samples_per_s",
+                  "reference_loop_samples_per_s", "reference_vectorised_samples_per_s",
+                  "peak_rss_mb", "rng_philox_ns_per_normal", "rng_threefry_ns_per_normal"):
             assert r[k] > 0, k
         sys.path.insert(0, sys.argv[1])
         import test_propagation as tp
-        from errorlab.propagate.problem import Problem
-        from errorlab.workflow import make_scenario
-        tp.test_device_reduction_equals_host_statistics_of_the_samples(
-            Problem(make_scenario(tp.TARGETS, [180, 0]), tp.SMALL))
+        from errorlab.bench import bench_problem
+        # The bench's problem and chunk (compiled already): 20000 samples leave a
+        # partial second chunk whose rows on the second device are all padding.
+        tp.check_device_reduction(bench_problem(), 20000, 16384)
         print("ok")
     """)
     done = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent)],

@@ -206,13 +206,19 @@ def test_device_reduction_equals_host_statistics_of_the_samples(problem):
     histograms and threshold counts exactly, moments to rounding. 2500 samples in
     chunks of 1024 leave a partial last chunk (and, with two devices, a device whose
     rows are all padding)."""
+    check_device_reduction(problem, 2500, BLOCK)
+
+
+def check_device_reduction(problem, n, chunk):
+    """run_montecarlo's statistics against stats.update of its kept samples."""
     from errorlab.propagate import stats
 
     thr = {"tip_error_mm": [0.05, 0.1]}
-    r = run_montecarlo(problem, 2500, seed=4, chunk_size=BLOCK, keep_samples=True,
+    r = run_montecarlo(problem, n, seed=4, chunk_size=chunk, keep_samples=True,
                        thresholds=thr)
     df = r.samples.sort_values(["sample", "target"])
-    outs = df[list(OUTPUTS)].to_numpy().reshape(2500, len(TARGETS), len(OUTPUTS))
+    n_t = int(problem.scenario.targets_deg.shape[0])
+    outs = df[list(OUTPUTS)].to_numpy().reshape(n, n_t, len(OUTPUTS))
     t = np.full((len(OUTPUTS), 2), np.inf)
     t[OUTPUTS.index("tip_error_mm")] = thr["tip_error_mm"]
     pilot = outs[:BLOCK]
