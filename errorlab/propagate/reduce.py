@@ -74,8 +74,18 @@ def _reduce_chunk(outs, flags, take, edges_t, thr_t, edges_p, thr_p, mesh=None):
         first = jax.lax.axis_index(axis) * rows
         return _reduce_rows(o, f, first, tk, *args)
 
-    return jax.shard_map(local, mesh=mesh, in_specs=(P(axis), P(axis)) + (P(),) * 5,
-                         out_specs=P(axis))(outs, flags, take, edges_t, thr_t, edges_p, thr_p)
+    return _shard_map()(local, mesh=mesh, in_specs=(P(axis), P(axis)) + (P(),) * 5,
+                        out_specs=P(axis))(outs, flags, take, edges_t, thr_t, edges_p, thr_p)
+
+
+def _shard_map():
+    # jax.shard_map is the public name from jax 0.6; the supported floor (0.4.30) has
+    # only the experimental one, with the same arguments.
+    if hasattr(jax, "shard_map"):
+        return jax.shard_map
+    from jax.experimental.shard_map import shard_map
+
+    return shard_map
 
 
 class ChunkReducer:
