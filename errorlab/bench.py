@@ -110,6 +110,7 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
     run_montecarlo(problem, n_done, seed=1, chunk_size=chunk,
                    thresholds={"tip_error_mm": [0.5, 1.0]})
     mc_rate = n_done / (time.perf_counter() - t0)
+    stages = _stage_times(problem, chunk, shard, blocks)
 
     res = {
         **_rng_rates(problem),
@@ -118,6 +119,7 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
         "device": str(jax.devices()[0]), "devices": len(jax.devices()), "cpu_count": _cpus(),
         "samples_per_s": jax_rate,
         "montecarlo_samples_per_s": mc_rate,
+        **stages,
         "reference_loop_samples_per_s": loop_rate,
         "reference_vectorised_samples_per_s": vec_rate,
         "speedup_vs_loop": jax_rate / loop_rate,
@@ -132,6 +134,32 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
         except ImportError:  # pragma: no cover
             pass
     return res
+
+
+def _stage_times(problem: Problem, chunk: int, shard, blocks: int, repeat: int = 16) -> dict:
+    """us per sample of the two compiled stages run_montecarlo calls (compiled by it
+    already): the draws (Philox normals -> perturbations) and the model (evaluate),
+    each on its own, on the devices the bench uses (``taskset -c 0 errorlab bench``
+    gives the figures for one core)."""
+    from .propagate.montecarlo import _chunk_function
+
+    _chunk_function(problem, "random")
+    draw = problem.__dict__["_compiled"]["draw_random"]
+
+    def ids(c):
+        a = jnp.arange(c * blocks, (c + 1) * blocks)
+        return jax.device_put(a, shard) if shard is not None else a
+
+    x = jax.block_until_ready(draw(ids(0), 0))
+    jax.block_until_ready(problem.evaluate_jit(x))
+    out = {}
+    for name, f in (("draws_us_per_sample", lambda c: draw(ids(c), 0)),
+                    ("model_us_per_sample", lambda c: problem.evaluate_jit(x))):
+        t0 = time.perf_counter()
+        for c in range(repeat):
+            jax.block_until_ready(f(c))
+        out[name] = (time.perf_counter() - t0) / (repeat * chunk) * 1e6
+    return out
 
 
 def _rng_rates(problem: Problem, blocks: int = 64, repeat: int = 5) -> dict:
@@ -179,6 +207,8 @@ def format_bench(r: dict) -> str:
         f"  NumPy per-sample loop   {r['reference_loop_samples_per_s']:>14,.0f} samples/s"
         f"   (errorlab is {r['speedup_vs_loop']:.0f}x)",
         f"  peak RSS {r['peak_rss_mb']:.0f} MB (after N/4: {r['peak_rss_mb_at_quarter']:.0f} MB)",
+        f"  stages: draws {r['draws_us_per_sample']:.2f} us, model "
+        f"{r['model_us_per_sample']:.2f} us per sample",
         f"  random normals: Philox/Box-Muller {r['rng_philox_ns_per_normal']:.1f} ns, "
         f"jax.random.normal {r['rng_threefry_ns_per_normal']:.1f} ns per value",
     ]

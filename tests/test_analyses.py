@@ -144,7 +144,8 @@ def test_two_host_devices_bench_and_sharded_reduction():
         assert len(jax.devices()) == 2
         from errorlab.bench import run_bench
         r = run_bench(samples=65536, loop_samples=20, image=False)
-        for k in ("samples_per_s", "montecarlo_samples_per_s",
+        for k in ("samples_per_s", "montecarlo_samples_per_s", "draws_us_per_sample",
+                  "model_us_per_sample",
                   "reference_loop_samples_per_s", "reference_vectorised_samples_per_s",
                   "peak_rss_mb", "rng_philox_ns_per_normal", "rng_threefry_ns_per_normal"):
             assert r[k] > 0, k
