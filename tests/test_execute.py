@@ -97,6 +97,16 @@ def test_joint_offset_theta4():
     assert tip == pytest.approx(np.linalg.norm(RCM + s * u - POLE), abs=1e-10)
 
 
+@pytest.mark.parametrize("delta, wrapped", [(179.0, 179.0), (200.0, -160.0), (-250.0, 110.0)])
+def test_joint_errors_are_wrapped_to_plus_minus_180(delta, wrapped):
+    # The errors are the angle of (sin, cos)(commanded - true) (docs/model.md section 9):
+    # planned minus required is the offset itself, wrapped to (-180, 180] deg.
+    e2, e4, *_ = out_scalars(run(joint_offset_theta4_deg=delta))
+    assert e4 == pytest.approx(wrapped, abs=1e-9)
+    e2, *_ = out_scalars(run(joint_offset_theta2_deg=delta))
+    assert e2 == pytest.approx(wrapped, abs=1e-9)
+
+
 def test_joint_offset_depth():
     e2, e4, ez, tip, gap = out_scalars(run(joint_offset_depth_mm=0.7))
     assert ez == pytest.approx(0.7, abs=1e-12)

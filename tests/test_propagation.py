@@ -236,3 +236,26 @@ def check_device_reduction(problem, n, chunk):
         np.testing.assert_allclose(got["sd"], want["sd"], rtol=1e-10)
         np.testing.assert_array_equal(got["min"], want["min"])
         np.testing.assert_array_equal(got["max"], want["max"])
+
+
+def test_non_finite_outputs_of_a_chunk_are_reported_with_their_count():
+    from errorlab.propagate import stats
+    from errorlab.propagate.reduce import ChunkReducer
+
+    outs = np.random.default_rng(0).normal(size=(64, 2, 3))
+    edges = stats.edges_from_pilot(outs, n_bins=16)
+    pooled = stats.edges_from_pilot(outs.reshape(-1, 3), n_bins=16)
+    reducer = ChunkReducer(stats.init((2, 3), edges), stats.init((3,), pooled))
+    flags = np.zeros((64, 2, 1), dtype=bool)
+    clean = reducer.reduce(jnp.asarray(outs), jnp.asarray(flags), 64)
+    reducer.absorb(clean, 64, 0, outs)
+    outs[5, 1, 2] = np.nan
+    outs[9, 0, 0] = np.inf
+    bad = reducer.reduce(jnp.asarray(outs), jnp.asarray(flags), 64)
+    with pytest.raises(FloatingPointError, match="2 non-finite outputs in samples 64...127"):
+        reducer.absorb(bad, 64, 64, outs)
+    # rows past ``take`` are padding: a NaN there is not an output
+    outs[5, 1, 2] = outs[9, 0, 0] = 0.0
+    outs[60] = np.nan
+    reducer.absorb(reducer.reduce(jnp.asarray(outs), jnp.asarray(flags), 50), 50, 64, outs)
+    assert int(reducer.per_target.count) == 114
