@@ -236,8 +236,8 @@ def dyadic_bin_index(edges, x, xp=np):
     floor(x / 2^p) = k0 + i - 1; dividing by a power of two is exact in binary floating
     point, except that a tiny negative x can underflow to -0 (floor -1 is then set by
     the sign), so the bin is floor(x / 2^p) - k0 + 1, clipped to the underflow (0) and
-    overflow (n_bins + 1) bins. ``xp`` is numpy or
-    jax.numpy: the device-side chunk reduction (``reduce``) uses this same function.
+    overflow (n_bins + 1) bins. ``xp`` is numpy or jax.numpy: the device-side chunk
+    reduction (``reduce``) uses this same function.
     """
     n_bins = edges.shape[-1] - 1
     step = edges[:, 1] - edges[:, 0]
