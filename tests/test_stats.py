@@ -189,6 +189,13 @@ def test_edges_from_pilot():
     const = edges_from_pilot(np.full((5, 2), 3.0))
     assert np.all(np.diff(const, axis=-1) > 0)
     assert np.all((const[:, 0] < 3.0) & (const[:, -1] > 3.0))
+    # Constant up to rounding (an output fixed at 0.1 by a fixed source, +- 1 ulp): the
+    # edges stay strictly increasing and dyadic (a span of 1 ulp once broke both).
+    ulp = np.array([0.1, np.nextafter(0.1, 1.0), 0.1, np.nextafter(0.1, 0.0)])[:, None]
+    for pilot in (ulp, -ulp * 1e6, ulp * 1e-300):
+        e = edges_from_pilot(pilot)
+        assert np.all(np.diff(e, axis=-1) > 0) and stats.is_dyadic(e)
+        assert e[0, 0] <= pilot.min() and e[0, -1] >= pilot.max()
     with pytest.raises(ValueError):
         edges_from_pilot(np.array([[np.nan]]))
     with pytest.raises(ValueError):

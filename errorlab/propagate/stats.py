@@ -553,8 +553,9 @@ def edges_from_pilot(
 
     Notes
     -----
-    An element that is constant over the pilot gets a span of :math:`10^{-6}\\max(|x|, 1)`
-    around its value so the edges stay strictly increasing; the padding is applied on top.
+    An element that is constant over the pilot (up to a relative spread of 1e-9, i.e.
+    rounding) gets a span of :math:`10^{-6}\\max(|x|, 1)` around its value so the edges
+    stay strictly increasing and dyadic; the padding is applied on top.
     """
     x = np.asarray(pilot_batch, dtype=np.float64)
     if x.ndim < 1 or x.shape[0] < 1:
@@ -571,7 +572,9 @@ def edges_from_pilot(
     lo, hi = x.min(axis=0), x.max(axis=0)
     span = hi - lo
     centre = 0.5 * (lo + hi)
-    degenerate = span <= 0
+    # Constant up to rounding (a fixed source: 0.1 +- 1 ulp) counts as constant: a span
+    # that small would put the edges' integer multipliers beyond 2^53.
+    degenerate = span <= 1e-9 * np.maximum(np.abs(lo), np.abs(hi))
     fallback = 1e-6 * np.maximum(np.abs(centre), 1.0)
     span = np.where(degenerate, fallback, span)
     lo = np.where(degenerate, centre - 0.5 * span, lo)
