@@ -1,14 +1,20 @@
 """The ``errorlab`` command line.
 
-Bad input (a study file, a key, a value) is reported as one line on stderr with exit
-status 2 and no traceback; nothing is written. float64 is switched on here.
+Bad input (a study file, a key, a value, a flag, an output folder) is reported as one
+line on stderr with exit status 2 and no traceback; nothing is written and nothing is
+deleted. Validation errors are caught by their own types (``InputError``,
+``GeometryError``); anything else is a bug and shows its traceback. SIGTERM cleans up
+like Ctrl-C. float64 is switched on here.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .errors import GeometryError, InputError
@@ -21,19 +27,21 @@ def _enable_x64() -> None:
 
 
 def cmd_sources(args) -> int:
-    from .sources import REGISTRY
+    from .sources import REGISTRY, range_text
 
     if args.json:
         print(json.dumps([{"name": s.name, "unit": s.unit, "side": s.side,
                            "seed_error": s.seed_error, "meaning": s.meaning,
-                           "default": s.default.describe(), "why": s.default_why}
+                           "default": s.default.describe(), "why": s.default_why,
+                           "allowed": range_text(s.name)}
                           for s in REGISTRY.values()], indent=2))
         return 0
     w = max(len(n) for n in REGISTRY)
     print(f"{'name':<{w}}  unit  side    seed  default distribution            meaning")
     for s in REGISTRY.values():
         print(f"{s.name:<{w}}  {s.unit:<4}  {s.side:<6}  ({s.seed_error})   "
-              f"{s.default.describe():<30}  {s.meaning} [{s.default_why}]")
+              f"{s.default.describe():<30}  {s.meaning} [{s.default_why}; allowed: "
+              f"{range_text(s.name)}]")
     return 0
 
 
@@ -52,11 +60,15 @@ def cmd_paper(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from .output import check_out
     from .runner import run_study
     from .study import load_study
 
-    study = load_study(args.study, overrides={"samples": args.samples, "seed": args.seed})
-    out = Path(args.out) if args.out else Path("out") / study.name
+    study = load_study(args.study, overrides={"samples": args.samples, "seed": args.seed},
+                       allow_long=args.allow_long)
+    out_text = args.out if args.out is not None else str(Path("out") / study.name)
+    check_out(out_text)  # before any work; Path("") would mean "."
+    out = Path(out_text)
     cmd = "errorlab run " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else None
     summary = run_study(study, out, progress=not args.quiet and sys.stderr.isatty(),
                         command=cmd)
@@ -78,15 +90,26 @@ def cmd_run(args) -> int:
 
 def cmd_reports(args) -> int:
     """Run every shipped study into reports/NAME (the reports kept in the repository)."""
+    from .output import check_out
     from .runner import run_study
     from .study import load_study
 
-    paths = sorted(Path(args.studies).glob("*.toml"))
+    folder = Path(args.studies)
+    if not folder.is_dir():
+        raise InputError(f"--studies {args.studies}: no such folder (allowed: a folder of "
+                         "study files, *.toml)")
+    paths = sorted(folder.glob("*.toml"))
     if not paths:
         raise InputError(f"{args.studies}: no study files (*.toml) found")
-    studies = [load_study(p) for p in paths]  # validate all before writing any
-    for st in studies:
-        out = Path(args.out) / st.name
+    if not str(args.out).strip():
+        raise InputError("--out '' is not allowed (allowed: a folder path, e.g. --out "
+                         "reports)")
+    # Validate every study and every output folder before writing any.
+    studies = [load_study(p, allow_long=args.allow_long) for p in paths]
+    outs = [Path(args.out) / st.name for st in studies]
+    for out in outs:
+        check_out(out)
+    for st, out in zip(studies, outs, strict=True):
         run_study(st, out, progress=False,
                   command=f"errorlab run {st.path} --out {out}")
         print(f"wrote {out}/")
@@ -96,14 +119,34 @@ def cmd_reports(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import format_bench, run_bench
 
+    _check_count("--samples", args.samples, 16384, 10**10)
+    _check_count("--loop-samples", args.loop_samples, 1, 10**6)
     res = run_bench(samples=args.samples, loop_samples=args.loop_samples,
                     image=not args.no_image)
     print(json.dumps(res, indent=2) if args.json else format_bench(res))
     return 0
 
 
+def _check_count(flag: str, value: int, low: int, high: int) -> None:
+    if not low <= value <= high:
+        raise InputError(f"{flag} = {value} is not allowed (allowed: an integer in "
+                         f"[{low}, {high:.0e}])")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (exit status 2), like every other, and
+    no abbreviated flags (``--sample 5`` is not silently ``--samples 5``)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="errorlab", description=(
+    p = _Parser(prog="errorlab", description=(
         "Monte Carlo and autodiff error analysis of a pre-surgical planner for "
         "robot-assisted vitreoretinal surgery."))
     from . import __version__
@@ -117,11 +160,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--samples", type=int, help="override analysis.samples")
     s.add_argument("--seed", type=int, help="override analysis.seed")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--allow-long", action="store_true",
+                   help="run a study estimated to take more than 30 minutes")
     s.set_defaults(func=cmd_run)
 
     s = sub.add_parser("reports", help="regenerate reports/ from every shipped study")
     s.add_argument("--studies", default="studies", help="folder of study files")
     s.add_argument("--out", default="reports", help="where the reports go")
+    s.add_argument("--allow-long", action="store_true",
+                   help="run studies estimated to take more than 30 minutes")
     s.set_defaults(func=cmd_reports)
 
     s = sub.add_parser("sources", help="list the error sources")
@@ -140,13 +187,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
 
-    try:
-        from . import image_cli
-    except ImportError:  # pragma: no cover
-        image_cli = None
-    if image_cli is not None:
-        image_cli.add_parser(sub)
+    from . import image_cli
+
+    image_cli.add_parser(sub)
     return p
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised where the program is so that every clean-up runs (as for Ctrl-C)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
 
 
 def main(argv=None) -> int:
@@ -156,23 +208,38 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _enable_x64()
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         return args.func(args)
     except (InputError, GeometryError) as exc:
-        print(f"errorlab: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:  # checked-API errors: one line, no traceback
-        print(f"errorlab: error: {exc}", file=sys.stderr)
+        print(f"errorlab: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("errorlab: interrupted; nothing written", file=sys.stderr)
         return 130
+    except Terminated:
+        print("errorlab: terminated; nothing written", file=sys.stderr)
+        return 143
     except BrokenPipeError:  # output piped into head & co.
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def entry() -> None:  # pragma: no cover - the console script
+    """``errorlab`` on the command line. After an interrupt (Ctrl-C, SIGTERM), whose
+    clean-up has run, the process ends at once: XLA's threads may still be busy, and a
+    normal interpreter shutdown under them can crash."""
+    code = main()
+    if code in (130, 143):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -1,7 +1,8 @@
 """Run a validated study and write its results atomically.
 
-Results go to a temporary folder beside ``out`` that replaces ``out`` only once
-everything is written, so a failed run leaves nothing half-written.
+Results are written by ``errorlab.output``: checked before any work, written into a
+temporary folder that replaces ``out`` only once everything is written, and never over a
+folder that errorlab did not write.
 
 ``summary.json`` (schema version 1):
 
@@ -19,20 +20,20 @@ everything is written, so a failed run leaves nothing half-written.
 * kind-specific blocks: ``sweep`` {fits, findings}, ``sobol`` {output: {source:
   {first, first_ci, total, total_ci}}}, ``tolerance`` {...}, ``comparison`` {...},
   ``convergence`` [...].
+* ``files``: every file errorlab wrote in the folder (relative paths).
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from . import __version__
+from .output import check_out, listing, write_result
 from .propagate.linear import linearise
 from .propagate.montecarlo import run_montecarlo
 from .propagate.problem import FLAGS, OUTPUT_MEANING, OUTPUT_UNITS, OUTPUTS, Problem
@@ -245,20 +246,14 @@ def convergence_study(problem: Problem, seed: int, n_max: int = 4096,
 
 def run_study(study: Study, out: str | Path, *, progress: bool = False,
               command: str | None = None) -> dict:
-    """Run ``study`` and write summary.json, CSV tables, the study and the report."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        summary, tables, extras = compute(study, progress=progress)
-        summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
-        _write(tmp, study, summary, tables, extras)
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    """Run ``study`` and write summary.json, CSV tables, the study and the report.
+
+    ``out`` is checked before any work (``output.check_out``: errorlab replaces only its
+    own result folders) and written atomically (``output.write_result``)."""
+    check_out(out)
+    summary, tables, extras = compute(study, progress=progress)
+    summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
+    write_result(out, lambda tmp: _write(tmp, study, summary, tables, extras))
     return summary
 
 
@@ -376,13 +371,13 @@ def _has_seed_sweep(study: Study) -> bool:
 
 
 def _write(tmp: Path, study: Study, summary: dict, tables: dict, extras: dict) -> None:
-    (tmp / "study.toml").write_text(study.raw)
+    (tmp / "study.toml").write_text(study.raw, encoding="utf-8")
     for name, df in tables.items():
         df.to_csv(tmp / f"{name}.csv", index=False)
-    try:
-        from .report import write_report
-    except ImportError:  # pragma: no cover - report package missing
-        write_report = None
-    if write_report is not None:
-        summary["report"] = write_report(tmp, study, summary, tables, extras)
-    (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    from .report import write_report
+
+    summary["report"] = write_report(tmp, study, summary, tables, extras)
+    # What errorlab wrote: a later run replaces this folder only if it holds no more.
+    summary["files"] = sorted(listing(tmp) + ["summary.json"])
+    (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n",
+                                      encoding="utf-8")

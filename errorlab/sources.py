@@ -147,6 +147,9 @@ class Source(NamedTuple):
     meaning: str
     default: Distribution
     default_why: str
+    # The values the model is valid for, in the source's unit (see ``value_range``; the
+    # eye radius and kappa are bounded through the true eye instead).
+    bounds: tuple[float, float] = (-30.0, 30.0)
 
 
 # Per-axis SD for the trocar pose detector: the seed's 3.06 +- 2.36 deg is the
@@ -161,10 +164,10 @@ REGISTRY: dict[str, Source] = {s.name: s for s in [
        normal(1.0), "assumed: manual robot set-up"),
     _S("instrument_offset_x_mm", "mm", "world", 2,
        "instrument-trocar offset x_error along the robot's X, bending theta2 (Eq. (error2))",
-       normal(0.2), "assumed: manual alignment"),
+       normal(0.2), "assumed: manual alignment", (-5.0, 5.0)),
     _S("instrument_offset_y_mm", "mm", "world", 2,
        "instrument-trocar offset along the robot's Y, bending theta4 (Eq. (error2))",
-       normal(0.2), "assumed: manual alignment"),
+       normal(0.2), "assumed: manual alignment", (-5.0, 5.0)),
     _S("joint_offset_theta2_deg", "deg", "world", 3,
        "kinematic error of joint theta2 (executed minus commanded)",
        normal(0.2), "seed: 0.2 deg encoder accuracy"),
@@ -173,7 +176,7 @@ REGISTRY: dict[str, Source] = {s.name: s for s in [
        normal(0.2), "seed: 0.2 deg encoder accuracy"),
     _S("joint_offset_depth_mm", "mm", "world", 3,
        "kinematic error of the depth joint Z (executed minus commanded)",
-       normal(0.1), "assumed"),
+       normal(0.1), "assumed", (-10.0, 10.0)),
     _S("trocar_roll_deg", "deg", "world", 4,
        "error of the trocar frame the robot registers to, about the ring tangent",
        normal(float(TROCAR_POSE_SD_DEG)), "seed: trocar pose error 3.06 +- 2.36 deg (Rayleigh)"),
@@ -182,22 +185,22 @@ REGISTRY: dict[str, Source] = {s.name: s for s in [
        normal(float(TROCAR_POSE_SD_DEG)), "seed: trocar pose error 3.06 +- 2.36 deg (Rayleigh)"),
     _S("trocar_placement_ring_mm", "mm", "both", 4,
        "trocar planted off its layout position along the limbal ring",
-       normal(0.5), "assumed: trocars planted by hand"),
+       normal(0.5), "assumed: trocars planted by hand", (-5.0, 5.0)),
     _S("trocar_placement_meridian_mm", "mm", "both", 4,
        "trocar planted off its layout position along the meridian (+ = posterior)",
-       normal(0.5), "assumed: trocars planted by hand"),
+       normal(0.5), "assumed: trocars planted by hand", (-5.0, 5.0)),
     _S("trocar_detection_ring_mm", "mm", "belief", 4,
        "error of the detected trocar position along the ring",
-       normal(0.2), "assumed"),
+       normal(0.2), "assumed", (-5.0, 5.0)),
     _S("trocar_detection_meridian_mm", "mm", "belief", 4,
        "error of the detected trocar position along the meridian",
-       normal(0.2), "assumed"),
+       normal(0.2), "assumed", (-5.0, 5.0)),
     _S("eye_tilt_x_deg", "deg", "both", 5,
        "eye tilted off the commanded alpha (about X)",
-       uniform(-0.1, 0.1), "seed: manual tilting within +-0.1 deg"),
+       uniform(-0.1, 0.1), "seed: manual tilting within +-0.1 deg", (-20.0, 20.0)),
     _S("eye_tilt_y_deg", "deg", "both", 5,
        "eye tilted off the commanded beta (about Y)",
-       uniform(-0.1, 0.1), "seed: manual tilting within +-0.1 deg"),
+       uniform(-0.1, 0.1), "seed: manual tilting within +-0.1 deg", (-20.0, 20.0)),
     _S("eye_detection_x_deg", "deg", "belief", 5,
        "error of the detected eye pose about X",
        normal(0.2), "seed: 0.2 deg encoder accuracy"),
@@ -206,13 +209,14 @@ REGISTRY: dict[str, Source] = {s.name: s for s in [
        normal(0.2), "seed: 0.2 deg encoder accuracy"),
     _S("kappa_deg", "deg", "world", 6,
        "true angle kappa minus the planner's 5 deg (acts through Function 1)",
-       normal(1.5), "assumed: inter-subject spread"),
+       normal(1.5), "assumed: inter-subject spread", (-30.0, 30.0)),
     _S("eye_radius_mm", "mm", "world", 6,
        "true eyeball radius minus the planner's 12.1 mm",
-       normal(0.5), "assumed: axial length SD about 1 mm"),
+       normal(0.5), "assumed: axial length SD about 1 mm", (-8.0, 8.0)),
     _S("d_pixel_percent", "%", "belief", 6,
        "error of the detected image diameter D_pixel (pixel scale), percent",
-       normal(0.02), "docs/image.md: detection SD 0.008 % at noise 0.05, doubled"),
+       normal(0.02), "docs/image.md: detection SD 0.008 % at noise 0.05, doubled",
+       (-50.0, 50.0)),
     _S("microscope_level_x_deg", "deg", "world", 7,
        "tilt of the microscope image plane about X (moves the view centre)",
        normal(0.5), "assumed"),
@@ -223,6 +227,57 @@ REGISTRY: dict[str, Source] = {s.name: s for s in [
 
 assert tuple(REGISTRY) == PERTURBATION_FIELDS, "registry and Perturbation must agree"
 SOURCE_INDEX = {name: i for i, name in enumerate(REGISTRY)}
+
+# The true eye the model is valid for (docs/model.md, "Physical ranges").
+EYE_RADIUS_RANGE_MM = (8.0, 16.0)
+KAPPA_RANGE_DEG = (-15.0, 15.0)
+# A normal source's values are checked over mean +- NORMAL_REACH sd: a draw falls outside
+# with probability 2e-9, so a run of 10^8 samples meets about one such draw.
+NORMAL_REACH = 6.0
+
+
+def value_range(name: str, scenario) -> tuple[float, float, str]:
+    """(low, high, why): the values of source ``name`` the model is valid for in
+    ``scenario``. The eye radius error keeps the true eye in EYE_RADIUS_RANGE_MM, outside
+    the trocar ring and around the nodal point; the kappa error keeps the true kappa in
+    KAPPA_RANGE_DEG; the others have fixed bounds (``Source.bounds``)."""
+    src = get_source(name)
+    low, high = src.bounds
+    if name == "eye_radius_mm":
+        r = float(scenario.eye.radius_mm)
+        ring = float(scenario.layout.ring_radius_mm)
+        nodal = float(scenario.eye.nodal_mm)
+        floor = max(EYE_RADIUS_RANGE_MM[0], ring + 0.05, nodal / 2 + 0.05)
+        return (floor - r, EYE_RADIUS_RANGE_MM[1] - r,
+                f"a true radius {r:g} mm + error in [{floor:g}, {EYE_RADIUS_RANGE_MM[1]:g}] mm: "
+                f"{EYE_RADIUS_RANGE_MM[0]:g}-{EYE_RADIUS_RANGE_MM[1]:g} mm, outside the trocar "
+                f"ring ({ring:g} mm) and beyond half the nodal distance ({nodal / 2:g} mm)")
+    if name == "kappa_deg":
+        k = float(scenario.eye.kappa_deg)
+        return (KAPPA_RANGE_DEG[0] - k, KAPPA_RANGE_DEG[1] - k,
+                f"a true kappa {k:g} deg + error in [{KAPPA_RANGE_DEG[0]:g}, "
+                f"{KAPPA_RANGE_DEG[1]:g}] deg")
+    return low, high, f"values in [{low:g}, {high:g}] {src.unit}"
+
+
+def range_text(name: str) -> str:
+    """The allowed values of a source, in words (``errorlab sources``)."""
+    src = get_source(name)
+    if name == "eye_radius_mm":
+        return (f"true radius in [{EYE_RADIUS_RANGE_MM[0]:g}, {EYE_RADIUS_RANGE_MM[1]:g}] mm, "
+                "beyond the trocar ring and half the nodal distance")
+    if name == "kappa_deg":
+        return f"true kappa in [{KAPPA_RANGE_DEG[0]:g}, {KAPPA_RANGE_DEG[1]:g}] deg"
+    return f"[{src.bounds[0]:g}, {src.bounds[1]:g}] {src.unit}"
+
+
+def distribution_reach(dist: Distribution) -> tuple[float, float]:
+    """The interval of values a distribution is checked over (see NORMAL_REACH)."""
+    if dist.kind == "fixed":
+        return dist.value, dist.value
+    if dist.kind == "normal":
+        return dist.mean - NORMAL_REACH * dist.sd, dist.mean + NORMAL_REACH * dist.sd
+    return dist.low, dist.high
 
 
 def get_source(name: str) -> Source:

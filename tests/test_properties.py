@@ -306,3 +306,32 @@ def test_jit_equals_eager():
 def test_jit_lower_of_a_scenario_argument():
     sc = make_scenario([[170.0, 0.0]], [170.0, 0.0])
     jax.jit(simulate).lower(sc, Perturbation())
+
+
+@pytest.mark.parametrize("case", ["polar_seed_sweep", "image_45", "image_wide"])
+def test_model_is_finite_at_both_ends_of_every_source_range(case):
+    """The physical ranges the study validator enforces (docs/model.md section 11) are
+    ranges where the model holds: every output is finite with each source at either end
+    of its range, alone, in scenarios of either target mode."""
+    from errorlab.eye import FundusImage
+    from errorlab.propagate.problem import Problem
+    from errorlab.scene import PERTURBATION_FIELDS
+    from errorlab.sources import value_range
+    from errorlab.workflow import make_scenario
+
+    four = [[170, 0], [170, 90], [170, 180], [170, 270]]
+    sc = {"polar_seed_sweep": lambda: make_scenario(four, [180, 0]),
+          "image_45": lambda: make_scenario(four, [180, 0], through_image=True),
+          "image_wide": lambda: make_scenario([[140, 0], [130, 90], [135, 180], [150, 270]],
+                                              through_image=True,
+                                              image=FundusImage(1000.0, 120.0))}[case]()
+    rows = []
+    for i, name in enumerate(PERTURBATION_FIELDS):
+        low, high, _ = value_range(name, sc)
+        for v in (low, high):
+            x = np.zeros(len(PERTURBATION_FIELDS))
+            x[i] = v
+            rows.append(x)
+    ev = Problem(sc, {}).evaluate_jit(np.array(rows))
+    bad = ~np.all(np.isfinite(np.asarray(ev.outputs)), axis=(1, 2))
+    assert not bad.any(), [PERTURBATION_FIELDS[i // 2] for i in np.flatnonzero(bad)]

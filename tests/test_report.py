@@ -23,7 +23,7 @@ from errorlab.report import write_report
 from errorlab.report.html import fmt, fmt_pm, frame_table, table_with_units
 from errorlab.study import parse_study
 
-SCENARIO = {"targets_deg": [[170, 0], [170, 90]], "centre_deg": [180, 0]}
+SCENARIO = {"targets_deg": [[170, 0], [170, 90]], "centre_deg": [180, 0], "through_image": True}
 SOURCES = ("robot_alignment_z_deg", "instrument_offset_x_mm", "trocar_roll_deg",
            "joint_offset_theta2_deg", "d_pixel_percent")
 COMMAND = "errorlab run studies/test.toml --out /tmp/test-report"

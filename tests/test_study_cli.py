@@ -122,12 +122,22 @@ def test_summary_has_no_nan(ran):
     assert "NaN" not in text and "Infinity" not in text
 
 
-def test_rerun_replaces_the_output(ran):
-    marker = ran / "stale.txt"
-    marker.write_text("x")
+def test_rerun_replaces_an_errorlab_result_but_not_a_foreign_file(ran, capsys):
     study = ran / "study.toml"
+    before = json.loads((ran / "summary.json").read_text())
+    assert set(before["files"]) == {str(p.relative_to(ran)) for p in ran.rglob("*")
+                                    if p.is_file()}
+    marker = ran / "notes.txt"
+    marker.write_text("mine")
+    assert main(["run", str(study), "--out", str(ran), "--quiet", "--samples", "2048"]) == 2
+    err = capsys.readouterr().err
+    assert "notes.txt" in err and err.count("\n") == 1
+    assert marker.read_text() == "mine"  # the user's file survives, the result too
+    assert json.loads((ran / "summary.json").read_text())["analysis"]["samples"] == 3000
+    marker.unlink()
     assert main(["run", str(study), "--out", str(ran), "--quiet", "--samples", "2048"]) == 0
-    assert not marker.exists()
+    assert json.loads((ran / "summary.json").read_text())["analysis"]["samples"] == 2048
+    assert not list(ran.parent.glob(".errorlab-*"))
 
 
 def test_shipped_studies_validate():
@@ -139,16 +149,20 @@ def test_shipped_studies_validate():
 
 
 def test_readme_documents_every_study_key():
+    from errorlab.study import schema_markdown
+
     readme = (ROOT / "README.md").read_text()
     for section, spec in SCHEMA.items():
         for key in spec:
             assert f"`{section}.{key}`" in readme, f"{section}.{key} missing from README"
+    # the table is the validator's own: its ranges, defaults and allowed values
+    assert schema_markdown() in readme
 
 
 def test_sources_and_paper_commands(capsys):
     assert main(["sources", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert len(rows) == 21 and {"name", "unit", "side", "default"} <= set(rows[0])
+    assert len(rows) == 21 and {"name", "unit", "side", "default", "allowed"} <= set(rows[0])
     assert main(["paper", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert all(set(r) == {"quantity", "seed", "errorlab", "unit"} for r in rows)

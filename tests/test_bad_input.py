@@ -1,0 +1,710 @@
+"""A corpus of bad studies and CLI calls, as a careless or unlucky user makes them.
+
+Every case must give exit status 2 and one line on stderr that names the file (for a
+study), the key and the value, with no traceback; and nothing may be created or deleted:
+the sandbox's canary files survive byte for byte, and no temporary or parent folder is
+left behind (issue 10).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import pytest
+
+from errorlab.cli import main
+
+MC = """\
+[study]
+kind = "montecarlo"
+[scenario]
+targets_deg = [[170, 0], [170, 180]]
+centre_deg = [180, 0]
+[sources.joint_offset_theta2_deg]
+sd = 0.5
+[sources.eye_tilt_x_deg]
+distribution = "uniform"
+low = -0.1
+high = 0.1
+[analysis]
+samples = 2048
+seed = 4
+[analysis.thresholds]
+theta2_deg = [0.5, 1.0]
+"""
+
+TOL = """\
+[study]
+kind = "tolerance"
+[scenario]
+targets_deg = [[170, 90]]
+centre_deg = [180, 0]
+[sources.joint_offset_theta2_deg]
+sd = 1.0
+[sources.instrument_offset_x_mm]
+sd = 0.3
+[analysis]
+samples = 2048
+[tolerance]
+output = "theta2_deg"
+limit = 1.0
+probability = 0.95
+"""
+
+SWEEP = """\
+[study]
+kind = "sweep"
+[scenario]
+targets_deg = [[170, 0], [170, 90]]
+centre_deg = [180, 0]
+[sweep]
+trocar_roll_deg = [-1, 0, 1]
+"""
+
+MAP = """\
+[study]
+kind = "map"
+[scenario]
+targets_deg = [[180, 0]]
+[sources]
+trocar_roll_deg = "default"
+[analysis]
+samples = 256
+[map]
+theta_max_deg = 20
+theta_step_deg = 10
+phi_step_deg = 90
+"""
+
+SOBOL = """\
+[study]
+kind = "sobol"
+[scenario]
+targets_deg = [[170, 0]]
+centre_deg = [180, 0]
+[sources]
+trocar_roll_deg = "default"
+eye_radius_mm = "default"
+[analysis]
+samples = 256
+"""
+
+
+class Case(NamedTuple):
+    base: str
+    patches: tuple[tuple[str, str], ...]  # (old, new) replacements in the base
+    expect: tuple[str, ...]  # substrings of the one line (key, value, what is allowed)
+
+
+def C(base, old, new, *expect):
+    return Case(base, ((old, new),), expect)
+
+
+def without(text, section):
+    """``text`` without the TOML table ``[section]`` (up to the next table)."""
+    head, _, rest = text.partition(f"[{section}]\n")
+    tail = rest[rest.index("\n["):] if "\n[" in rest else ""
+    return head + tail.lstrip("\n")
+
+
+# Each case: the study text is the base with one edit; `expect` holds the key and the value.
+STUDY_CASES = {
+    # --- 2. wrong shapes: a table where a scalar belongs, or the reverse -----------------
+    "study_is_scalar": C(MC, "[study]\nkind = \"montecarlo\"\n", "study = 5\n", "study", "5"),
+    "scenario_is_string": C(MC, "[scenario]\ntargets_deg = [[170, 0], [170, 180]]\n"
+                            "centre_deg = [180, 0]\n", "scenario = \"eye\"\n", "scenario",
+                            "'eye'"),
+    "analysis_is_string": C(MC, "[analysis]\nsamples = 2048\nseed = 4\n[analysis.thresholds]\n"
+                            "theta2_deg = [0.5, 1.0]\n", "analysis = \"fast\"\n", "analysis",
+                            "'fast'"),
+    "correlation_is_number": C(MC, "[study]", "correlation = 5\n[study]", "correlation", "5"),
+    "variants_is_number": C(MC, "[study]", "variants = 5\n[study]", "variants", "5"),
+    "sweep_is_number": C(SWEEP, "[sweep]\ntrocar_roll_deg = [-1, 0, 1]\n", "", "sweep"),
+    "sweep_top_scalar": C(without(SWEEP, "sweep"), "[study]", "sweep = 5\n[study]", "sweep",
+                          "5"),
+    "sources_is_number": C(MC, "[study]", "sources = 3\n[study]", "sources", "3"),
+    "compare_is_string": C(MC, "[study]", "compare = \"function5\"\n[study]", "compare",
+                           "'function5'"),
+    "tolerance_is_number": C(without(TOL, "tolerance"), "[study]", "tolerance = 1\n[study]",
+                             "tolerance", "1"),
+    "map_is_list": C(without(MAP, "map"), "[study]", "map = [1, 2]\n[study]", "map",
+                     "[1, 2]"),
+    "unknown_top_key": C(MC, "[study]", "[scenery]\nx = 1\n[study]", "scenery",
+                         "did you mean 'scenario'"),
+    "eye_is_number": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\neye = 5\n",
+                       "scenario.eye", "5"),
+    "trocars_is_string": C(MC, "centre_deg = [180, 0]\n",
+                           "centre_deg = [180, 0]\ntrocars = \"x\"\n", "scenario.trocars",
+                           "'x'"),
+    "thresholds_is_number": C(MC, "[analysis.thresholds]\ntheta2_deg = [0.5, 1.0]\n",
+                              "thresholds = 3\n", "analysis.thresholds", "3"),
+    "source_is_number": C(MC, "[sources.eye_tilt_x_deg]\ndistribution = \"uniform\"\n"
+                          "low = -0.1\nhigh = 0.1\n", "[sources]\neye_tilt_x_deg = 5\n",
+                          "sources.eye_tilt_x_deg", "5"),
+    "source_default_misspelt": C(MC, "[sources.eye_tilt_x_deg]\ndistribution = \"uniform\"\n"
+                                 "low = -0.1\nhigh = 0.1\n",
+                                 "[sources]\neye_tilt_x_deg = \"defualt\"\n",
+                                 "sources.eye_tilt_x_deg", "'defualt'"),
+    "kind_is_table": C(MC, "kind = \"montecarlo\"", "kind = {a = 1}", "study.kind", "{'a': 1}"),
+    "kind_is_number": C(MC, "kind = \"montecarlo\"", "kind = 5", "study.kind", "5"),
+    "kind_misspelt": C(MC, "kind = \"montecarlo\"", "kind = \"montecarl\"", "study.kind",
+                       "did you mean 'montecarlo'"),
+    "name_traverses": C(MC, "kind = \"montecarlo\"", "kind = \"montecarlo\"\nname = \"../../x\"",
+                        "study.name", "'../../x'"),
+    "name_empty": C(MC, "kind = \"montecarlo\"", "kind = \"montecarlo\"\nname = \"\"",
+                    "study.name", "''"),
+    "description_number": C(MC, "kind = \"montecarlo\"",
+                            "kind = \"montecarlo\"\ndescription = 5", "study.description", "5"),
+    # --- distributions -----------------------------------------------------------------
+    "distribution_list": C(MC, "sd = 0.5", "distribution = [\"normal\"]\nsd = 0.5",
+                           "sources.joint_offset_theta2_deg.distribution", "['normal']"),
+    "distribution_unknown": C(MC, "sd = 0.5", "distribution = \"gauss\"\nsd = 0.5",
+                              "sources.joint_offset_theta2_deg.distribution", "'gauss'"),
+    "sd_string": C(MC, "sd = 0.5", "sd = \"0.5\"", "sources.joint_offset_theta2_deg.sd",
+                   "'0.5'"),
+    "sd_bool": C(MC, "sd = 0.5", "sd = true", "sources.joint_offset_theta2_deg.sd", "True"),
+    "sd_negative": C(MC, "sd = 0.5", "sd = -0.5", "sources.joint_offset_theta2_deg.sd",
+                     "-0.5"),
+    "sd_nan": C(MC, "sd = 0.5", "sd = nan", "sources.joint_offset_theta2_deg.sd", "nan"),
+    "sd_on_fixed": C(MC, "sd = 0.5", "distribution = \"fixed\"\nvalue = 1.0\nsd = 0.5",
+                     "sources.joint_offset_theta2_deg.sd", "0.5", "fixed"),
+    "low_on_normal": C(MC, "sd = 0.5", "sd = 0.5\nlow = -1.0",
+                       "sources.joint_offset_theta2_deg.low", "-1.0", "normal"),
+    "sd_on_uniform": C(MC, "low = -0.1\nhigh = 0.1", "low = -0.1\nhigh = 0.1\nsd = 0.1",
+                       "sources.eye_tilt_x_deg.sd", "0.1", "uniform"),
+    "uniform_without_high": C(MC, "low = -0.1\nhigh = 0.1", "low = -0.1",
+                              "sources.eye_tilt_x_deg", "high"),
+    "uniform_low_above_high": C(MC, "low = -0.1\nhigh = 0.1", "low = 0.1\nhigh = -0.1",
+                                "sources.eye_tilt_x_deg.low", "0.1"),
+    "truncnormal_sd_zero": C(MC, "sd = 0.5", "distribution = \"truncnormal\"\nsd = 0.0\n"
+                             "low = -1.0\nhigh = 1.0", "sources.joint_offset_theta2_deg.sd",
+                             "0.0"),
+    "unknown_source": C(MC, "[sources.joint_offset_theta2_deg]",
+                        "[sources.joint_offset_theta9_deg]", "sources.joint_offset_theta9_deg",
+                        "'joint_offset_theta9_deg'", "did you mean"),
+    "unknown_source_key": C(MC, "sd = 0.5", "sd = 0.5\nsigma = 1.0",
+                            "sources.joint_offset_theta2_deg.sigma", "1.0"),
+    "cost_in_montecarlo": C(MC, "sd = 0.5", "sd = 0.5\ncost = 2.0",
+                            "sources.joint_offset_theta2_deg.cost", "2.0"),
+    "no_random_source": C(without(MC, "sources.eye_tilt_x_deg"), "sd = 0.5",
+                          "distribution = \"fixed\"\nvalue = 0.1", "sources",
+                          "no random source"),
+    # --- 2. nested lists and strings in numeric lists --------------------------------------
+    "offsets_nested": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                        "[scenario.trocars]\noffsets_deg = [[-20.0], [0.0]]\n",
+                        "scenario.trocars.offsets_deg[0]", "[-20.0]"),
+    "offsets_empty": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                       "[scenario.trocars]\noffsets_deg = []\n",
+                       "scenario.trocars.offsets_deg", "[]"),
+    "offsets_coincide": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                          "[scenario.trocars]\noffsets_deg = [0.0, 0.0]\n",
+                          "scenario.trocars.offsets_deg", "[0.0, 0.0]", "distinct"),
+    "correlation_sources_nested": C(MC, "[analysis]", "[correlation]\nsources = [[\"a\"]]\n"
+                                    "matrix = [[1.0]]\n[analysis]",
+                                    "correlation.sources", "[['a']]"),
+    "correlation_unknown_source": C(MC, "[analysis]",
+                                    "[correlation]\nsources = [\"joint_offset_theta2_deg\", "
+                                    "\"eye_tilt_y_deg\"]\nmatrix = [[1.0, 0.1], [0.1, 1.0]]\n"
+                                    "[analysis]", "correlation.sources[1]", "'eye_tilt_y_deg'"),
+    "correlation_not_pd": C(MC, "[analysis]",
+                            "[correlation]\nsources = [\"joint_offset_theta2_deg\", "
+                            "\"eye_tilt_x_deg\"]\nmatrix = [[1.0, 1.5], [1.5, 1.0]]\n"
+                            "[analysis]", "correlation.matrix", "[-1, 1]"),
+    "correlation_matrix_string": C(MC, "[analysis]",
+                                   "[correlation]\nsources = [\"joint_offset_theta2_deg\", "
+                                   "\"eye_tilt_x_deg\"]\nmatrix = [[1.0, \"x\"], [0.1, 1.0]]\n"
+                                   "[analysis]", "correlation.matrix[0][1]", "'x'"),
+    "correlation_matrix_ragged": C(MC, "[analysis]",
+                                   "[correlation]\nsources = [\"joint_offset_theta2_deg\", "
+                                   "\"eye_tilt_x_deg\"]\nmatrix = [[1.0], [0.1, 1.0]]\n"
+                                   "[analysis]", "correlation.matrix[0]", "[1.0]"),
+    "correlation_missing_matrix": C(MC, "[analysis]",
+                                    "[correlation]\nsources = [\"joint_offset_theta2_deg\", "
+                                    "\"eye_tilt_x_deg\"]\n[analysis]", "correlation.matrix",
+                                    "missing"),
+    "targets_string": C(MC, "[[170, 0], [170, 180]]", "[[170, \"0\"], [170, 180]]",
+                        "scenario.targets_deg[0]", "[170, '0']"),
+    "targets_bool": C(MC, "[[170, 0], [170, 180]]", "[[true, 0], [170, 180]]",
+                      "scenario.targets_deg[0]", "[True, 0]"),
+    "targets_flat": C(MC, "[[170, 0], [170, 180]]", "[170, 0]",
+                      "scenario.targets_deg[0]", "170"),
+    "targets_empty": C(MC, "[[170, 0], [170, 180]]", "[]", "scenario.targets_deg", "[]"),
+    "targets_missing": C(MC, "targets_deg = [[170, 0], [170, 180]]\n", "",
+                         "scenario.targets_deg", "missing"),
+    "target_anterior": C(MC, "[[170, 0], [170, 180]]", "[[80, 0], [170, 180]]",
+                         "scenario.targets_deg[0]", "[80, 0]", "[90, 180]"),
+    "centre_short": C(MC, "centre_deg = [180, 0]", "centre_deg = [180]",
+                      "scenario.centre_deg", "[180]"),
+    "side_twelve": C(MC, "centre_deg = [180, 0]", "centre_deg = [180, 0]\nside = 12",
+                     "scenario.side", "12"),
+    "through_image_string": C(MC, "centre_deg = [180, 0]",
+                              "centre_deg = [180, 0]\nthrough_image = \"yes\"",
+                              "scenario.through_image", "'yes'"),
+    "tol_specs_string": C(TOL, "limit = 1.0\nprobability = 0.95\n",
+                          "specs = [[\"1.0\", 0.95]]\n", "tolerance.specs[0]", "['1.0', 0.95]"),
+    # --- TOML true / inf / nan are not numbers ---------------------------------------------
+    "threshold_true": C(MC, "theta2_deg = [0.5, 1.0]", "theta2_deg = [true]",
+                        "analysis.thresholds.theta2_deg[0]", "True"),
+    "threshold_inf": C(MC, "theta2_deg = [0.5, 1.0]", "theta2_deg = [inf]",
+                       "analysis.thresholds.theta2_deg[0]", "inf"),
+    "threshold_nan": C(MC, "theta2_deg = [0.5, 1.0]", "theta2_deg = [nan]",
+                       "analysis.thresholds.theta2_deg[0]", "nan"),
+    "threshold_zero": C(MC, "theta2_deg = [0.5, 1.0]", "theta2_deg = [0.0]",
+                        "analysis.thresholds.theta2_deg[0]", "0.0"),
+    "threshold_unknown_output": C(MC, "theta2_deg = [0.5, 1.0]", "theta3_deg = [0.5]",
+                                  "analysis.thresholds.theta3_deg", "did you mean"),
+    "radius_inf": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n[scenario.eye]\n"
+                    "radius_mm = inf\n", "scenario.eye.radius_mm", "inf"),
+    # --- analysis keys -------------------------------------------------------------------
+    "samples_string": C(MC, "samples = 2048", "samples = \"many\"", "analysis.samples",
+                        "'many'"),
+    "samples_fraction": C(MC, "samples = 2048", "samples = 1500.5", "analysis.samples",
+                          "1500.5"),
+    "samples_bool": C(MC, "samples = 2048", "samples = true", "analysis.samples", "True"),
+    "samples_one": C(MC, "samples = 2048", "samples = 1", "analysis.samples", "1"),
+    "seed_negative": C(MC, "seed = 4", "seed = -1", "analysis.seed", "-1"),
+    "seed_too_big": C(MC, "seed = 4", "seed = 9223372036854775807\nsampler = 3",
+                      "analysis.sampler", "3"),
+    "sampler_unknown": C(MC, "seed = 4", "seed = 4\nsampler = \"halton\"", "analysis.sampler",
+                         "'halton'"),
+    "chunk_zero": C(MC, "seed = 4", "seed = 4\nchunk_size = 0", "analysis.chunk_size", "0"),
+    "quantile_above_one": C(MC, "seed = 4", "seed = 4\nquantiles = [0.5, 1.5]",
+                            "analysis.quantiles[1]", "1.5"),
+    "quantiles_nested": C(MC, "seed = 4", "seed = 4\nquantiles = [[0.5]]",
+                          "analysis.quantiles[0]", "[0.5]"),
+    "quantiles_string": C(MC, "seed = 4", "seed = 4\nquantiles = \"0.5\"",
+                          "analysis.quantiles", "'0.5'"),
+    "keep_samples_string": C(MC, "seed = 4", "seed = 4\nkeep_samples = \"yes\"",
+                             "analysis.keep_samples", "'yes'"),
+    "compare_linear_number": C(MC, "seed = 4", "seed = 4\ncompare_linear = 1",
+                               "analysis.compare_linear", "1"),
+    "analysis_key_misspelt": C(MC, "seed = 4", "seed = 4\nsamplez = 3", "analysis.samplez",
+                               "did you mean 'samples'"),
+    "compare_unknown_experiment": C(MC, "[analysis]", "[compare]\nexperiment = \"mars\"\n"
+                                    "[analysis]", "compare.experiment", "'mars'"),
+    # --- which kind uses what ------------------------------------------------------------
+    "bootstrap_in_montecarlo": C(MC, "seed = 4", "seed = 4\nbootstrap = 50",
+                                 "analysis.bootstrap", "50", "sobol"),
+    "map_table_in_montecarlo": C(MC, "[analysis]", "[map]\nthreshold_mm = 1.0\n[analysis]",
+                                 "map", "threshold_mm"),
+    "samples_in_sweep": C(SWEEP, "[sweep]", "[analysis]\nsamples = 10\n[sweep]",
+                          "analysis.samples", "10"),
+    "sources_in_sweep": C(SWEEP, "[sweep]", "[sources]\ntrocar_roll_deg = \"default\"\n[sweep]",
+                          "sources", "trocar_roll_deg"),
+    "variants_in_sobol": C(SOBOL, "[analysis]", "[variants.a]\nexperiment = \"function5\"\n"
+                           "[analysis]", "variants", "kind = sobol"),
+    "convergence_in_sobol": C(SOBOL, "samples = 256", "samples = 256\nconvergence = true",
+                              "analysis.convergence", "True"),
+    "bootstrap_negative": C(SOBOL, "samples = 256", "samples = 256\nbootstrap = -1",
+                            "analysis.bootstrap", "-1"),
+    "sobol_not_power_of_two": C(SOBOL, "samples = 256", "samples = 300", "analysis.samples",
+                                "300", "power of two"),
+    # --- 2. tolerance keys, at parse time --------------------------------------------------
+    "tol_outputs_limits_lengths": C(TOL, "output = \"theta2_deg\"\nlimit = 1.0\n",
+                                    "outputs = [\"theta2_deg\", \"theta4_deg\"]\n"
+                                    "limits = [1.0]\n", "tolerance.limits", "[1.0]"),
+    "tol_unknown_output": C(TOL, "output = \"theta2_deg\"", "output = \"theta5_deg\"",
+                            "tolerance.output", "'theta5_deg'"),
+    "tol_unknown_outputs": C(TOL, "output = \"theta2_deg\"", "outputs = [\"tip\"]",
+                             "tolerance.outputs[0]", "'tip'"),
+    "tol_limits_string": C(TOL, "output = \"theta2_deg\"\nlimit = 1.0\n",
+                           "outputs = [\"theta2_deg\"]\nlimits = [\"one\"]\n",
+                           "tolerance.limits[0]", "'one'"),
+    "tol_specs_probability": C(TOL, "limit = 1.0\nprobability = 0.95\n",
+                               "specs = [[1.0, 1.5]]\n", "tolerance.specs[0]", "[1.0, 1.5]"),
+    "tol_specs_probability_zero": C(TOL, "limit = 1.0\nprobability = 0.95\n",
+                                    "specs = [[1.0, 0]]\n", "tolerance.specs[0]", "[1.0, 0]"),
+    "tol_verify_zero": C(TOL, "probability = 0.95", "probability = 0.95\nverify_samples = 0",
+                         "tolerance.verify_samples", "0"),
+    "tol_output_and_outputs": C(TOL, "output = \"theta2_deg\"", "output = \"theta2_deg\"\n"
+                                "outputs = [\"theta4_deg\"]", "tolerance.output",
+                                "tolerance.outputs"),
+    "tol_limit_with_specs": C(TOL, "probability = 0.95\n", "specs = [[1.0, 0.9]]\n",
+                              "tolerance.limit", "tolerance.specs"),
+    "tol_cost_without_costs": C(TOL, "probability = 0.95", "probability = 0.95\n"
+                                "allocation = \"cost\"", "tolerance.allocation", "'cost'"),
+    "tol_cost_with_equal": C(TOL, "sd = 0.3", "sd = 0.3\ncost = 2.0",
+                             "sources.instrument_offset_x_mm.cost", "2", "equal"),
+    "tol_probability_one": C(TOL, "probability = 0.95", "probability = 1.0",
+                             "tolerance.probability", "1.0"),
+    "tol_limit_negative": C(TOL, "limit = 1.0", "limit = -1.0", "tolerance.limit", "-1.0"),
+    "tol_in_montecarlo": C(MC, "[analysis]", "[tolerance]\nlimit = 1.0\n[analysis]",
+                           "tolerance", "kind = tolerance"),
+    # --- 2. sweeps, at parse time ----------------------------------------------------------
+    "sweep_nan": C(SWEEP, "[-1, 0, 1]", "[-1, nan, 1]", "sweep.trocar_roll_deg[1]", "nan"),
+    "sweep_string": C(SWEEP, "[-1, 0, 1]", "[-1, \"0\", 1]", "sweep.trocar_roll_deg[1]",
+                      "'0'"),
+    "sweep_not_list": C(SWEEP, "[-1, 0, 1]", "5", "sweep.trocar_roll_deg", "5"),
+    "sweep_unknown_source": C(SWEEP, "trocar_roll_deg", "trocar_rol_deg",
+                              "sweep.trocar_rol_deg", "did you mean 'trocar_roll_deg'"),
+    "sweep_angle_huge": C(SWEEP, "[-1, 0, 1]", "[-1, 0, 100]", "sweep.trocar_roll_deg[2]",
+                          "100"),
+    "sweep_radius_negative": C(SWEEP, "trocar_roll_deg = [-1, 0, 1]",
+                               "eye_radius_mm = [-20, 0, 1]", "sweep.eye_radius_mm[0]", "-20"),
+    "sweep_in_montecarlo": C(MC, "[analysis]", "[sweep]\ntrocar_roll_deg = [0, 1]\n"
+                             "[analysis]", "sweep", "kind = sweep"),
+    # --- 3. physical limits ----------------------------------------------------------------
+    "radius_negative": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                         "[scenario.eye]\nradius_mm = -12.1\n", "scenario.eye.radius_mm",
+                         "-12.1"),
+    "radius_zero": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                     "[scenario.eye]\nradius_mm = 0\n", "scenario.eye.radius_mm", "0"),
+    "radius_inside_ring": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                            "[scenario.eye]\nradius_mm = 5\n", "scenario.eye.radius_mm", "5"),
+    "ring_outside_eye": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                          "[scenario.trocars]\nring_radius_mm = 13.0\n",
+                          "scenario.trocars.ring_radius_mm", "13.0"),
+    "instrument_negative": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                             "[scenario.instrument]\nlength_mm = -35\n",
+                             "scenario.instrument.length_mm", "-35"),
+    "insert_negative": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                         "[scenario.instrument]\ninsert_mm = -1\n",
+                         "scenario.instrument.insert_mm", "-1"),
+    "insert_deeper_than_instrument": C(MC, "centre_deg = [180, 0]\n",
+                                       "centre_deg = [180, 0]\n[scenario.instrument]\n"
+                                       "insert_mm = 40\n", "scenario.instrument.insert_mm",
+                                       "40"),
+    "nodal_negative": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                        "through_image = true\n[scenario.eye]\nnodal_mm = -1\n",
+                        "scenario.eye.nodal_mm", "-1"),
+    "nodal_outside_eye": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                           "through_image = true\n[scenario.eye]\nnodal_mm = 30\n",
+                           "scenario.eye.nodal_mm", "30"),
+    "kappa_89": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                  "through_image = true\n[scenario.eye]\nkappa_deg = 89\n",
+                  "scenario.eye.kappa_deg", "89"),
+    "d_pixel_zero": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                      "through_image = true\n[scenario.image]\nd_pixel = 0\n",
+                      "scenario.image.d_pixel", "0"),
+    "fov_200": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                 "through_image = true\n[scenario.image]\nfov_deg = 200\n",
+                 "scenario.image.fov_deg", "200"),
+    "tilt_limit_90": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                       "[scenario.planner]\ntilt_limit_deg = 90\n",
+                       "scenario.planner.tilt_limit_deg", "90"),
+    "max_depth_zero": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                        "[scenario.planner]\nmax_depth_mm = 0\n",
+                        "scenario.planner.max_depth_mm", "0"),
+    "selection_unknown": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                           "[scenario.planner]\ntrocar_selection = \"closest\"\n",
+                           "scenario.planner.trocar_selection", "'closest'"),
+    "stroke_zero": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                     "[scenario.robot]\nstroke_mm = 0\n", "scenario.robot.stroke_mm", "0"),
+    "stroke_offset_beyond_stroke": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                                     "[scenario.robot]\nstroke_offset_mm = 20\n",
+                                     "scenario.robot.stroke_offset_mm", "20"),
+    "grid_step_beyond_stroke": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                                 "[scenario.robot]\ngrid_step_mm = 50\n",
+                                 "scenario.robot.grid_step_mm", "50"),
+    "robot_key_unknown": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                           "[scenario.robot]\nlever = 80\n", "scenario.robot.lever",
+                           "did you mean 'lever_mm'"),
+    "radius_source_too_wide": C(MC, "[analysis]", "[sources.eye_radius_mm]\nsd = 2.0\n"
+                                "[analysis]", "sources.eye_radius_mm", "sd 2"),
+    "kappa_source_too_wide": Case(MC, (("centre_deg = [180, 0]\n",
+                                        "centre_deg = [180, 0]\nthrough_image = true\n"),
+                                       ("[analysis]", "[sources.kappa_deg]\ndistribution = "
+                                        "\"uniform\"\nlow = -30\nhigh = 30\n[analysis]")),
+                                  ("sources.kappa_deg", "uniform(-30, 30)")),
+    "roll_source_too_wide": C(MC, "[analysis]", "[sources.trocar_roll_deg]\ndistribution = "
+                              "\"uniform\"\nlow = -90\nhigh = 90\n[analysis]",
+                              "sources.trocar_roll_deg", "uniform(-90, 90)"),
+    "kappa_source_without_image": C(MC, "[analysis]", "[sources.kappa_deg]\nsd = 1.0\n"
+                                    "[analysis]", "sources.kappa_deg", "through_image"),
+    "d_pixel_sweep_without_image": C(SWEEP, "trocar_roll_deg", "d_pixel_percent",
+                                     "sweep.d_pixel_percent", "through_image"),
+    "image_without_image": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                             "[scenario.image]\nfov_deg = 60\n", "scenario.image",
+                             "through_image"),
+    "clicks_outside_image": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                              "through_image = true\n[scenario.image]\nfov_deg = 5\n",
+                              "scenario.targets_deg", "outside the fundus image"),
+    # --- 4. resource limits ----------------------------------------------------------------
+    "samples_1e15": C(MC, "samples = 2048", "samples = 1000000000000000", "analysis.samples",
+                      "1000000000000000"),
+    "samples_long_run": C(MC, "samples = 2048", "samples = 2000000000", "analysis.samples",
+                          "2000000000", "--allow-long"),
+    "lhs_huge": C(MC, "samples = 2048", "samples = 400000000\nsampler = \"lhs\"",
+                  "analysis.samples", "400000000", "GiB"),
+    "sobol_sampler_beyond_scipy": C(MC, "samples = 2048", "samples = 2147483648\n"
+                                    "sampler = \"sobol\"", "analysis.samples", "2147483648"),
+    "chunk_1e10": C(MC, "seed = 4", "seed = 4\nchunk_size = 10000000000",
+                    "analysis.chunk_size", "10000000000"),
+    "chunk_times_targets": Case(MC, (("samples = 2048", "chunk_size = 1048576\n"
+                                      "samples = 2097152"),
+                                     ("[[170, 0], [170, 180]]",
+                                      "[[170, 0], [170, 90], [170, 180], [170, 270], "
+                                      "[160, 0]]")),
+                                ("analysis.chunk_size", "1048576", "5 targets")),
+    "keep_samples_huge": C(MC, "samples = 2048", "keep_samples = true\n"
+                           "samples = 2000000", "analysis.keep_samples", "True"),
+    "map_step_tiny": C(MAP, "theta_step_deg = 10", "theta_step_deg = 0.0001",
+                       "map.theta_step_deg", "0.0001"),
+    "map_step_beyond_max": C(MAP, "theta_step_deg = 10", "theta_step_deg = 30",
+                             "map.theta_step_deg", "30"),
+    "map_samples_memory": C(MAP, "samples = 256", "samples = 1000000", "analysis.samples",
+                            "1000000", "GiB"),
+    "map_phi_negative": C(MAP, "phi_step_deg = 90", "phi_step_deg = -90", "map.phi_step_deg",
+                          "-90"),
+    "sobol_memory": C(SOBOL, "samples = 256", "samples = 268435456", "analysis.samples",
+                      "268435456", "GiB"),
+    # --- variants ----------------------------------------------------------------------------
+    "variant_bad_experiment": C(MC, "[analysis]", "[variants.v]\nexperiment = \"mars\"\n"
+                                "[analysis]", "variants.v.experiment", "'mars'"),
+    "variant_bad_sd": C(MC, "[analysis]", "[variants.v.sources.trocar_roll_deg]\nsd = -1\n"
+                        "[analysis]", "variants.v.sources.trocar_roll_deg.sd", "-1"),
+    "variant_unknown_key": C(MC, "[analysis]", "[variants.v]\nexperimen = \"function5\"\n"
+                             "[analysis]", "variants.v.experimen", "did you mean 'experiment'"),
+    "variant_bad_name": C(MC, "[analysis]", "[variants.\"a b\"]\nexperiment = \"function5\"\n"
+                          "[analysis]", "variants.a b", "name"),
+    "variant_is_number": C(MC, "[analysis]", "[variants]\nv = 5\n[analysis]", "variants.v",
+                           "5"),
+    "variant_sources_scalar": C(MC, "[analysis]", "[variants.v]\nsources = 3\n[analysis]",
+                                "variants.v.sources", "3"),
+    "variant_unknown_source": C(MC, "[analysis]", "[variants.v.sources.trocar_rol_deg]\n"
+                                "sd = 1\n[analysis]", "variants.v.sources.trocar_rol_deg",
+                                "did you mean"),
+}
+
+
+def _tree(root: Path) -> dict:
+    """Every path under root with its content hash (folders as None)."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        out[str(p.relative_to(root))] = (None if p.is_dir() and not p.is_symlink()
+                                         else hashlib.sha256(p.read_bytes()).hexdigest())
+    return out
+
+
+@pytest.fixture()
+def sandbox(tmp_path, monkeypatch):
+    """A working folder with the user's files in it, and HOME inside the tmp tree."""
+    root = tmp_path / "work"
+    (root / "results" / "old").mkdir(parents=True)
+    (root / "notes.txt").write_text("my notes\n")
+    (root / "results" / "old" / "data.csv").write_text("1,2,3\n")
+    (root / "report.pdf").write_bytes(b"%PDF-1.4 not errorlab's")
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / "thesis.tex").write_text("\\documentclass{article}")
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(root)
+    return root
+
+
+def _one_line(err: str) -> str:
+    lines = err.strip("\n").split("\n")
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def _study_text(case: Case) -> str:
+    text = case.base
+    for old, new in case.patches:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    return text
+
+
+@pytest.fixture()
+def no_compute(monkeypatch):
+    """A study that passes validation must not run here: fail fast instead."""
+    import errorlab.runner
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the bad study passed validation")
+
+    monkeypatch.setattr(errorlab.runner, "compute", refuse)
+
+
+@pytest.mark.parametrize("name", sorted(STUDY_CASES))
+def test_bad_study(name, sandbox, no_compute, capsys):
+    case = STUDY_CASES[name]
+    path = sandbox / "bad study.toml"
+    path.write_text(_study_text(case))
+    before = _tree(sandbox.parent)
+    rc = main(["run", str(path), "--out", "results/new/run"])
+    line = _one_line(capsys.readouterr().err)
+    assert rc == 2
+    assert str(path) in line, line
+    for text in case.expect:
+        assert text in line, (text, line)
+    assert _tree(sandbox.parent) == before
+
+
+# --- CLI calls -------------------------------------------------------------------------------
+
+def _good(sandbox: Path) -> Path:
+    p = sandbox / "good.toml"
+    p.write_text(MC)
+    return p
+
+
+CLI_CASES = {
+    "out_empty": (["run", "{good}", "--out", ""], ("--out ''",)),
+    "out_current_folder": (["run", "{good}", "--out", "."], ("--out .", "current folder")),
+    "out_parent_folder": (["run", "{good}", "--out", ".."], ("--out ..", "above it")),
+    "out_home": (["run", "{good}", "--out", "~"], ("--out ~", "home folder")),
+    "out_root": (["run", "{good}", "--out", "/"], ("--out /", "root")),
+    "out_is_a_file": (["run", "{good}", "--out", "notes.txt"], ("--out notes.txt", "file")),
+    "out_foreign_folder": (["run", "{good}", "--out", "results"],
+                           ("--out results", "did not write", "old")),
+    "out_file_below": (["run", "{good}", "--out", "notes.txt/sub"],
+                       ("--out notes.txt/sub", "is a file")),
+    "out_proc": (["run", "{good}", "--out", "/proc/errorlab-x"],
+                 ("--out /proc/errorlab-x", "cannot create")),
+    "samples_negative": (["run", "{good}", "--samples", "-5", "--out", "o"],
+                         ("--samples", "-5")),
+    "samples_not_a_number": (["run", "{good}", "--samples", "abc"], ("--samples", "'abc'")),
+    "seed_negative": (["run", "{good}", "--seed", "-1", "--out", "o"], ("--seed", "-1")),
+    "samples_override_not_power_of_two": (["run", "{sobol}", "--samples", "300", "--out", "o"],
+                                          ("--samples", "300", "power of two")),
+    "study_missing": (["run", "missing.toml"], ("missing.toml", "no such study file")),
+    "study_is_folder": (["run", "results"], ("results", "folder")),
+    "study_binary": (["run", "{binary}"], ("binary.toml", "UTF-8")),
+    "study_bad_toml": (["run", "{badtoml}"], ("bad.toml", "not valid TOML")),
+    "unknown_command": (["frobnicate"], ("frobnicate",)),
+    "unknown_flag": (["run", "{good}", "--sample", "5"], ("--sample",)),
+    "bench_samples_negative": (["bench", "--samples", "-5"], ("--samples", "-5")),
+    "bench_samples_zero": (["bench", "--samples", "0"], ("--samples", "0")),
+    "bench_loop_zero": (["bench", "--loop-samples", "0"], ("--loop-samples", "0")),
+    "reports_no_folder": (["reports", "--studies", "nowhere"], ("nowhere", "no such folder")),
+    "reports_out_empty": (["reports", "--studies", "studies", "--out", ""], ("--out ''",)),
+    "reports_out_foreign": (["reports", "--studies", "studies", "--out", "results"],
+                            ("--out results/old", "did not write", "data.csv")),
+    "locate_missing_image": (["locate", "nope.png", "--target", "1,2"], ("nope.png",)),
+    "locate_bad_target": (["locate", "notes.txt", "--target", "x"], ("--target", "'x'")),
+}
+
+
+def _run(argv) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse's usage errors
+        return exc.code
+
+
+@pytest.mark.parametrize("name", sorted(CLI_CASES))
+def test_bad_cli_call(name, sandbox, no_compute, capsys):
+    argv, expect = CLI_CASES[name]
+    good = _good(sandbox)
+    (sandbox / "studies").mkdir()
+    (sandbox / "studies" / "a.toml").write_text(MC.replace("[study]", "[study]\nname = \"old\""))
+    sobol = sandbox / "sobol.toml"
+    sobol.write_text(SOBOL)
+    binary = sandbox / "binary.toml"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00\x01")
+    bad = sandbox / "bad.toml"
+    bad.write_text("[study\nkind=")
+    argv = [a.format(good=good, sobol=sobol, binary=binary, badtoml=bad) for a in argv]
+    before = _tree(sandbox.parent)
+    rc = _run(argv)
+    line = _one_line(capsys.readouterr().err)
+    assert rc == 2, line
+    for text in expect:
+        assert text in line, (text, line)
+    assert _tree(sandbox.parent) == before
+
+
+def test_corpus_covers_every_class():
+    assert len(STUDY_CASES) + len(CLI_CASES) >= 80
+
+
+def test_byte_order_mark_is_accepted(sandbox):
+    from errorlab.study import load_study
+
+    p = sandbox / "bom.toml"
+    p.write_bytes("\ufeff".encode() + MC.encode())
+    assert load_study(p).kind == "montecarlo"
+
+
+# --- writing: never destructive, nothing left behind -------------------------------------
+
+def _result_folder(path: Path) -> None:
+    """A folder as errorlab writes it (its summary lists its files)."""
+    (path / "figures").mkdir(parents=True)
+    (path / "figures" / "a.png").write_bytes(b"png")
+    (path / "per_target.csv").write_text("x\n1\n")
+    (path / "summary.json").write_text(
+        '{"schema_version": 1, "errorlab_version": "0", '
+        '"files": ["figures/a.png", "per_target.csv", "summary.json"]}')
+
+
+@pytest.mark.parametrize("interrupt", [KeyboardInterrupt, OSError, "sigterm"])
+def test_a_failed_write_leaves_nothing_behind(sandbox, interrupt):
+    from errorlab.cli import Terminated
+    from errorlab.output import write_result
+
+    exc = Terminated if interrupt == "sigterm" else interrupt
+
+    def write(tmp):
+        (tmp / "summary.json").write_text("{}")
+        raise exc()
+
+    before = _tree(sandbox.parent)
+    with pytest.raises(exc):
+        write_result("new/deep/out", write)
+    assert _tree(sandbox.parent) == before  # no parents, no temporary folder
+
+
+def test_a_failed_replacement_keeps_the_old_result(sandbox):
+    from errorlab.output import write_result
+
+    _result_folder(sandbox / "res")
+    before = _tree(sandbox.parent)
+
+    def write(tmp):
+        (tmp / "summary.json").write_text("{}")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_result("res", write)
+    assert _tree(sandbox.parent) == before
+
+
+def test_a_result_is_replaced_whole(sandbox):
+    from errorlab.output import write_result
+
+    _result_folder(sandbox / "res")
+
+    def write(tmp):
+        (tmp / "summary.json").write_text('{"schema_version": 1, "errorlab_version": "0"}')
+
+    write_result("res", write)
+    assert sorted(p.name for p in (sandbox / "res").iterdir()) == ["summary.json"]
+    assert not list(sandbox.glob(".errorlab-*"))
+
+
+@pytest.mark.parametrize("extra", ["notes.txt", "figures/mine.txt", "sub/x.csv"])
+def test_a_result_with_a_foreign_file_is_refused(sandbox, extra):
+    from errorlab.errors import InputError
+    from errorlab.output import check_out
+
+    _result_folder(sandbox / "res")
+    (sandbox / "res" / extra).parent.mkdir(exist_ok=True)
+    (sandbox / "res" / extra).write_text("mine")
+    with pytest.raises(InputError, match="did not write"):
+        check_out("res")
+
+
+def test_sigterm_during_a_run_leaves_nothing(sandbox):
+    study = sandbox / "long.toml"
+    study.write_text(MC.replace("samples = 2048", "samples = 3000000"))
+    before = _tree(sandbox.parent)
+    proc = subprocess.Popen([sys.executable, "-m", "errorlab.cli", "run", str(study), "--out",
+                             "new/deep/out", "--quiet"], stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    time.sleep(4.0)  # into the computation (import and validation take about 2 s)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "terminated; nothing written" in err and "Traceback" not in err
+    assert _tree(sandbox.parent) == before
