@@ -75,6 +75,7 @@ References
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 from typing import NamedTuple
 
@@ -318,6 +319,23 @@ def _indices_from_sums(sums: np.ndarray, n: int, d: int, degenerate: np.ndarray)
     return first, total, var
 
 
+def _one_blas_thread():
+    """Run BLAS on one thread (threadpoolctl, where installed).
+
+    The counts-times-terms products are skinny (``2 + 3d`` columns per output) and memory
+    bound, so a second thread gains little; but each multi-threaded call must wake its
+    workers, and on a machine whose other cores are busy that wait dominated: measured on
+    2 shared cores, N = 2^20, B = 100, the estimator took 2.3-4.3 s with OpenBLAS's default
+    threads and 1.2-1.4 s with one; at N ~ 10^4 it was 10x.  The limit is process-wide
+    while it lasts (threadpoolctl's semantics).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a declared dependency; only slower without it
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def _default_chunk_rows(n_resamples: int, d: int, k: int) -> int:
     per_row = min(n_resamples, RESAMPLE_GROUP) + 1 + (2 + 3 * d) * k + 2 * d * k
     return max(RESAMPLE_BLOCK, _CHUNK_BUDGET // per_row // RESAMPLE_BLOCK * RESAMPLE_BLOCK)
@@ -351,6 +369,20 @@ def _sobol_estimates(fa, fb, fab, n_bootstrap: int, seed: int, chunk_rows: int |
 
     point = np.zeros(m * k)
     boot = np.zeros((n_bootstrap, m * k))
+    with _one_blas_thread():
+        _accumulate(fa, fb, fab, centre, seed, totals, groups, per_chunk, point, boot)
+    first, total, var = _indices_from_sums(point.reshape(m, k), n, d, degenerate)
+    boot_first, boot_total, _ = _indices_from_sums(boot.reshape(-1, m, k), n, d, degenerate)
+    return first, total, var, boot_first, boot_total
+
+
+def _accumulate(fa, fb, fab, centre, seed, totals, groups, per_chunk, point, boot) -> None:
+    """Add the unit-weight sums into ``point (m k,)`` and the resamples' into
+    ``boot (B, m k)``, chunk by chunk of ``per_chunk`` blocks."""
+    n, k = fa.shape
+    m = 2 + 3 * fab.shape[0]
+    sizes = _block_sizes(n)
+    width = int(sizes[0])
     for c0 in range(0, len(sizes), per_chunk):
         blocks = range(c0, min(c0 + per_chunk, len(sizes)))
         r0, r1 = c0 * width, min(n, (c0 + len(blocks)) * width)
@@ -369,10 +401,6 @@ def _sobol_estimates(fa, fb, fab, n_bootstrap: int, seed: int, chunk_rows: int |
             part = np.matmul(w.transpose(0, 2, 1), terms)  # (blocks, resamples, m k)
             for j in range(len(blocks)):
                 boot[s:e] += part[j]
-
-    first, total, var = _indices_from_sums(point.reshape(m, k), n, d, degenerate)
-    boot_first, boot_total, _ = _indices_from_sums(boot.reshape(-1, m, k), n, d, degenerate)
-    return first, total, var, boot_first, boot_total
 
 
 def sobol_indices(
