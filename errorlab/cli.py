@@ -94,6 +94,14 @@ def cmd_reports(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    if args.sobol:
+        from .bench_sobol import format_sobol_bench, run_sobol_bench
+
+        res = run_sobol_bench(n=args.sobol_n, n_bootstrap=args.sobol_bootstrap,
+                              baseline=args.sobol_baseline)
+        print(json.dumps(res, indent=2) if args.json else format_sobol_bench(res))
+        return 0 if res["ok"] else 1
+
     from .bench import format_bench, run_bench
 
     res = run_bench(samples=args.samples, loop_samples=args.loop_samples,
@@ -137,6 +145,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--loop-samples", type=int, default=2000,
                    help="samples for the per-sample NumPy loop reference")
     s.add_argument("--no-image", action="store_true", help="skip the image benchmark")
+    s.add_argument("--sobol", action="store_true",
+                   help="instead: Sobol' analysis of Ishigami (design + model + estimator + "
+                        "bootstrap) beside SALib, or beside the previous NumPy estimator "
+                        "without SALib; each in a fresh process; exit 1 if an estimate "
+                        "misses the analytic indices")
+    s.add_argument("--sobol-n", type=int, default=1 << 20,
+                   help="base points N, a power of two (default 2^20)")
+    s.add_argument("--sobol-bootstrap", type=int, default=100,
+                   help="bootstrap resamples (default 100)")
+    s.add_argument("--sobol-baseline", default="auto",
+                   choices=("auto", "salib", "reference", "all"),
+                   help="what errorlab is timed beside (auto: SALib if installed, else "
+                        "the previous estimator; all: both)")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
 
