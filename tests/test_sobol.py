@@ -1,4 +1,6 @@
-"""Tests for errorlab.propagate.sobol and errorlab.testfunctions."""
+"""Tests for errorlab.propagate.sobol, errorlab.testfunctions and ``errorlab bench --sobol``."""
+
+import json
 
 import numpy as np
 import pytest
@@ -312,3 +314,51 @@ def test_zero_variance_column_is_nan():
     assert res.variance[1] == 0.0 and res.variance[0] > 0
     assert np.all(np.isnan(res.first[:, 1])) and np.all(np.isnan(res.total_ci[..., 1]))
     assert np.all(np.isfinite(res.first[:, 0])) and np.all(np.isfinite(res.total_ci[..., 0]))
+
+
+# ------------------------------------------------------------------- errorlab bench --sobol
+
+
+def test_bench_sobol_smoke(capsys):
+    from errorlab.cli import main
+
+    rc = main(["bench", "--sobol", "--sobol-n", "512", "--sobol-bootstrap", "10",
+               "--sobol-baseline", "reference", "--json"])
+    r = json.loads(capsys.readouterr().out)
+    assert rc == 0 and r["ok"], r["checks"]
+    assert (r["n"], r["bootstrap"], r["baseline"]) == (512, 10, "reference")
+    el, ref = r["errorlab"], r["baselines"]["reference"]
+    for x in (el, ref):
+        assert x["seconds"] > 0 and x["peak_rss_mb"] >= x["rss_after_imports_mb"] > 0
+        assert x["seconds"] == pytest.approx(x["design_s"] + x["evaluate_s"] + x["analyze_s"])
+    # Same design and data in both processes: the point estimates agree to rounding.
+    assert ref["max_abs_diff_vs_errorlab"] <= 1e-12
+    assert ref["errorlab_speedup"] == pytest.approx(ref["seconds"] / el["seconds"])
+    assert main(["bench", "--sobol", "--sobol-n", "500"]) == 2  # not a power of two
+
+
+def test_bench_sobol_checks_and_baseline_choice(monkeypatch):
+    import errorlab.bench_sobol as bs
+
+    truth = ishigami_indices()
+    offset = {"errorlab": 0.0, "reference": 0.0, "salib": 0.2}  # a wrong SALib estimate
+
+    def fake_worker(impl, n, b, seed):
+        t = 1.0 if impl == "errorlab" else 12.0
+        return {"seconds": t, "design_s": 0.0, "evaluate_s": 0.0, "analyze_s": t,
+                "peak_rss_mb": 100.0, "rss_after_imports_mb": 50.0,
+                "first": (truth.first + offset[impl]).tolist(),
+                "total": (truth.total + offset[impl]).tolist()}
+
+    monkeypatch.setattr(bs, "_run_worker", fake_worker)
+    monkeypatch.setattr(bs, "salib_available", lambda: False)
+    r = bs.run_sobol_bench(n=1 << 16, n_bootstrap=5)
+    assert r["baseline"] == "reference" and r["ok"] and r["speedup"] == 12.0
+    monkeypatch.setattr(bs, "salib_available", lambda: True)
+    r = bs.run_sobol_bench(n=1 << 16, n_bootstrap=5, baseline="all")
+    assert list(r["baselines"]) == ["salib", "reference"] and r["baseline"] == "salib"
+    assert not r["ok"] and r["checks"] == {"errorlab_matches_analytic": True,
+                                           "salib_matches_analytic": False,
+                                           "reference_matches_analytic": True,
+                                           "errorlab_equals_reference_point_estimates": True}
+    assert "FAILED salib_matches_analytic" in bs.format_sobol_bench(r)

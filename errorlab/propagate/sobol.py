@@ -422,7 +422,9 @@ def sobol_indices(
     :math:`w \\sim \\mathrm{Mult}(n; 1/n, \\dots, 1/n)` and its statistics are :math:`W T`, the
     ``(n_bootstrap, n)`` counts times the ``(n, 2 + 3d)`` per-row terms (per output column),
     done in chunks of rows so memory does not grow with ``n``.  The point estimates are the
-    same sums with :math:`w = 1`; they equal :func:`sobol_indices_reference`'s to rounding.
+    same sums with :math:`w = 1`; they equal :func:`sobol_indices_reference`'s to rounding
+    (and are the closer to exact arithmetic on the same inputs where ``|mean| / sd`` is large:
+    the reference rounds its pooled mean, which the first-order estimator depends on).
 
     Parameters
     ----------
