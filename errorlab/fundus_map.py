@@ -18,10 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from .model.scene import perturbation_from_vector
+from .model.workflow import simulate
 from .propagate.montecarlo import perturbation_samples
 from .propagate.problem import Problem
-from .scene import perturbation_from_vector
-from .workflow import simulate
 
 
 def grid(theta_max_deg: float, theta_step_deg: float, phi_step_deg: float):

@@ -150,8 +150,8 @@ class DiscDetection:
                 for k, v in q.items()}
 
     def fundus_image(self, fov_deg: float = 45.0):
-        """The ``errorlab.eye.FundusImage`` of this disc for Function 1."""
-        from .eye import FundusImage
+        """The ``errorlab.model.eye.FundusImage`` of this disc for Function 1."""
+        from .model.eye import FundusImage
 
         return FundusImage(d_pixel=float(self.d_pixel), fov_deg=float(fov_deg),
                            centre_x_px=float(self.centre_x_px),
@@ -927,7 +927,7 @@ def bench_locate(size_px: int = 2000, repeats: int = 3, reference: str = "fundus
     """
     import jax
 
-    from .eye import EyeGeometry, locate_target
+    from .model.eye import EyeGeometry, locate_target
 
     make = synthetic_fundus if reference == "fundus" else synthetic_cornea
     rad = (0.44 if reference == "fundus" else 0.25) * size_px

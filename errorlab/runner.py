@@ -33,16 +33,16 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
-from .output import check_out, listing, write_result
+from .model.scene import PERTURBATION_FIELDS
+from .model.workflow import nominal_plan
 from .propagate.linear import linearise
 from .propagate.montecarlo import run_montecarlo
 from .propagate.problem import FLAGS, OUTPUT_MEANING, OUTPUT_UNITS, OUTPUTS, Problem
 from .propagate.sweep import fit_lines, run_sweep, seed_findings
-from .scene import PERTURBATION_FIELDS
+from .results import check_out, listing, write_result
 from .seed import MEASURED
 from .sources import REGISTRY
 from .study import Study
-from .workflow import nominal_plan
 
 
 def _f(x):

@@ -1,6 +1,6 @@
 """The registry of error sources and their distributions.
 
-Each source is one field of ``errorlab.scene.Perturbation``: a name with its unit,
+Each source is one field of ``errorlab.model.scene.Perturbation``: a name with its unit,
 the side of the model it perturbs (the world, the planner's belief, or both), its
 meaning, the seed's number for it (Discussion, errors (1)-(7)) and a default
 distribution. ``docs/model.md`` section 9 gives the mechanism of each.
@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtri
 
-from ._fastmath import ndtr
-from .scene import PERTURBATION_FIELDS
+from .model.fastmath import ndtr
+from .model.scene import PERTURBATION_FIELDS
 
 KINDS = ("normal", "uniform", "truncnormal", "fixed")
 

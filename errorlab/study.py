@@ -20,11 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .execute import Instrument
-from .eye import EyeGeometry, FundusImage
-from .plan import PlannerConfig
-from .robot import RobotModel
-from .scene import TrocarLayout
+from .model.execute import Instrument
+from .model.eye import EyeGeometry, FundusImage
+from .model.plan import PlannerConfig
+from .model.robot import RobotModel
+from .model.scene import TrocarLayout
+from .model.workflow import Scenario, make_scenario
 from .schema import (
     Choice,
     Field,
@@ -54,7 +55,6 @@ from .sources import (
     distribution_reach,
     value_range,
 )
-from .workflow import Scenario, make_scenario
 
 KINDS = ("montecarlo", "linear", "sweep", "sobol", "tolerance", "map")
 OUTPUT_NAMES = ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm", "tip_gap_mm",

@@ -35,10 +35,10 @@ import dataclasses
 import numpy as np
 import pandas as pd
 
+from .model.scene import PERTURBATION_FIELDS
 from .propagate.linear import NORMS, linearise
 from .propagate.montecarlo import perturbation_samples
 from .propagate.problem import OUTPUT_UNITS, OUTPUTS, Problem
-from .scene import PERTURBATION_FIELDS
 from .sources import REGISTRY
 
 

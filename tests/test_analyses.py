@@ -137,12 +137,12 @@ def test_two_host_devices_bench_and_sharded_reduction():
 
     script = textwrap.dedent("""
         import sys
-        from errorlab._devices import configure_host_devices
+        from errorlab.devices import configure_host_devices
         configure_host_devices(2)
         import jax
         jax.config.update("jax_enable_x64", True)
         assert len(jax.devices()) == 2
-        from errorlab.bench import run_bench
+        from errorlab.bench.throughput import run_bench
         r = run_bench(samples=65536, loop_samples=20, image=False)
         for k in ("samples_per_s", "montecarlo_samples_per_s", "draws_us_per_sample",
                   "model_us_per_sample",
@@ -151,7 +151,7 @@ def test_two_host_devices_bench_and_sharded_reduction():
             assert r[k] > 0, k
         sys.path.insert(0, sys.argv[1])
         import test_propagation as tp
-        from errorlab.bench import bench_problem
+        from errorlab.bench.throughput import bench_problem
         # The bench's problem and chunk (compiled already): 20000 samples leave a
         # partial second chunk whose rows on the second device are all padding.
         tp.check_device_reduction(bench_problem(), 20000, 16384)

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from errorlab import cli
-from errorlab.eye import EyeGeometry, FundusImage, fovea_angle_deg, locate_target
-from errorlab.plan import PlannerConfig
-from errorlab.robot import RobotModel
-from errorlab.scene import TrocarLayout
-from errorlab.workflow import make_scenario
+from errorlab.model.eye import EyeGeometry, FundusImage, fovea_angle_deg, locate_target
+from errorlab.model.plan import PlannerConfig
+from errorlab.model.robot import RobotModel
+from errorlab.model.scene import TrocarLayout
+from errorlab.model.workflow import make_scenario
 
 
 def raises(match):

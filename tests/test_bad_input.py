@@ -641,7 +641,7 @@ def _result_folder(path: Path) -> None:
 @pytest.mark.parametrize("interrupt", [KeyboardInterrupt, OSError, "sigterm"])
 def test_a_failed_write_leaves_nothing_behind(sandbox, interrupt):
     from errorlab.cli import Terminated
-    from errorlab.output import write_result
+    from errorlab.results import write_result
 
     exc = Terminated if interrupt == "sigterm" else interrupt
 
@@ -656,7 +656,7 @@ def test_a_failed_write_leaves_nothing_behind(sandbox, interrupt):
 
 
 def test_a_failed_replacement_keeps_the_old_result(sandbox):
-    from errorlab.output import write_result
+    from errorlab.results import write_result
 
     _result_folder(sandbox / "res")
     before = _tree(sandbox.parent)
@@ -671,7 +671,7 @@ def test_a_failed_replacement_keeps_the_old_result(sandbox):
 
 
 def test_a_result_is_replaced_whole(sandbox):
-    from errorlab.output import write_result
+    from errorlab.results import write_result
 
     _result_folder(sandbox / "res")
 
@@ -686,7 +686,7 @@ def test_a_result_is_replaced_whole(sandbox):
 @pytest.mark.parametrize("extra", ["notes.txt", "figures/mine.txt", "sub/x.csv"])
 def test_a_result_with_a_foreign_file_is_refused(sandbox, extra):
     from errorlab.errors import InputError
-    from errorlab.output import check_out
+    from errorlab.results import check_out
 
     _result_folder(sandbox / "res")
     (sandbox / "res" / extra).parent.mkdir(exist_ok=True)

@@ -10,10 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from errorlab.execute import Instrument, bend_angle_rad, bend_sincos
-from errorlab.plan import joint_angles, joint_sincos_local, robot_frame, turn_to_side
-from errorlab.robot import RobotModel, initial_position, working_angle_rad, working_angle_sin
-from errorlab.rotations import angle_sum, rotz, unit_pair
+from errorlab.model.execute import Instrument, bend_angle_rad, bend_sincos
+from errorlab.model.plan import joint_angles, joint_sincos_local, robot_frame, turn_to_side
+from errorlab.model.robot import RobotModel, initial_position, working_angle_rad, working_angle_sin
+from errorlab.model.rotations import angle_sum, rotz, unit_pair
 
 RNG = np.random.default_rng(20261213)
 
@@ -52,7 +52,7 @@ def test_joint_sincos_equal_the_joint_angles(side):
 
 @pytest.mark.parametrize("side", [3, 9])
 def test_turn_to_side_is_the_side_rotation_both_ways(side):
-    from errorlab.scene import side_rotation_rad
+    from errorlab.model.scene import side_rotation_rad
 
     v = RNG.normal(size=(50, 3))
     psi = side_rotation_rad(side)

@@ -1,4 +1,4 @@
-"""The truth model (errorlab.execute via workflow.simulate) on cases worked out by hand.
+"""The truth model (errorlab.model.execute via workflow.simulate) on cases worked out by hand.
 
 Most cases use the posterior-pole target with the main 3 o'clock trocar, where the geometry
 has closed forms (docs/model.md section 9): the RCM is p = (0, rho, z_t), the chord to the
@@ -11,10 +11,10 @@ import jax
 import numpy as np
 import pytest
 
-from errorlab.execute import Instrument, bend_angle_rad
-from errorlab.plan import PlannerConfig
-from errorlab.scene import Perturbation
-from errorlab.workflow import make_scenario, simulate
+from errorlab.model.execute import Instrument, bend_angle_rad
+from errorlab.model.plan import PlannerConfig
+from errorlab.model.scene import Perturbation
+from errorlab.model.workflow import make_scenario, simulate
 
 R = 12.1
 RHO = 3.0 / np.sin(np.radians(20.0))
@@ -26,7 +26,7 @@ RCM = np.array([0.0, RHO, ZT])
 POLE = np.array([0.0, 0.0, -R])
 d2r, r2d = np.radians, np.degrees
 SC = make_scenario([[180.0, 0.0]], [180.0, 0.0])
-SIM = jax.jit(simulate)  # shares its compilation with test_plan and errorlab.paper
+SIM = jax.jit(simulate)  # shares its compilation with test_plan and errorlab.seed.paper
 
 
 def rotx(a):

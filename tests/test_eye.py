@@ -1,4 +1,4 @@
-"""Function 1 (errorlab.eye) against values worked out by hand from docs/model.md section 4.
+"""Function 1 (errorlab.model.eye) against values worked out by hand from docs/model.md section 4.
 
 Expected values come from independent formulas written here: the line-circle intersection of
 Eq. (foveaconpensate1) solved with numpy.roots, the law of sines in the triangle (eye centre,
@@ -8,7 +8,7 @@ nodal point, fovea), and the image-axis convention of model.md section 2.
 import numpy as np
 import pytest
 
-from errorlab.eye import (
+from errorlab.model.eye import (
     EyeGeometry,
     FundusImage,
     fovea_angle_deg,

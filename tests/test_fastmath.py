@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.test_util import check_grads
 
-from errorlab import _fastmath as fm
+from errorlab.model import fastmath as fm
 
 RNG = np.random.default_rng(42)
 

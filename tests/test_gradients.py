@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 from jax.test_util import check_grads
 
-from errorlab.eye import FundusImage
-from errorlab.robot import RobotModel, initial_position
-from errorlab.scene import PERTURBATION_FIELDS, perturbation_from_vector
-from errorlab.workflow import make_scenario, simulate
+from errorlab.model.eye import FundusImage
+from errorlab.model.robot import RobotModel, initial_position
+from errorlab.model.scene import PERTURBATION_FIELDS, perturbation_from_vector
+from errorlab.model.workflow import make_scenario, simulate
 
 NP = len(PERTURBATION_FIELDS)
 CENTRE0 = np.array([166.0, 130.0])

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from errorlab import image_cli
+from errorlab.cli import locate as image_cli
 from errorlab.errors import InputError
-from errorlab.eye import EyeGeometry, FundusImage, locate_target, point_to_pixel, polar_to_point
 from errorlab.image import (
     DiscDetection,
     _ellipse_distance,
@@ -21,6 +20,13 @@ from errorlab.image import (
     load_image,
     synthetic_cornea,
     synthetic_fundus,
+)
+from errorlab.model.eye import (
+    EyeGeometry,
+    FundusImage,
+    locate_target,
+    point_to_pixel,
+    polar_to_point,
 )
 
 jax.config.update("jax_enable_x64", True)

@@ -101,10 +101,10 @@ def test_seed_out_of_range(seed):
 
 def test_draws_follow_the_documented_counter_layout():
     # docs/model.md section 11, evaluated in NumPy for a few (seed, source, sample).
+    from errorlab.model.workflow import make_scenario
     from errorlab.propagate.montecarlo import BLOCK, normal_draws
     from errorlab.propagate.problem import Problem
     from errorlab.sources import REGISTRY, SOURCE_INDEX
-    from errorlab.workflow import make_scenario
 
     names = ("trocar_roll_deg", "kappa_deg", "microscope_level_y_deg")
     problem = Problem(make_scenario([[150.0, 140.0]]), {n: REGISTRY[n].default for n in names})

@@ -1,4 +1,4 @@
-"""Functions 2-5 (errorlab.scene, errorlab.plan) against values worked out by hand.
+"""Functions 2-5 (errorlab.model.scene, errorlab.model.plan) against values worked out by hand.
 
 The expected values come from docs/model.md sections 2, 5-8 written out here in NumPy
 (``plan_by_hand``), from closed forms (theta_ini for the posterior pole, the tilt that brings a
@@ -11,9 +11,8 @@ import jax
 import numpy as np
 import pytest
 
-from errorlab.eye import polar_to_point
-from errorlab.paper import paper_rows
-from errorlab.plan import (
+from errorlab.model.eye import polar_to_point
+from errorlab.model.plan import (
     PlannerConfig,
     eye_tilt,
     instrument_direction,
@@ -22,8 +21,8 @@ from errorlab.plan import (
     select_trocar,
     visible_centre_body,
 )
-from errorlab.robot import LEVER_MM
-from errorlab.scene import (
+from errorlab.model.robot import LEVER_MM
+from errorlab.model.scene import (
     Perturbation,
     TrocarLayout,
     displace_on_sphere,
@@ -32,7 +31,8 @@ from errorlab.scene import (
     trocar_frame,
     trocar_positions,
 )
-from errorlab.workflow import make_scenario, simulate
+from errorlab.model.workflow import make_scenario, simulate
+from errorlab.seed.paper import paper_rows
 
 R = 12.1
 RHO = 3.0 / np.sin(np.radians(20.0))
@@ -41,7 +41,7 @@ CFG = PlannerConfig()
 d2r, r2d = np.radians, np.degrees
 
 # One compiled simulate per scenario structure (jax caches the compilation across jit
-# wrappers of simulate, here, in the other test modules and in errorlab.paper). Every run has
+# wrappers of simulate, here, in the other test modules and in errorlab.seed.paper). Every run has
 # one target, so this module compiles it twice (sides 3 and 9).
 SIM = jax.jit(simulate)
 PER_TARGET = ("theta2_deg", "theta4_deg", "theta2_sincos", "theta4_sincos", "depth_mm",

@@ -5,12 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from errorlab.model.scene import PERTURBATION_FIELDS, perturbation_from_vector
+from errorlab.model.workflow import make_scenario
 from errorlab.propagate.linear import linearise, norm_moments
 from errorlab.propagate.montecarlo import BLOCK, perturbation_samples, run_montecarlo
 from errorlab.propagate.problem import OUTPUTS, Problem
-from errorlab.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from errorlab.sources import Correlation, Distribution, normal, uniform
-from errorlab.workflow import make_scenario
 
 TARGETS = [[170, 0], [170, 90], [170, 180], [170, 270]]
 SMALL = {  # small errors: the linear model must hold
@@ -140,7 +140,7 @@ def test_where_the_linear_model_must_fail_trocar_switch():
 
     import jax
 
-    from errorlab.workflow import simulate
+    from errorlab.model.workflow import simulate
 
     base = make_scenario([[160, 0]], [160, 0])
     index = jax.jit(jax.vmap(lambda t: simulate(

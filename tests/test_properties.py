@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from errorlab.eye import (
+from errorlab.model.eye import (
     EyeGeometry,
     FundusImage,
     pixel_to_point,
@@ -45,14 +45,14 @@ from errorlab.eye import (
     point_to_polar,
     polar_to_point,
 )
-from errorlab.robot import RobotModel
-from errorlab.scene import (
+from errorlab.model.robot import RobotModel
+from errorlab.model.scene import (
     PERTURBATION_FIELDS,
     Perturbation,
     TrocarLayout,
     perturbation_from_vector,
 )
-from errorlab.workflow import make_scenario, simulate
+from errorlab.model.workflow import make_scenario, simulate
 
 R = 12.1
 N = 96  # random scenarios per property
@@ -313,11 +313,11 @@ def test_model_is_finite_at_both_ends_of_every_source_range(case):
     """The physical ranges the study validator enforces (docs/model.md section 11) are
     ranges where the model holds: every output is finite with each source at either end
     of its range, alone, in scenarios of either target mode."""
-    from errorlab.eye import FundusImage
+    from errorlab.model.eye import FundusImage
+    from errorlab.model.scene import PERTURBATION_FIELDS
+    from errorlab.model.workflow import make_scenario
     from errorlab.propagate.problem import Problem
-    from errorlab.scene import PERTURBATION_FIELDS
     from errorlab.sources import value_range
-    from errorlab.workflow import make_scenario
 
     four = [[170, 0], [170, 90], [170, 180], [170, 270]]
     sc = {"polar_seed_sweep": lambda: make_scenario(four, [180, 0]),

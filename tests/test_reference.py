@@ -1,7 +1,7 @@
 """The NumPy oracle (errorlab.reference, written from docs/model.md) against itself and JAX.
 
 Three implementations of docs/model.md must agree to 1e-9 (deg, mm) on every returned quantity:
-the per-sample loop, the vectorised NumPy version and the JAX model (errorlab.workflow).
+the per-sample loop, the vectorised NumPy version and the JAX model (errorlab.model.workflow).
 """
 
 import jax
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from errorlab import reference
-from errorlab.execute import Instrument
-from errorlab.eye import EyeGeometry, FundusImage
-from errorlab.plan import PlannerConfig
-from errorlab.robot import RobotModel
-from errorlab.scene import PERTURBATION_FIELDS, TrocarLayout, perturbation_from_vector
-from errorlab.workflow import make_scenario, simulate
+from errorlab.model.execute import Instrument
+from errorlab.model.eye import EyeGeometry, FundusImage
+from errorlab.model.plan import PlannerConfig
+from errorlab.model.robot import RobotModel
+from errorlab.model.scene import PERTURBATION_FIELDS, TrocarLayout, perturbation_from_vector
+from errorlab.model.workflow import make_scenario, simulate
 
 ATOL = 1e-9  # deg or mm
 N_LOOP = 150

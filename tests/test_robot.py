@@ -1,4 +1,4 @@
-"""The robot's working angle, initial position and calibration (errorlab.robot, model.md 7, 10).
+"""The robot (errorlab.model.robot): working angle, initial position, calibration (model.md 7, 10).
 
 Expected values: the working-angle formula of model.md section 7 written out here in NumPy,
 the seed's measured limits (seed-numbers.md) with the residuals model.md section 10 documents,
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from errorlab import robot as rb
-from errorlab.robot import (
+from errorlab.model import robot as rb
+from errorlab.model.robot import (
     LEVER_MM,
     STROKE_OFFSET_MM,
     RobotModel,

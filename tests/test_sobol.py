@@ -338,7 +338,7 @@ def test_bench_sobol_smoke(capsys):
 
 
 def test_bench_sobol_checks_and_baseline_choice(monkeypatch):
-    import errorlab.bench_sobol as bs
+    import errorlab.bench.sobol as bs
 
     truth = ishigami_indices()
     offset = {"errorlab": 0.0, "reference": 0.0, "salib": 0.2}  # a wrong SALib estimate

@@ -27,8 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..scene import PERTURBATION_FIELDS, perturbation_from_vector
-from ..workflow import simulate
+from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
+from ..model.workflow import simulate
 from .problem import OUTPUTS, Problem, _trial_arrays
 
 # Outputs that are norms of a vector: linearised through the vector (module docstring).

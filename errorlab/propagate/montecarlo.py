@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._devices import sharding_for
+from ..devices import sharding_for
 from ..sources import SOURCE_INDEX
 from . import stats
 from .philox import block_normals, seed_key
@@ -226,7 +226,7 @@ def _progress(total: int, enabled: bool):
 def _to_frame(problem: Problem, kept):
     import pandas as pd
 
-    from ..scene import PERTURBATION_FIELDS
+    from ..model.scene import PERTURBATION_FIELDS
 
     frames = []
     for start, x, outs in kept:

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._fastmath import sincos_reduced
+from ..model.fastmath import sincos_reduced
 
 _M0, _M1 = 0xD2511F53, 0xCD9E8D57  # Random123's multipliers
 _W0, _W1 = 0x9E3779B9, 0xBB67AE85  # Weyl key increments (golden ratio, sqrt(3) - 1)

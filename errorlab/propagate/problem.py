@@ -1,7 +1,7 @@
 """An error-propagation problem: a scenario, the distribution of every error source,
 their correlation, and the outputs that propagation reports.
 
-The model for ONE perturbation is ``errorlab.workflow.simulate``; this module vmaps
+The model for ONE perturbation is ``errorlab.model.workflow.simulate``; this module vmaps
 it and maps standard-normal or uniform draws to perturbations through the sources'
 marginals and a Gaussian copula. Sources not named are fixed at zero.
 """
@@ -16,9 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtri
 
-from ..scene import PERTURBATION_FIELDS, perturbation_from_vector
+from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
+from ..model.workflow import Scenario, simulate, simulate_jit
 from ..sources import Correlation, Distribution, check_correlation, get_source
-from ..workflow import Scenario, simulate, simulate_jit
 
 # Outputs per target, the names used in summary.json (errors, not planned values).
 OUTPUTS = ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm", "tip_gap_mm",

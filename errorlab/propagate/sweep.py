@@ -14,9 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from ..scene import PERTURBATION_FIELDS
+from ..model.scene import PERTURBATION_FIELDS
+from ..model.workflow import Scenario, make_scenario
 from ..sources import get_source
-from ..workflow import Scenario, make_scenario
 from .problem import OUTPUTS
 
 SEED_TARGETS_DEG = ((170.0, 0.0), (170.0, 90.0), (170.0, 180.0), (170.0, 270.0))

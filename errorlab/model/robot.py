@@ -22,9 +22,9 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from . import _fastmath as fm
-from ._checks import check_positive
-from ._pytree import pytree_dataclass, static_field
+from . import fastmath as fm
+from .checks import check_positive
+from .pytree import pytree_dataclass, static_field
 from .rotations import angle_sincos
 
 # Seed Sec. exfunction3-5: working angle of theta2 measured at the default (centre)

@@ -20,7 +20,7 @@ import json
 import math
 import sys
 
-from .errors import InputError
+from ..errors import InputError
 
 
 def add_parser(subparsers):
@@ -75,8 +75,8 @@ def locate(args) -> dict:
     import jax
     import numpy as np
 
-    from .eye import EyeGeometry, locate_target, pixel_scale_mm
-    from .image import detect_disc, load_image
+    from ..image import detect_disc, load_image
+    from ..model.eye import EyeGeometry, locate_target, pixel_scale_mm
 
     jax.config.update("jax_enable_x64", True)
     x, y = parse_target(args.target)
@@ -156,7 +156,7 @@ def bench_locate(size_px: int = 2000, repeats: int = 3) -> dict:
     """
     import jax
 
-    from .image import bench_locate as _bench
+    from ..image import bench_locate as _bench
 
     jax.config.update("jax_enable_x64", True)
     return _bench(size_px=size_px, repeats=repeats, reference="fundus")

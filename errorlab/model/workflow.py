@@ -31,8 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._checks import is_concrete
-from ._pytree import pytree_dataclass, replace, static_field
+from .checks import is_concrete
 from .execute import Instrument, Outcome, World, bend_sincos, execute
 from .eye import (
     EyeGeometry,
@@ -44,6 +43,7 @@ from .eye import (
     polar_to_point,
 )
 from .plan import Plan, PlannerConfig, eye_tilt, plan_robot
+from .pytree import pytree_dataclass, replace, static_field
 from .robot import RobotModel
 from .scene import Perturbation, TrocarLayout, displaced_trocars
 

@@ -27,9 +27,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._checks import check_positive, is_concrete
-from ._fastmath import sincos
-from ._pytree import pytree_dataclass, static_field
+from .checks import check_positive, is_concrete
+from .fastmath import sincos
+from .pytree import pytree_dataclass, static_field
 from .rotations import norm3, rotate_x, rotate_y, rotx, roty
 
 RING_RADIUS_MM = 3.0 / np.sin(np.radians(20.0))

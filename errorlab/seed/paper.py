@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import seed
-from .execute import Instrument, bend_angle_rad
-from .eye import fovea_angle_deg
-from .robot import RobotModel, calibrate_robot, initial_position, working_angle_rad
-from .workflow import make_scenario, nominal_plan
+from .. import seed
+from ..model.execute import Instrument, bend_angle_rad
+from ..model.eye import fovea_angle_deg
+from ..model.robot import RobotModel, calibrate_robot, initial_position, working_angle_rad
+from ..model.workflow import make_scenario, nominal_plan
 
 
 def paper_rows() -> list[dict]:

@@ -29,12 +29,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._devices import sharding_for
-from .propagate.montecarlo import BLOCK, normal_draws
-from .propagate.problem import Problem
-from .propagate.sweep import SEED_CENTRE_DEG, SEED_TARGETS_DEG, seed_scenario
-from .robot import RobotModel
-from .sources import REGISTRY
+from ..devices import sharding_for
+from ..model.robot import RobotModel
+from ..propagate.montecarlo import BLOCK, normal_draws
+from ..propagate.problem import Problem
+from ..propagate.sweep import SEED_CENTRE_DEG, SEED_TARGETS_DEG, seed_scenario
+from ..sources import REGISTRY
 
 
 def _peak_rss_mb() -> float:
@@ -48,7 +48,7 @@ def bench_problem() -> Problem:
 
 
 def reference_params() -> dict:
-    from .reference import DEFAULT_PARAMS
+    from ..reference import DEFAULT_PARAMS
 
     p = dict(DEFAULT_PARAMS)
     p.update(targets_deg=np.asarray(SEED_TARGETS_DEG), centre_deg=np.asarray(SEED_CENTRE_DEG),
@@ -58,8 +58,8 @@ def reference_params() -> dict:
 
 def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 16384,
               image: bool = True) -> dict:
-    from .propagate.montecarlo import run_montecarlo
-    from .reference import simulate_loop, simulate_vectorised
+    from ..propagate.montecarlo import run_montecarlo
+    from ..reference import simulate_loop, simulate_vectorised
 
     problem = bench_problem()
     blocks = chunk // BLOCK
@@ -128,7 +128,7 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
     }
     if image:
         try:
-            from .image_cli import bench_locate
+            from ..cli.locate import bench_locate
 
             res["image_locate_2000px_s"] = bench_locate(size_px=2000)["seconds_median"]
         except ImportError:  # pragma: no cover
@@ -141,7 +141,7 @@ def _stage_times(problem: Problem, chunk: int, shard, blocks: int, repeat: int =
     already): the draws (Philox normals -> perturbations) and the model (evaluate),
     each on its own, on the devices the bench uses (``taskset -c 0 errorlab bench``
     gives the figures for one core)."""
-    from .propagate.montecarlo import _chunk_function
+    from ..propagate.montecarlo import _chunk_function
 
     _chunk_function(problem, "random")
     draw = problem.__dict__["_compiled"]["draw_random"]

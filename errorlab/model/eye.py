@@ -29,10 +29,10 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from . import _fastmath as fm
-from ._checks import check_interval, check_positive, is_concrete
-from ._fastmath import sincos
-from ._pytree import pytree_dataclass
+from . import fastmath as fm
+from .checks import check_interval, check_positive, is_concrete
+from .fastmath import sincos
+from .pytree import pytree_dataclass
 from .rotations import rotx
 
 RADIUS_MM = 12.1

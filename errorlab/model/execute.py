@@ -28,9 +28,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from . import _fastmath as fm
-from ._fastmath import sincos
-from ._pytree import pytree_dataclass
+from . import fastmath as fm
+from .fastmath import sincos
 from .plan import (
     Plan,
     from_robot,
@@ -40,6 +39,7 @@ from .plan import (
     visible_centre_body,
     wider_than,
 )
+from .pytree import pytree_dataclass
 from .rotations import (
     angle_sum,
     blend,

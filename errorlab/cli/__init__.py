@@ -17,7 +17,7 @@ import sys
 import threading
 from pathlib import Path
 
-from .errors import GeometryError, InputError
+from ..errors import GeometryError, InputError
 
 
 def _enable_x64() -> None:
@@ -27,7 +27,7 @@ def _enable_x64() -> None:
 
 
 def cmd_sources(args) -> int:
-    from .sources import REGISTRY, range_text
+    from ..sources import REGISTRY, range_text
 
     if args.json:
         print(json.dumps([{"name": s.name, "unit": s.unit, "side": s.side,
@@ -46,7 +46,7 @@ def cmd_sources(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .paper import calibration_note, format_table, paper_rows
+    from ..seed.paper import calibration_note, format_table, paper_rows
 
     rows = paper_rows()
     if args.json:
@@ -60,9 +60,9 @@ def cmd_paper(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .output import check_out
-    from .runner import run_study
-    from .study import load_study
+    from ..results import check_out
+    from ..runner import run_study
+    from ..study import load_study
 
     study = load_study(args.study, overrides={"samples": args.samples, "seed": args.seed},
                        allow_long=args.allow_long)
@@ -90,9 +90,9 @@ def cmd_run(args) -> int:
 
 def cmd_reports(args) -> int:
     """Run every shipped study into reports/NAME (the reports kept in the repository)."""
-    from .output import check_out
-    from .runner import run_study
-    from .study import load_study
+    from ..results import check_out
+    from ..runner import run_study
+    from ..study import load_study
 
     folder = Path(args.studies)
     if not folder.is_dir():
@@ -118,14 +118,14 @@ def cmd_reports(args) -> int:
 
 def cmd_bench(args) -> int:
     if args.sobol:
-        from .bench_sobol import format_sobol_bench, run_sobol_bench
+        from ..bench.sobol import format_sobol_bench, run_sobol_bench
 
         res = run_sobol_bench(n=args.sobol_n, n_bootstrap=args.sobol_bootstrap,
                               baseline=args.sobol_baseline)
         print(json.dumps(res, indent=2) if args.json else format_sobol_bench(res))
         return 0 if res["ok"] else 1
 
-    from .bench import format_bench, run_bench
+    from ..bench.throughput import format_bench, run_bench
 
     _check_count("--samples", args.samples, 16384, 10**10)
     _check_count("--loop-samples", args.loop_samples, 1, 10**6)
@@ -157,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="errorlab", description=(
         "Monte Carlo and autodiff error analysis of a pre-surgical planner for "
         "robot-assisted vitreoretinal surgery."))
-    from . import __version__
+    from .. import __version__
 
     p.add_argument("--version", action="version", version=f"errorlab {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
@@ -208,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
 
-    from . import image_cli
+    from . import locate as image_cli
 
     image_cli.add_parser(sub)
     return p
@@ -223,7 +223,7 @@ def _on_sigterm(signum, frame):
 
 
 def main(argv=None) -> int:
-    from ._devices import configure_host_devices
+    from ..devices import configure_host_devices
 
     configure_host_devices()
     parser = build_parser()
@@ -260,7 +260,3 @@ def entry() -> None:  # pragma: no cover - the console script
         sys.stderr.flush()
         os._exit(code)
     sys.exit(code)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    entry()

@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 IMPLEMENTATIONS = ("errorlab", "salib", "reference")
 BASELINES = ("auto", "salib", "reference", "all")
@@ -62,7 +62,7 @@ def _on_cube(u: np.ndarray) -> np.ndarray:
 
 def _worker(impl: str, n: int, n_bootstrap: int, seed: int) -> dict:
     """One implementation's timed run (called in its own process)."""
-    from .testfunctions import ishigami
+    from ..testfunctions import ishigami
 
     if impl == "salib":
         from importlib.metadata import version
@@ -88,7 +88,7 @@ def _worker(impl: str, n: int, n_bootstrap: int, seed: int) -> dict:
                "total_half_width": np.asarray(si["ST_conf"]).tolist(),
                "version": version("SALib")}
     else:
-        from .propagate.sobol import saltelli_design, sobol_indices, sobol_indices_reference
+        from ..propagate.sobol import saltelli_design, sobol_indices, sobol_indices_reference
 
         estimator = sobol_indices if impl == "errorlab" else sobol_indices_reference
         rss0 = _rss_mb()
@@ -110,7 +110,7 @@ def _worker(impl: str, n: int, n_bootstrap: int, seed: int) -> dict:
 
 
 def _run_worker(impl: str, n: int, n_bootstrap: int, seed: int) -> dict:
-    cmd = [sys.executable, "-m", "errorlab.bench_sobol", impl, str(n), str(n_bootstrap),
+    cmd = [sys.executable, "-m", "errorlab.bench.sobol", impl, str(n), str(n_bootstrap),
            str(seed)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -147,7 +147,7 @@ def run_sobol_bench(n: int = 1 << 20, n_bootstrap: int = 100, seed: int = 0,
                     baseline: str = "auto") -> dict:
     """Time errorlab's Sobol' analysis of Ishigami beside SALib's (or the previous
     estimator's), each in a fresh process; see the module docstring for what is timed."""
-    from .testfunctions import ishigami_indices
+    from ..testfunctions import ishigami_indices
 
     n, n_bootstrap = int(n), int(n_bootstrap)
     if n < 2 or n & (n - 1):

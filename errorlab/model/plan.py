@@ -13,10 +13,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import _fastmath as fm
-from ._checks import check_interval, check_positive
-from ._fastmath import sincos
-from ._pytree import pytree_dataclass, static_field
+from . import fastmath as fm
+from .checks import check_interval, check_positive
+from .fastmath import sincos
+from .pytree import pytree_dataclass, static_field
 from .robot import (
     RobotModel,
     initial_position,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._fastmath import sincos
+from .fastmath import sincos
 
 
 def _stack(rows):

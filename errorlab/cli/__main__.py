@@ -1,0 +1,5 @@
+"""``python -m errorlab.cli``: the ``errorlab`` command."""
+
+from . import entry
+
+entry()
