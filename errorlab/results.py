@@ -151,46 +151,110 @@ def _make_parents(path: Path) -> list[Path]:
     return created
 
 
-def write_result(out: str | os.PathLike, write: Callable[[Path], list[str]]) -> Path:
-    """Write a result folder atomically: ``write(tmp)`` fills a temporary folder and
-    returns the relative paths it wrote; then ``tmp`` replaces ``out``.
+class _Write:
+    """The state of one result being written, kept so that an interrupt at any point can
+    put everything back (``abort_writes``)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.created: list[Path] = []
+        self.tmp: Path | None = None
+        self.old: Path | None = None
+
+    def undo(self) -> None:
+        if self.tmp is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            self.tmp = None
+        if self.old is not None:
+            if not self.path.exists():
+                os.replace(self.old, self.path)
+            else:
+                shutil.rmtree(self.old, ignore_errors=True)
+            self.old = None
+        for p in reversed(self.created):
+            try:
+                p.rmdir()
+            except OSError:
+                pass
+        self.created = []
+
+
+_IN_PROGRESS: list[_Write] = []
+
+
+def abort_writes() -> None:
+    """Undo every result being written (the command line's SIGTERM and SIGINT handler
+    calls this, then exits: an exception raised from a signal handler can be swallowed
+    where it lands, e.g. in a garbage-collector callback of XLA's)."""
+    while _IN_PROGRESS:
+        _IN_PROGRESS.pop().undo()
+
+
+def write_result(out: str | os.PathLike, write: Callable[[Path], object]) -> Path:
+    """Write a result folder atomically: ``write(tmp)`` fills a temporary folder; then
+    ``tmp`` replaces ``out``.
 
     ``out`` is checked again (``check_out``) first: the world may have changed while the
     study ran. On any failure or interruption nothing is left behind."""
     path = check_out(out)
-    created: list[Path] = []
-    tmp = old = None
+    state = _Write(path)
+    _IN_PROGRESS.append(state)
     try:
-        created = _make_parents(path)
-        tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}new.{path.name}.", dir=path.parent))
-        write(tmp)
+        state.created = _make_parents(path)
+        state.tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}new.{path.name}.",
+                                          dir=path.parent))
+        write(state.tmp)
         if path.exists():
             if foreign_entries(path):  # changed since check_out
                 check_out(out)
             old = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}old.{path.name}.",
                                         dir=path.parent))
+            state.old = old
             os.replace(path, old)
-        os.replace(tmp, path)
-        tmp = None
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-            old = None
+        os.replace(state.tmp, path)
+        state.tmp = None
+        state.created = []  # they hold the result now
+        if state.old is not None:
+            shutil.rmtree(state.old, ignore_errors=True)
+            state.old = None
     except BaseException:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None and not path.exists():
-            os.replace(old, path)
-        elif old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-        for p in reversed(created):
-            try:
-                p.rmdir()
-            except OSError:
-                pass
+        state.undo()
         raise
+    finally:
+        if state in _IN_PROGRESS:
+            _IN_PROGRESS.remove(state)
     return path
 
 
 def listing(folder: Path) -> list[str]:
     """Relative paths of every file under ``folder`` (what summary.json's ``files`` lists)."""
     return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+
+
+def jsonable(x):
+    """Typed results -> JSON values, once, when summary.json is written: NamedTuples and
+    dataclasses become objects (their fields in order), arrays lists, non-finite numbers
+    null, dictionary keys strings."""
+    import dataclasses
+
+    import numpy as np
+
+    if hasattr(x, "_asdict"):  # NamedTuple
+        return {k: jsonable(v) for k, v in x._asdict().items()}
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray) or hasattr(x, "__jax_array__") or \
+            type(x).__name__ == "ArrayImpl":
+        return jsonable(np.asarray(x).tolist())
+    if isinstance(x, np.bool_ | bool):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating | float):
+        x = float(x)
+        return x if np.isfinite(x) else None
+    return x

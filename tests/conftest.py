@@ -1,5 +1,5 @@
 """Test configuration: float64 on, as at every errorlab entry point."""
 
-import jax
+import errorlab
 
-jax.config.update("jax_enable_x64", True)
+errorlab.enable_x64()

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from errorlab.propagate.sweep import fit_lines, run_sweep, seed_findings, seed_scenario
+from errorlab.propagate.sweep import fit_lines, run_sweep
 from errorlab.runner import compute
+from errorlab.seed.findings import seed_findings, seed_scenario
 from errorlab.study import parse_study
 
 Z95 = norm.ppf(0.975)  # |N(0, s)| <= L with probability 0.95  <=>  s = L / 1.95996
@@ -19,15 +20,15 @@ def test_sweep_slopes_by_hand():
     table = run_sweep(sc, {"instrument_offset_x_mm": [-1.0, -0.5, 0.0, 0.5, 1.0],
                            "joint_offset_theta4_deg": [-2.0, 0.0, 2.0]})
     fits = fit_lines(table)
-    f = fits[(fits.source == "instrument_offset_x_mm") & (fits.output == "theta2_deg")]
+    f = fits[(fits.source == "instrument_offset_x_mm") & (fits.output == "theta2_error_deg")]
     # least-squares slope of arctan(x / 15 mm) over x = -1, -0.5, 0, 0.5, 1 (Eq. (error2))
     x = np.array([-1.0, -0.5, 0.0, 0.5, 1.0])
     y = np.degrees(np.arctan(x / 15.0))
     np.testing.assert_allclose(f.slope, np.sum(x * y) / np.sum(x * x), rtol=1e-9)
-    g = fits[(fits.source == "joint_offset_theta4_deg") & (fits.output == "theta4_deg")]
+    g = fits[(fits.source == "joint_offset_theta4_deg") & (fits.output == "theta4_error_deg")]
     np.testing.assert_allclose(g.slope, 1.0, rtol=1e-12)  # a joint offset is its own error
     # the instrument offset along X does not move theta4 at all
-    h = fits[(fits.source == "instrument_offset_x_mm") & (fits.output == "theta4_deg")]
+    h = fits[(fits.source == "instrument_offset_x_mm") & (fits.output == "theta4_error_deg")]
     assert np.all(np.abs(h.slope) < 1e-12)
 
 
@@ -37,16 +38,17 @@ def test_seed_findings_are_computed_from_the_slopes():
     def rows(src, s2, s4):
         return [{"source": src, "target": 0, "output": o, "slope": s, "intercept": 0.0,
                  "r2": 1.0, "max_deviation": 0.0}
-                for o, s in (("theta2_deg", s2), ("theta4_deg", s4), ("depth_mm", 0.0))]
+                for o, s in (("theta2_error_deg", s2), ("theta4_error_deg", s4),
+                             ("depth_error_mm", 0.0))]
 
     base = (rows("robot_alignment_z_deg", 0.4, 0.01) + rows("instrument_offset_x_mm", 3.8, 0)
             + rows("instrument_offset_y_mm", 0, 3.8) + rows("trocar_roll_deg", 0.0, 1.0)
             + rows("trocar_yaw_deg", 0.4, 0.04) + rows("eye_detection_x_deg", 0.0, 2.0)
             + rows("eye_detection_y_deg", 1.0, 0.0))
-    v = {f["finding"]: f["agrees"] for f in seed_findings(pd.DataFrame(base))}
+    v = {f.finding: f.agrees for f in seed_findings(pd.DataFrame(base))}
     assert v == {"1": True, "2": True, "4a": True, "4b": True, "5": True}
     flipped = (rows("robot_alignment_z_deg", 0.4, 0.3) + base[3:])
-    v = {f["finding"]: f["agrees"] for f in seed_findings(pd.DataFrame(flipped))}
+    v = {f.finding: f.agrees for f in seed_findings(pd.DataFrame(flipped))}
     assert v["1"] is False
 
 
@@ -56,15 +58,14 @@ TOL = {
     "sources": {"joint_offset_theta2_deg": {"sd": 1.0},
                 "instrument_offset_x_mm": {"sd": 0.3}},
     "analysis": {"samples": 2048, "seed": 1, "compare_linear": True},
-    "tolerance": {"output": "theta2_deg", "limit": 1.0, "probability": 0.95,
+    "tolerance": {"output": "theta2_error_deg", "limit": 1.0, "probability": 0.95,
                   "verify_samples": 8192},
 }
 
 
 @pytest.fixture(scope="module")
 def tolerance():
-    summary, tables, _ = compute(parse_study(TOL))
-    return summary["tolerance"]["specs"][0]
+    return compute(parse_study(TOL)).summary["tolerance"]["specs"][0]
 
 
 def test_tolerance_single_source_by_hand(tolerance):
@@ -100,8 +101,8 @@ def test_fundus_map_small_grid():
         "map": {"theta_max_deg": 40, "theta_step_deg": 20, "phi_step_deg": 90,
                 "threshold_mm": 1.0},
     })
-    summary, tables, _ = compute(st)
-    df = tables["map"]
+    done = compute(st)
+    summary, df = done.summary, done.tables["map"]
     assert len(df) == 1 + 2 * 4
     # at the pole the eye needs no tilt; 40 deg from the pole needs 20 deg > 10 deg limit
     assert not df.iloc[0].tilt_limited and df[df.theta_deg == 140].tilt_limited.all()
@@ -118,8 +119,7 @@ def test_sobol_study_runs_and_ranks():
                     "joint_offset_theta4_deg": {"sd": 0.1}},
         "analysis": {"samples": 1024, "seed": 0, "bootstrap": 50},
     })
-    summary, _, _ = compute(st)
-    idx = summary["sobol"]["indices"]["theta2_deg"]
+    idx = compute(st).summary["sobol"]["indices"]["theta2_error_deg"]
     # theta2 error is the theta2 offset alone: S = ST = 1 for it, 0 for the other
     assert idx["joint_offset_theta2_deg"]["first"] == pytest.approx(1.0, abs=0.02)
     assert idx["joint_offset_theta4_deg"]["total"] == pytest.approx(0.0, abs=0.02)

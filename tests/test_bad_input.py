@@ -638,20 +638,21 @@ def _result_folder(path: Path) -> None:
         '"files": ["figures/a.png", "per_target.csv", "summary.json"]}')
 
 
-@pytest.mark.parametrize("interrupt", [KeyboardInterrupt, OSError, "sigterm"])
+@pytest.mark.parametrize("interrupt", [KeyboardInterrupt, OSError, "signal"])
 def test_a_failed_write_leaves_nothing_behind(sandbox, interrupt):
-    from errorlab.cli import Terminated
-    from errorlab.results import write_result
-
-    exc = Terminated if interrupt == "sigterm" else interrupt
+    from errorlab import results
 
     def write(tmp):
         (tmp / "summary.json").write_text("{}")
-        raise exc()
+        if interrupt == "signal":
+            # what the command line's SIGTERM/SIGINT handler does before it exits
+            results.abort_writes()
+            raise SystemExit(143)
+        raise interrupt()
 
     before = _tree(sandbox.parent)
-    with pytest.raises(exc):
-        write_result("new/deep/out", write)
+    with pytest.raises(SystemExit if interrupt == "signal" else interrupt):
+        results.write_result("new/deep/out", write)
     assert _tree(sandbox.parent) == before  # no parents, no temporary folder
 
 

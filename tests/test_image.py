@@ -4,7 +4,6 @@ import argparse
 import json
 import math
 
-import jax
 import numpy as np
 import pytest
 from PIL import Image
@@ -28,8 +27,6 @@ from errorlab.model.eye import (
     point_to_pixel,
     polar_to_point,
 )
-
-jax.config.update("jax_enable_x64", True)
 
 CENTRE_TOL_PX = 1.5
 D_TOL_PCT = 1.0

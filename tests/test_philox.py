@@ -6,9 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from errorlab.propagate.philox import _sincos_turn, block_normals, philox4x32, seed_key
-
-jax.config.update("jax_enable_x64", True)
+from errorlab.propagate.philox import block_normals, philox4x32, seed_key, sincos_turn
 
 # Random123's kat_vectors (counter[4], key[2] -> output[4]) for philox4x32 with 10 rounds.
 KAT = [
@@ -85,10 +83,10 @@ def test_block_index_beyond_32_bits_of_pairs():
     assert not np.allclose(z[:1024], z[1024:])
 
 
-def test_sincos_turn_matches_numpy():
+def testsincos_turn_matches_numpy():
     u = np.concatenate([np.random.default_rng(1).random(20000),
                         [0.0, 0.25, 0.5, 0.75, 1 - 2**-52, 0.125]])
-    s, c = _sincos_turn(jnp.asarray(u))
+    s, c = sincos_turn(jnp.asarray(u))
     np.testing.assert_allclose(np.asarray(s), np.sin(2 * np.pi * u), rtol=0, atol=2e-15)
     np.testing.assert_allclose(np.asarray(c), np.cos(2 * np.pi * u), rtol=0, atol=2e-15)
 
@@ -109,7 +107,7 @@ def test_draws_follow_the_documented_counter_layout():
     names = ("trocar_roll_deg", "kappa_deg", "microscope_level_y_deg")
     problem = Problem(make_scenario([[150.0, 140.0]]), {n: REGISTRY[n].default for n in names})
     seed = 2**33 + 12345
-    z = np.asarray(normal_draws(problem, seed, jnp.array([3])))  # samples 3072..4095
+    z = np.asarray(normal_draws(problem.random_names, seed, jnp.array([3])))  # 3072..4095
     key = (np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32))
     for col, name in enumerate(problem.random_names):
         for k in (3 * BLOCK, 3 * BLOCK + 1, 3 * BLOCK + 777):

@@ -7,9 +7,10 @@ import pytest
 
 from errorlab.model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from errorlab.model.workflow import make_scenario
+from errorlab.outputs import OUTPUT_NAMES as OUTPUTS
 from errorlab.propagate.linear import linearise, norm_moments
 from errorlab.propagate.montecarlo import BLOCK, perturbation_samples, run_montecarlo
-from errorlab.propagate.problem import OUTPUTS, Problem
+from errorlab.propagate.problem import Problem
 from errorlab.sources import Correlation, Distribution, normal, uniform
 
 TARGETS = [[170, 0], [170, 90], [170, 180], [170, 270]]
@@ -116,7 +117,8 @@ def test_linear_jacobian_matches_finite_differences(problem):
     xm[i] -= h
     ev = problem.evaluate_jit(jnp.asarray(np.stack([xp, xm])))
     fd = (np.asarray(ev.outputs[0]) - np.asarray(ev.outputs[1])) / (2 * h)
-    signed = [OUTPUTS.index(o) for o in ("theta2_deg", "theta4_deg", "depth_mm")]
+    signed = [OUTPUTS.index(o) for o in ("theta2_error_deg", "theta4_error_deg",
+                                         "depth_error_mm")]
     np.testing.assert_allclose(lin.jacobian[:, signed, i], fd[:, signed], atol=1e-7)
 
 
@@ -173,7 +175,7 @@ def test_where_the_linear_model_must_fail_large_errors():
     p = Problem(make_scenario(TARGETS, [180, 0]), {"eye_tilt_x_deg": normal(8.0)})
     r = run_montecarlo(p, 4 * BLOCK, seed=3)
     lin = linearise(p)
-    k = OUTPUTS.index("theta4_deg")
+    k = OUTPUTS.index("theta4_error_deg")
     # the tilt reaches the eye through the planner's limit and the curvature of the
     # trigonometry: at 8 deg SD the linear SD misses the Monte Carlo SD by > 5 %
     assert abs(r.pooled["sd"][k] - np.sqrt(np.mean(lin.sd[:, k] ** 2))) > 0.05 * r.pooled["sd"][k]

@@ -1,8 +1,8 @@
 """The report layer: pages, figures (PNG + PDF) and tables for every kind of study.
 
-The studies are hand-made summaries of the documented shape (what ``runner.compute``
-returns) so the tests stay fast; the sweep is computed for real, on a tiny grid, to
-keep the report tied to the runner's actual tables.
+The studies' results are hand-made typed results of the documented shape (what each
+kind's ``run`` returns) so the tests stay fast; the sweep's fits and findings are
+computed for real from a synthetic table, to keep the report tied to the kind's tables.
 """
 
 from __future__ import annotations
@@ -17,7 +17,12 @@ import pytest
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from errorlab.propagate.problem import OUTPUT_UNITS, OUTPUTS
+from errorlab.analyses import allocation as A
+from errorlab.analyses import common, montecarlo, sobol, sweep, tolerance
+from errorlab.analyses import linear as linear_kind
+from errorlab.analyses import map as map_kind
+from errorlab.outputs import BY_NAME, FLAG_NAMES, JOINTS, MAIN
+from errorlab.outputs import OUTPUT_NAMES as OUTPUTS
 from errorlab.report import figures as F
 from errorlab.report import write_report
 from errorlab.report.html import fmt, fmt_pm, frame_table, table_with_units
@@ -30,16 +35,19 @@ COMMAND = "errorlab run studies/test.toml --out /tmp/test-report"
 
 
 def _study(kind="montecarlo", **extra):
-    data = {"study": {"name": f"test-{kind}", "description": "A study for the report tests."},
-            "scenario": SCENARIO, "sources": {s: "default" for s in SOURCES}, **extra}
-    st = parse_study(data, "studies/test.toml")
-    return dataclasses.replace(st, kind=kind)
+    data = {"study": {"name": f"test-{kind}", "kind": kind,
+                      "description": "A study for the report tests."},
+            "scenario": SCENARIO, **extra}
+    if kind != "sweep":
+        data.setdefault("sources", {s: "default" for s in SOURCES})
+    return parse_study(data, "studies/test.toml")
 
 
 def _histograms(rng, n=4000, bins=256):
     """Pooled histograms of the documented shape: edges (K, nb+1), counts (K, nb+2)."""
-    draws = {"theta2_deg": rng.normal(0.2, 1.0, n), "theta4_deg": rng.normal(-0.4, 1.2, n),
-             "depth_mm": rng.normal(0.05, 0.3, n),
+    draws = {"theta2_error_deg": rng.normal(0.2, 1.0, n),
+             "theta4_error_deg": rng.normal(-0.4, 1.2, n),
+             "depth_error_mm": rng.normal(0.05, 0.3, n),
              "tip_error_mm": np.hypot(rng.normal(0, 0.5, n), rng.normal(0, 0.5, n)),
              "tip_gap_mm": rng.normal(0, 0.2, n), "visible_centre_error_mm": np.full(n, 0.03)}
     edges = np.empty((len(OUTPUTS), bins + 1))
@@ -51,7 +59,7 @@ def _histograms(rng, n=4000, bins=256):
         edges[k] = np.linspace(lo - 0.3 * r, hi + 0.3 * r, bins + 1)
         counts[k, 1:-1] = np.histogram(x, edges[k])[0]
     counts[0, -1] = 3  # a few samples in the overflow bin
-    return SimpleNamespace(pooled_edges=edges, pooled_counts=counts), draws
+    return SimpleNamespace(pooled_edges=edges, pooled_counts=counts, samples=None), draws
 
 
 def _sensitivities(rng, unit):
@@ -59,57 +67,55 @@ def _sensitivities(rng, unit):
     for s in SOURCES:
         j = rng.normal(0, 1, 2)
         su = "%" if s.endswith("percent") else s.rsplit("_", 1)[-1]
-        out[s] = {"per_unit": float(j.mean()), "per_unit_by_target": j.tolist(),
-                  "sd_contribution": float(np.sqrt(np.mean(j**2))) * 0.3,
-                  "unit": f"{unit}/{su}"}
-    out["trocar_roll_deg"]["sd_contribution"] = 1e-17  # rounding noise: left out
+        out[s] = common.Sensitivity(float(j.mean()), float(np.sqrt(np.mean(j**2))), j.tolist(),
+                                    float(np.sqrt(np.mean(j**2))) * 0.3, f"{unit}/{su}")
+    out["trocar_roll_deg"] = out["trocar_roll_deg"]._replace(sd_contribution=1e-17)  # noise
     return out
 
 
-def _outputs(rng, draws, linear_only=False, sensitivities=True):
+def _outputs(rng, draws, sensitivities=True):
     outs = {}
     for name in OUTPUTS:
         x = draws[name]
-        o = {"unit": OUTPUT_UNITS[name], "meaning": f"meaning of {name}",
-             "mean": float(x.mean()), "sd": float(x.std()),
-             "linear": {"mean": float(x.mean()), "sd": float(x.std())}}
-        if sensitivities:
-            o["sensitivities"] = _sensitivities(rng, OUTPUT_UNITS[name])
-        if not linear_only:
-            o.update(sem=float(x.std() / np.sqrt(x.size)),
-                     quantiles={f"{q:g}": float(np.quantile(x, q)) for q in (0.05, 0.5, 0.95)},
-                     p_within={"0.5": float(np.mean(np.abs(x) <= 0.5)),
-                               "1": float(np.mean(np.abs(x) <= 1.0))}
-                     if name == "tip_error_mm" else {})
-        outs[name] = o
+        unit = BY_NAME[name].unit
+        lin = common.LinearStats(float(x.mean()), float(x.std()), [float(x.std())] * 2)
+        outs[name] = common.OutputStats(
+            unit, f"meaning of {name}", float(x.mean()), float(x.std()),
+            float(x.std() / np.sqrt(x.size)), float(x.min()), float(x.max()),
+            {f"{q:g}": float(np.quantile(x, q)) for q in (0.05, 0.5, 0.95)},
+            {"0.5": float(np.mean(np.abs(x) <= 0.5)), "1": float(np.mean(np.abs(x) <= 1.0))}
+            if name == "tip_error_mm" else {},
+            [], lin, _sensitivities(rng, unit) if sensitivities else None)
     return outs
 
 
+def _linear_outputs(rng, draws):
+    return {n: common.LinearOutput(o.unit, o.meaning, o.mean, o.sd, o.linear,
+                                   _sensitivities(rng, o.unit))
+            for n, o in _outputs(rng, draws, sensitivities=False).items()}
+
+
 def _comparison(outs, variant="base", experiment="function5"):
-    seed = {"theta2_deg": (0.23, 0.99), "theta4_deg": (-0.91, 1.07), "depth_mm": (0.68, 0.87)}
-    return {"experiment": experiment, "variant": variant, "label": f"{experiment} (test)",
-            "section": "exfunction3-5", "note": "sources (1)-(3) only",
-            "rows": {k: {"seed_mean": m, "seed_sd": s, "errorlab_mean": outs[k]["mean"],
-                         "errorlab_sd": outs[k]["sd"]} for k, (m, s) in seed.items()}}
+    seed = {"theta2_error_deg": (0.23, 0.99), "theta4_error_deg": (-0.91, 1.07),
+            "depth_error_mm": (0.68, 0.87)}
+    return common.Comparison(
+        experiment, variant, f"{experiment} (test)", "exfunction3-5", "sources (1)-(3) only",
+        "", {k: common.ComparisonRow(m, s, outs[k].mean, outs[k].sd)
+             for k, (m, s) in seed.items()})
 
 
-def _base_summary(study):
-    return {"schema_version": 1, "errorlab_version": "test", "command": COMMAND,
-            "study": {"name": study.name, "kind": study.kind, "file": study.path,
-                      "description": study.description},
-            "analysis": dict(study.analysis),
-            "sources": {s: {"unit": "deg", "side": "world", "meaning": s, "seed_error": 1,
-                            "distribution": "normal(mean 0, sd 1)", "sd_equivalent": 1.0,
-                            "cost": 1.0} for s in SOURCES},
-            "nominal_plan": {"alpha_deg": 0.0, "trocar_index": 1, "tilt_limited": False,
-                             "theta2_range_deg": [-9.7, 9.7],
-                             "targets": [{"theta_deg": 170.0, "phi_deg": 0.0,
-                                          "theta2_deg": 5.4, "depth_mm": 22.2},
-                                         {"theta_deg": 170.0, "phi_deg": 90.0,
-                                          "theta2_deg": 0.0, "depth_mm": 21.3}]}}
+def _header(study):
+    return common.Header(2, "test", common.StudyInfo(study.name, study.kind, study.path,
+                                                     study.description),
+                         dict(study.analysis), common.sources_summary(study),
+                         common.plan_summary(study))
 
 
-def _check_report(out, files, summary, n_figures):
+def _write(tmp_path, study, result, tables):
+    return write_report(tmp_path, study, _header(study), result, tables, COMMAND)
+
+
+def _check_report(out, files, n_figures):
     html = (out / "index.html").read_text()
     md = (out / "index.md").read_text()
     assert files["html"] == "index.html" and files["markdown"] == "index.md"
@@ -124,7 +130,7 @@ def _check_report(out, files, summary, n_figures):
         assert f in html and f in md, f"{f} not linked from the pages"
         head = p.read_bytes()[:8]
         assert head.startswith(b"\x89PNG" if f.endswith(".png") else b"%PDF"), f
-    assert summary["command"] in html and summary["command"] in md
+    assert COMMAND in html and COMMAND in md
     assert html.count("<figcaption>") == n_figures
     # self-contained apart from the figures: inline CSS, no scripts, no remote resources
     assert "<style>" in html and "<script" not in html
@@ -141,27 +147,26 @@ def test_montecarlo_report_with_comparison_convergence_and_variant(tmp_path):
     outs = _outputs(rng, draws, sensitivities=False)
     vmc, vdraws = _histograms(np.random.default_rng(1))
     vouts = _outputs(rng, vdraws, sensitivities=False)
-    summary = _base_summary(study)
-    summary["outputs"] = outs
-    summary["flags"] = {"trocar_switched": 0.01, "tilt_limited": 0.0}
-    summary["comparison"] = _comparison(outs)
-    summary["variants"] = {"phantom": {"experiment": "silicon_phantom",
-                                       "sources": {"trocar_roll_deg": "normal(mean 0, sd 2)"},
-                                       "outputs": vouts}}
-    summary["comparisons"] = [summary["comparison"],
-                              _comparison(vouts, "phantom", "silicon_phantom")]
-    summary["convergence"] = [
-        {"sampler": s, "samples": n, **{f"rmse_{o}": (0.0 if o == "visible_centre_error_mm"
-                                                      else c / np.sqrt(n)) for o in OUTPUTS}}
-        for s, c in (("random", 1.0), ("sobol", 0.05), ("lhs", 0.2)) for n in (256, 1024)]
+    flags = dict.fromkeys(FLAG_NAMES, 0.0)
+    flags["trocar_switched"] = 0.01
+    vsources = dict(study.sources)
+    vsources["trocar_roll_deg"] = dataclasses.replace(
+        vsources["trocar_roll_deg"], distribution=study.sources["trocar_roll_deg"]
+        .distribution.scaled(2.0))
+    variant = montecarlo.VariantResult("silicon_phantom", vsources, vmc, vouts, flags)
+    cmp = _comparison(outs)
+    conv = [montecarlo.ConvergenceRow(s, n, *[0.0 if o == "visible_centre_error_mm"
+                                              else c / np.sqrt(n) for o in OUTPUTS])
+            for s, c in (("random", 1.0), ("sobol", 0.05), ("lhs", 0.2)) for n in (256, 1024)]
+    result = montecarlo.Result(mc, None, outs, flags, cmp, {"phantom": variant},
+                               [cmp, _comparison(vouts, "phantom", "silicon_phantom")], conv)
     tables = {"per_target": pd.DataFrame([{"target": 0, "theta_deg": 170.0, "phi_deg": 0.0,
                                            "output": o, "mean": 0.1, "sd": 1.0, "sem": 0.01,
                                            "q0.05": -1.5, "q0.5": 0.1, "q0.95": 1.7}
                                           for o in OUTPUTS]),
-              "convergence": pd.DataFrame(summary["convergence"])}
-    extras = {"mc": mc, "variants": {"phantom": vmc}}
-    files = write_report(tmp_path, study, summary, tables, extras)
-    html, md = _check_report(tmp_path, files, summary, n_figures=3)
+              "convergence": pd.DataFrame(conv, columns=montecarlo.ConvergenceRow._fields)}
+    files = _write(tmp_path, study, result, tables)
+    html, md = _check_report(tmp_path, files, n_figures=3)
     for stem in ("distributions", "convergence", "distributions_phantom"):
         assert f"figures/{stem}.png" in files["figures"]
     assert "Validation" in html and "0.23 ± 0.99" in html and "silicon_phantom" in html
@@ -172,7 +177,7 @@ def test_montecarlo_report_with_comparison_convergence_and_variant(tmp_path):
 def _seed_sweep_table():
     """A sweep table of the runner's shape for the seed's seven sources at two targets
     (joint errors linear in the input, as the model gives them; Z untouched)."""
-    from errorlab.propagate.sweep import SEED_SWEEPS
+    from errorlab.seed.findings import SEED_SWEEPS
 
     slopes = {"robot_alignment_z_deg": (-0.4, 0.05), "instrument_offset_x_mm": (3.8, 0.0),
               "instrument_offset_y_mm": (0.0, 3.8), "trocar_roll_deg": (0.0, 1.0),
@@ -184,25 +189,24 @@ def _seed_sweep_table():
             a, b = slopes[s]
             for v in vals:
                 rows.append({"source": s, "value": v, "target": t, "theta_deg": 170.0,
-                             "phi_deg": phi, "theta2_deg": a * v * (1 + 0.1 * t),
-                             "theta4_deg": b * v + 0.002 * v**2, "depth_mm": 0.0,
+                             "phi_deg": phi, "theta2_error_deg": a * v * (1 + 0.1 * t),
+                             "theta4_error_deg": b * v + 0.002 * v**2, "depth_error_mm": 0.0,
                              "tip_error_mm": abs(v) * 0.2, "tip_gap_mm": 0.0,
                              "visible_centre_error_mm": 0.0})
     return pd.DataFrame(rows)
 
 
 def test_sweep_report(tmp_path):
-    from errorlab.propagate.sweep import fit_lines, seed_findings
+    from errorlab.propagate.sweep import fit_lines
+    from errorlab.seed.findings import SEED_SWEEPS, seed_findings
 
-    study = _study("sweep")
     table = _seed_sweep_table()
-    fits = fit_lines(table)  # the runner's own fit and verdicts
-    summary = _base_summary(study)
+    study = _study("sweep", sweep={s: list(v) for s, v in SEED_SWEEPS.items()})
+    fits = fit_lines(table)  # the kind's own fit and verdicts
     findings = seed_findings(fits)
-    summary["sweep"] = {"fits": fits.to_dict(orient="records"), "findings": findings}
-    tables = {"sweep": table, "fits": fits}
-    files = write_report(tmp_path, study, summary, tables, {"sweep": table, "fits": fits})
-    html, _ = _check_report(tmp_path, files, summary, n_figures=1)  # Z is flat: no Z figure
+    files = _write(tmp_path, study, sweep.Result(table, fits, findings),
+                   {"sweep": table, "fits": fits})
+    html, _ = _check_report(tmp_path, files, n_figures=1)  # Z is flat: no Z figure
     assert "figures/sweep_joints.png" in files["figures"]
     assert "Z (depth) error stays below" in html
     assert html.count('class="agrees"') + html.count('class="differs"') == len(findings) == 5
@@ -213,10 +217,9 @@ def test_linear_report(tmp_path):
     rng = np.random.default_rng(2)
     study = _study("linear")
     _, draws = _histograms(rng)
-    summary = _base_summary(study)
-    summary["outputs"] = _outputs(rng, draws, linear_only=True)
-    files = write_report(tmp_path, study, summary, {}, {"lin": None})
-    html, _ = _check_report(tmp_path, files, summary, n_figures=1)
+    result = linear_kind.Result(None, _linear_outputs(rng, draws), None)
+    files = _write(tmp_path, study, result, {})
+    html, _ = _check_report(tmp_path, files, n_figures=1)
     assert "figures/tornado.png" in files["figures"] and "linearised" in html
     assert "trocar_roll_deg" in html  # listed as a source, ...
     sens = html.split('id="sensitivities"')[1].split("<h2")[0]
@@ -225,65 +228,67 @@ def test_linear_report(tmp_path):
 
 def _sobol_indices(rng):
     idx = {}
-    for o in ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm"):
+    for o in MAIN:
         t = rng.dirichlet(np.ones(len(SOURCES)))
         t[-1] = 0.001  # below the 0.005 cut
-        idx[o] = {s: {"first": 0.9 * v, "first_ci": [0.8 * v - 0.01, v + 0.02],
-                      "total": v, "total_ci": [0.9 * v, 1.1 * v]}
+        idx[o] = {s: sobol.SobolIndex(0.9 * v, [0.8 * v - 0.01, v + 0.02], v,
+                                      [0.9 * v, 1.1 * v])
                   for s, v in zip(SOURCES, t, strict=True)}
     return idx
 
 
 def test_sobol_report(tmp_path):
     study = _study("sobol", analysis={"samples": 256})
-    summary = _base_summary(study)
     idx = _sobol_indices(np.random.default_rng(3))
-    summary["sobol"] = {"base_samples": 256, "model_runs": 256 * 7, "confidence": 0.95,
-                        "indices": idx}
-    tables = {"sobol": pd.DataFrame([{"output": o, "source": s, "target": 0,
-                                      "first": v["first"], "total": v["total"]}
-                                     for o, per in idx.items() for s, v in per.items()])}
-    files = write_report(tmp_path, study, summary, tables, {})
-    html, _ = _check_report(tmp_path, files, summary, n_figures=1)
+    table = pd.DataFrame([{"output": o, "source": s, "target": 0, "first": v.first,
+                           "total": v.total} for o, per in idx.items() for s, v in per.items()])
+    files = _write(tmp_path, study, sobol.Result(256, 256 * 7, 0.95, idx, table),
+                   {"sobol": table})
+    html, _ = _check_report(tmp_path, files, n_figures=1)
     assert "figures/sobol.png" in files["figures"] and 'href="sobol.csv"' in html
 
 
-def _tolerance_summary():
+def _tolerance_result():
     srcs = {"robot_alignment_z_deg": "deg", "instrument_offset_x_mm": "mm",
             "d_pixel_percent": "%"}
     limits = [0.25, 0.5, 1.0, 2.0, 4.0]
-    spec = lambda lim, k: {  # noqa: E731
-        "label": f"tip_error_mm <= {lim} mm with probability >= 95%",
-        "outputs": ["tip_error_mm"], "limits": [lim], "probability": 0.95,
-        "single_source": {s: {"linear_sd": lim * (i + 1), "mc_sd": lim * (i + 1.1),
-                              "current_sd": 1.0, "unit": u}
-                          for i, (s, u) in enumerate(srcs.items())},
-        "allocation": {s: {"linear_sd": lim * 0.5 * (i + 1), "mc_sd": lim * 0.45 * (i + 1),
-                           "current_sd": 1.0, "factor": 1.0 / (lim * 0.45 * (i + 1)),
-                           "meets": lim * 0.45 * (i + 1) >= 1.0, "cost": 1.0, "unit": u}
-                       for i, (s, u) in enumerate(srcs.items())},
-        "mc_scale": 0.9 + 0.01 * k,
-        "verification": {"samples": 8192, "probability": 0.953, "ci_low": 0.948,
-                         "ci_high": 0.957, "meets": True},
-        "current": {"probability": 0.6, "ci": [0.59, 0.61], "meets": False}}
-    return {"specs": [spec(1.0, 0), spec(0.5, 1)],
-            "curves": {"output": "tip_error_mm", "probability": 0.95, "limits": limits,
-                       "sources": {"robot_alignment_z_deg": [0.1 * x for x in limits],
-                                   "instrument_offset_x_mm": [0.02 * x for x in limits],
-                                   "d_pixel_percent": [None] * len(limits)},  # unbounded
-                       "unit": srcs},
-            "headline": ["tip_error_mm <= 1 mm: current budget fails; must improve: ..."]}
+
+    def spec(lim, k):
+        single = {s: A.SourceTolerance(lim * (i + 1), lim * (i + 1.1), 1.0, u)
+                  for i, (s, u) in enumerate(srcs.items())}
+        alloc = {s: A.Allocated(lim * 0.5 * (i + 1), lim * 0.45 * (i + 1), 1.0,
+                                1.0 / (lim * 0.45 * (i + 1)), lim * 0.45 * (i + 1) >= 1.0,
+                                1.0, u)
+                 for i, (s, u) in enumerate(srcs.items())}
+        return A.SpecResult(f"tip_error_mm <= {lim} mm with probability >= 95%",
+                            ["tip_error_mm"], [lim], 0.95, "equal", single, alloc, 1.0,
+                            0.9 + 0.01 * k, A.Verification(8192, 0.953, 0.948, 0.957, True),
+                            A.CurrentBudget(0.6, [0.59, 0.61], False))
+
+    curves = A.ToleranceCurves("tip_error_mm", ["tip_error_mm"], 0.95, limits,
+                               {"robot_alignment_z_deg": [0.1 * x for x in limits],
+                                "instrument_offset_x_mm": [0.02 * x for x in limits],
+                                "d_pixel_percent": [float("inf")] * len(limits)},  # unbounded
+                               srcs)
+    return [spec(1.0, 0), spec(0.5, 1)], curves
 
 
 def test_tolerance_report(tmp_path):
+    rng = np.random.default_rng(6)
     study = _study("tolerance")
-    summary = _base_summary(study)
-    summary["tolerance"] = _tolerance_summary()
+    mc, draws = _histograms(rng)
+    outs = _outputs(rng, draws, sensitivities=False)
+    flags = dict.fromkeys(FLAG_NAMES, 0.0)
+    mc_result = montecarlo.Result(mc, None, outs, flags, None, {}, [], None)
+    specs, curves = _tolerance_result()
+    result = tolerance.Result(mc_result, specs,
+                              ["tip_error_mm <= 1 mm: current budget fails; must improve: ..."],
+                              curves)
     tables = {"tolerance_allocation": pd.DataFrame([{"spec": "a", "source": "x", "unit": "mm",
                                                      "linear_sd": 0.1, "mc_sd": 0.09,
                                                      "current_sd": 0.2, "factor": 2.2}])}
-    files = write_report(tmp_path, study, summary, tables, {})
-    html, _ = _check_report(tmp_path, files, summary, n_figures=2)
+    files = _write(tmp_path, study, result, tables)
+    html, _ = _check_report(tmp_path, files, n_figures=3)  # and the distributions
     assert "figures/tolerance_curves.png" in files["figures"]
     assert "figures/tolerance_allocation.png" in files["figures"]
     assert "must improve" in html and "0.953" in html
@@ -306,16 +311,15 @@ def _map_table(theta_step=10.0, phi_step=30.0):
 
 
 def test_map_report(tmp_path):
-    study = _study("map")
-    summary = _base_summary(study)
+    study = _study("map", analysis={"samples": 64})
     df = _map_table()
-    summary["map"] = {"threshold_mm": 1.0, "samples_per_point": 64,
-                      "grid": {"theta_deg": sorted(set(df.theta_deg)),
-                               "phi_deg": sorted(set(df.phi_deg))},
-                      "reachable_fraction": float(df.reachable.mean()),
-                      "best": {"theta_deg": 180.0, "phi_deg": 0.0, "tip_error_mean_mm": 0.5}}
-    files = write_report(tmp_path, study, summary, {"map": df}, {"map": df})
-    html, _ = _check_report(tmp_path, files, summary, n_figures=2)
+    s = map_kind.MapSummary(1.0, 64, map_kind.Grid([0.0, 10.0], sorted(set(df.theta_deg)),
+                                                     sorted(set(df.phi_deg))),
+                            float(df.reachable.mean()), float(df.tilt_limited.mean()),
+                            map_kind.MapPoint(180.0, 0.0, 0.5),
+                            map_kind.MapPoint(140.0, 0.0, 1.3))
+    files = _write(tmp_path, study, map_kind.Result(df, s), {"map": df})
+    html, _ = _check_report(tmp_path, files, n_figures=2)
     assert "figures/map_tip_error.png" in files["figures"]
     assert "figures/map_p_within.png" in files["figures"]
     assert "12 o&#x27;clock" in html and 'href="map.csv"' in html
@@ -325,14 +329,13 @@ def test_a_failing_figure_is_reported_not_fatal(tmp_path, monkeypatch):
     rng = np.random.default_rng(4)
     study = _study("linear")
     _, draws = _histograms(rng)
-    summary = _base_summary(study)
-    summary["outputs"] = _outputs(rng, draws, linear_only=True)
+    result = linear_kind.Result(None, _linear_outputs(rng, draws), None)
 
     def boom(*a, **k):
         raise RuntimeError("no luck")
 
     monkeypatch.setattr(F, "tornado_figure", boom)
-    files = write_report(tmp_path, study, summary, {}, {})
+    files = _write(tmp_path, study, result, {})
     assert files["figures"] == [] and "no luck" in files["warnings"][0]
     assert "no luck" in (tmp_path / "index.html").read_text()
 
@@ -347,9 +350,9 @@ def _sweep_tables():
         for t, phi in enumerate((0.0, 90.0)):
             for v in (-1.0, 0.0, 1.0):
                 rows.append({"source": s, "value": v, "target": t, "theta_deg": 170.0,
-                             "phi_deg": phi, "theta2_deg": 0.4 * v, "theta4_deg": 0.1 * v,
-                             "depth_mm": 0.0})
-            for o, k in (("theta2_deg", 0.4), ("theta4_deg", 0.1), ("depth_mm", 0.0)):
+                             "phi_deg": phi, "theta2_error_deg": 0.4 * v,
+                             "theta4_error_deg": 0.1 * v, "depth_error_mm": 0.0})
+            for o, k in zip(JOINTS, (0.4, 0.1, 0.0), strict=True):
                 fits.append({"source": s, "target": t, "output": o, "slope": k,
                              "intercept": 0.0, "r2": 1.0, "max_deviation": 0.0})
     return pd.DataFrame(rows), pd.DataFrame(fits)
@@ -360,23 +363,22 @@ def _plot_calls():
     mc, draws = _histograms(rng)
     outs = _outputs(rng, draws)
     sweep, fits = _sweep_tables()
-    tol = _tolerance_summary()
-    conv = [{"sampler": s, "samples": n, "rmse_theta2_deg": 1 / np.sqrt(n)}
+    specs, curves = _tolerance_result()
+    conv = [montecarlo.ConvergenceRow(s, n, *[1 / np.sqrt(n)] * len(OUTPUTS))
             for s in ("random", "sobol") for n in (256, 512, 1024)]
-    contrib = {s: v["sd_contribution"] for s, v in outs["theta2_deg"]["sensitivities"].items()}
+    contrib = {s: v.sd_contribution for s, v in outs["theta2_error_deg"].sensitivities.items()}
+    t2 = "theta2_error_deg"
     return {
         "histogram": (lambda ax: F.plot_histogram(
-            mc.pooled_edges[0], mc.pooled_counts[0], output="theta2_deg", seed=(0.2, 1.0),
+            mc.pooled_edges[0], mc.pooled_counts[0], output=t2, seed=(0.2, 1.0),
             predicted=(0.1, 1.1), linear=(0.0, 1.0), ax=ax), False),
-        "tornado": (lambda ax: F.plot_tornado(contrib, output="theta2_deg", total=1.0, ax=ax),
-                    False),
-        "convergence": (lambda ax: F.plot_convergence(conv, output="theta2_deg", ax=ax), False),
+        "tornado": (lambda ax: F.plot_tornado(contrib, output=t2, total=1.0, ax=ax), False),
+        "convergence": (lambda ax: F.plot_convergence(conv, output=t2, ax=ax), False),
         "sweep": (lambda ax: F.plot_sweep(sweep, fits, "robot_alignment_z_deg", ax=ax), False),
-        "sobol": (lambda ax: F.plot_sobol(_sobol_indices(rng)["theta2_deg"],
-                                          output="theta2_deg", ax=ax), False),
+        "sobol": (lambda ax: F.plot_sobol(_sobol_indices(rng)[t2], output=t2, ax=ax), False),
         "tolerance": (lambda ax: F.plot_tolerance_curves(
-            tol["curves"], {s: 1.0 for s in tol["curves"]["sources"]}, ax=ax), False),
-        "allocation": (lambda ax: F.plot_allocation(tol["specs"], ax=ax), False),
+            curves, {s: 1.0 for s in curves.sources}, ax=ax), False),
+        "allocation": (lambda ax: F.plot_allocation(specs, ax=ax), False),
         "fundus": (lambda ax: F.plot_fundus_map(_map_table(), "p_within", label="P", ax=ax),
                    True),
     }
@@ -420,7 +422,8 @@ def test_rebin_histogram_keeps_the_mass():
 
 
 def test_tables_carry_units():
-    df = pd.DataFrame({"output": ["theta2_deg", "depth_mm"], "source": ["trocar_roll_deg"] * 2,
+    df = pd.DataFrame({"output": ["theta2_error_deg", "depth_error_mm"],
+                       "source": ["trocar_roll_deg"] * 2,
                        "target": [0, 0], "per_unit": [1.0, 0.5], "sd_contribution": [2.0, 1.0],
                        "theta_deg": [170.0, 170.0], "p_within": [0.5, 0.6]})
     shown, units = table_with_units(df)

@@ -10,15 +10,14 @@ from errorlab.propagate.sobol import (
     RESAMPLE_BLOCK,
     RESAMPLE_GROUP,
     SobolResult,
-    _bootstrap_counts,
-    _estimate,
-    _indices_from_sums,
-    _row_terms,
-    _sobol_estimates,
+    bootstrap_counts,
+    indices_from_sums,
+    row_terms,
     saltelli_design,
+    sobol_estimates,
     sobol_indices,
-    sobol_indices_reference,
 )
+from errorlab.propagate.sobol_reference import reference_estimate, sobol_indices_reference
 from errorlab.testfunctions import ishigami, ishigami_indices, ishigami_partial_variances
 
 
@@ -195,10 +194,11 @@ def test_weighted_sums_are_the_gathered_resample():
     counts = np.stack([np.bincount(i, minlength=n) for i in idx]).astype(float)
     centre = (fa.sum(0) + fb.sum(0)) / (2 * n)
     terms = np.empty((n, 2 + 3 * d, fa.shape[1]))
-    _row_terms(fa, fb, fab, centre, terms)
+    row_terms(fa, fb, fab, centre, terms)
     sums = np.einsum("rj,jmk->rmk", counts, terms)
-    first, total, var = _indices_from_sums(sums, n, d, np.zeros(fa.shape[1], bool))
-    ref_first, ref_total, ref_var = _estimate(fa[idx], fb[idx], fab[:, idx].transpose(1, 0, 2, 3))
+    first, total, var = indices_from_sums(sums, n, d, np.zeros(fa.shape[1], bool))
+    ref_first, ref_total, ref_var = reference_estimate(
+        fa[idx], fb[idx], fab[:, idx].transpose(1, 0, 2, 3))
     np.testing.assert_allclose(first, ref_first, rtol=1e-11, atol=1e-13)
     np.testing.assert_allclose(total, ref_total, rtol=1e-11, atol=1e-13)
     np.testing.assert_allclose(var, ref_var, rtol=1e-11)
@@ -206,7 +206,7 @@ def test_weighted_sums_are_the_gathered_resample():
 
 def test_counts_are_multinomial_draws_with_replacement():
     n, reps = 2 * RESAMPLE_BLOCK + 300, RESAMPLE_GROUP + 72  # a short block, two groups
-    w = _bootstrap_counts(n, reps, seed=3)
+    w = bootstrap_counts(n, reps, seed=3)
     assert w.shape == (reps, n)
     np.testing.assert_array_equal(w.sum(axis=1), n)  # every resample has exactly n rows
     np.testing.assert_array_equal(w, np.round(w))
@@ -231,7 +231,7 @@ def _reference_replicates(fa, fb, fab, n_bootstrap, seed, size=None):
     ``size`` rows per resample (n unless given: the negative control below)."""
     n = fa.shape[0]
     idx = np.random.default_rng(seed).integers(0, n, size=(n_bootstrap, size or n))
-    first, total, _ = _estimate(fa[idx], fb[idx], fab[:, idx].transpose(1, 0, 2, 3))
+    first, total, _ = reference_estimate(fa[idx], fb[idx], fab[:, idx].transpose(1, 0, 2, 3))
     return first, total
 
 
@@ -242,7 +242,7 @@ def test_bootstrap_distribution_matches_reference():
     n, reps = 400, 1500
     a, b, ab = _iid_design(np.random.default_rng(11), n, 3)
     fa, fb, fab = (_ishigami_unit(x)[..., None] for x in (a, b, ab))
-    _, _, _, new_first, new_total = _sobol_estimates(fa, fb, fab, reps, seed=1)
+    _, _, _, new_first, new_total = sobol_estimates(fa, fb, fab, reps, seed=1)
     ref_first, ref_total = _reference_replicates(fa, fb, fab, reps, seed=2)
     half_first, _ = _reference_replicates(fa, fb, fab, reps, seed=2, size=n // 2)
     tol = 4 * np.sqrt(2 / (2 * reps))  # 4 SE of the difference of two log SDs
@@ -278,7 +278,7 @@ def test_chunking_does_not_change_results():
     n = 3 * RESAMPLE_BLOCK + 123
     a, b, ab = _iid_design(rng, n, 3)
     fa, fb, fab = _interacting(a), _interacting(b), _interacting(ab)
-    runs = [_sobol_estimates(fa, fb, fab, 150, 7, chunk_rows=c)
+    runs = [sobol_estimates(fa, fb, fab, 150, 7, chunk_rows=c)
             for c in (1, RESAMPLE_BLOCK, 3 * RESAMPLE_BLOCK, 10**7)]
     for other in runs[1:]:
         for x, y in zip(runs[0], other, strict=True):
@@ -290,15 +290,15 @@ def test_chunking_does_not_change_results():
 def test_seed_reproducible_and_resamples_independent_of_count():
     a, b, ab = saltelli_design(3, 1024, seed=0)
     fa, fb, fab = (_ishigami_unit(x)[..., None] for x in (a, b, ab))
-    one = _sobol_estimates(fa, fb, fab, 300, seed=9)
-    again = _sobol_estimates(fa, fb, fab, 300, seed=9)
+    one = sobol_estimates(fa, fb, fab, 300, seed=9)
+    again = sobol_estimates(fa, fb, fab, 300, seed=9)
     for x, y in zip(one, again, strict=True):
         np.testing.assert_array_equal(x, y)
-    other = _sobol_estimates(fa, fb, fab, 300, seed=10)
+    other = sobol_estimates(fa, fb, fab, 300, seed=10)
     assert not np.allclose(one[3], other[3])
     np.testing.assert_array_equal(one[0], other[0])  # point estimates: no randomness
     # Resample r is the same whatever n_bootstrap (also across the group boundary at 128).
-    fewer = _sobol_estimates(fa, fb, fab, 130, seed=9)
+    fewer = sobol_estimates(fa, fb, fab, 130, seed=9)
     np.testing.assert_allclose(fewer[3], one[3][:130], rtol=1e-13)
     np.testing.assert_allclose(fewer[4], one[4][:130], rtol=1e-13)
 

@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from errorlab.propagate import stats
+from errorlab.propagate import histogram, stats
 from errorlab.propagate.stats import Accumulator, edges_from_pilot, finalize, init, merge, update
 
 S = (3, 2)
@@ -194,7 +194,7 @@ def test_edges_from_pilot():
     ulp = np.array([0.1, np.nextafter(0.1, 1.0), 0.1, np.nextafter(0.1, 0.0)])[:, None]
     for pilot in (ulp, -ulp * 1e6, ulp * 1e-300):
         e = edges_from_pilot(pilot)
-        assert np.all(np.diff(e, axis=-1) > 0) and stats.is_dyadic(e)
+        assert np.all(np.diff(e, axis=-1) > 0) and histogram.is_dyadic(e)
         assert e[0, 0] <= pilot.min() and e[0, -1] >= pilot.max()
     with pytest.raises(ValueError):
         edges_from_pilot(np.array([[np.nan]]))
@@ -219,17 +219,17 @@ def test_bin_index_equals_searchsorted_including_values_on_edges(dyadic):
     if dyadic:
         pilot = rng.normal(size=(50, m)) * rng.uniform(1e-5, 1e3, m) + rng.normal(size=m) * 1e3
         edges = edges_from_pilot(pilot, n_bins=n_bins)
-        assert stats.is_dyadic(edges)
+        assert histogram.is_dyadic(edges)
     else:
         edges = np.cumsum(rng.uniform(0.01, 1.0, (m, n_bins + 1)), axis=1)
-        assert not stats.is_dyadic(edges)
+        assert not histogram.is_dyadic(edges)
     span = edges[:, -1] - edges[:, 0]
     x = edges[:, 0] - 0.2 * span + rng.random((4000, m)) * 1.4 * span
     on_edge = edges[np.arange(m), rng.integers(0, n_bins + 1, (1000, m))]
     x = np.concatenate([x, on_edge, np.nextafter(on_edge, -np.inf), edges[:, :1].T,
                         edges[:, -1:].T])
     want = np.stack([np.searchsorted(edges[j], x[:, j], side="right") for j in range(m)], 1)
-    np.testing.assert_array_equal(stats._bin_index(edges, x), want)
+    np.testing.assert_array_equal(histogram.bin_index(edges, x), want)
 
 
 def test_pilot_edges_are_dyadic_and_cover_the_padded_range():
@@ -237,7 +237,7 @@ def test_pilot_edges_are_dyadic_and_cover_the_padded_range():
     for n_bins in (64, 4096):
         e = edges_from_pilot(x, n_bins=n_bins, pad_fraction=0.25)
         r = x.max(0) - x.min(0)
-        assert stats.is_dyadic(e)
+        assert histogram.is_dyadic(e)
         assert np.all(e[..., 0] <= x.min(0) - 0.25 * r)
         assert np.all(e[..., -1] >= x.max(0) + 0.25 * r)
         width = e[..., 1] - e[..., 0]

@@ -31,7 +31,7 @@ samples = 3000
 seed = 4
 compare_linear = true
 [analysis.thresholds]
-theta2_deg = [0.5, 1.0]
+theta2_error_deg = [0.5, 1.0]
 [compare]
 experiment = "function5"
 """
@@ -101,11 +101,11 @@ def ran(tmp_path_factory):
 def test_run_writes_summary_tables_and_study(ran):
     s = json.loads((ran / "summary.json").read_text())
     assert s["analysis"]["seed"] == 7 and s["analysis"]["samples"] == 3000
-    for name in ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm"):
+    for name in ("theta2_error_deg", "theta4_error_deg", "depth_error_mm", "tip_error_mm"):
         o = s["outputs"][name]
         for key in ("mean", "sd", "quantiles", "per_target", "linear", "sensitivities"):
             assert key in o, (name, key)
-    o = s["outputs"]["theta2_deg"]
+    o = s["outputs"]["theta2_error_deg"]
     # theta2 error = joint offset exactly (it enters additively, docs/model.md sec. 9):
     # SD 0.5 deg within 5 standard errors of a sample SD
     assert abs(o["sd"] - 0.5) < 5 * 0.5 / math.sqrt(2 * 3000)
@@ -146,6 +146,7 @@ def test_shipped_studies_validate():
     for p in paths:
         st = load_study(p)
         assert st.kind in ("montecarlo", "linear", "sweep", "sobol", "tolerance", "map")
+        assert not st.notes, st.notes  # no old names in the shipped studies
 
 
 def test_readme_documents_every_study_key():
@@ -181,11 +182,11 @@ def test_linear_study_kind(tmp_path):
     })
     from errorlab.runner import compute
 
-    summary, tables, _ = compute(st)
-    sens = summary["outputs"]["theta2_deg"]["sensitivities"]["instrument_offset_x_mm"]
+    summary = compute(st).summary
+    sens = summary["outputs"]["theta2_error_deg"]["sensitivities"]["instrument_offset_x_mm"]
     # d/dx arctan(x / 15 mm) at 0 = 1/15 rad/mm (seed Eq. (error2), 35 - 20 mm)
     assert sens["per_unit"] == pytest.approx(np.degrees(1 / 15.0), rel=1e-9)
-    assert summary["outputs"]["theta2_deg"]["sd"] == pytest.approx(0.5 * np.degrees(1 / 15))
+    assert summary["outputs"]["theta2_error_deg"]["sd"] == pytest.approx(0.5 * np.degrees(1 / 15))
 
 
 def test_keep_samples_refused_for_huge_runs(tmp_path):
@@ -201,13 +202,22 @@ def test_reports_command_with_no_studies(tmp_path, capsys):
 
 
 def test_comparison_verdict_names_shares_and_biases():
-    from errorlab.runner import comparison_verdict
+    from errorlab.analyses.common import ComparisonRow, comparison_verdict
 
-    rows = {"theta2_deg": {"seed_mean": 0.1, "seed_sd": 2.0, "errorlab_mean": 0.0,
-                           "errorlab_sd": 1.0},
-            "depth_mm": {"seed_mean": 1.8, "seed_sd": 1.5, "errorlab_mean": 0.0,
-                         "errorlab_sd": 0.02}}
+    rows = {"theta2_error_deg": ComparisonRow(0.1, 2.0, 0.0, 1.0),
+            "depth_error_mm": ComparisonRow(1.8, 1.5, 0.0, 0.02)}
     v = comparison_verdict(rows)
-    assert "theta2 50%" in v and "Z 1%" in v
+    assert "θ2 50%" in v and "Z 1%" in v
     # 1.8 mm exceeds two standard errors (2 * 1.5 / 4) of the measured mean; 0.1 does not
-    assert "Z (+1.80)" in v and "theta2 (+0.10)" not in v
+    assert "Z (+1.80)" in v and "θ2 (+0.10)" not in v
+
+
+def test_old_output_names_are_accepted_with_a_note(tmp_path):
+    text = GOOD.replace("theta2_error_deg = [0.5, 1.0]", "theta2_deg = [0.5, 1.0]")
+    st = load_study(_write(tmp_path, text))
+    assert st.analysis["thresholds"] == {"theta2_error_deg": [0.5, 1.0]}
+    assert len(st.notes) == 1 and "old name of theta2_error_deg" in st.notes[0]
+    both = GOOD.replace("theta2_error_deg = [0.5, 1.0]",
+                        "theta2_error_deg = [0.5]\ntheta2_deg = [1.0]")
+    with pytest.raises(InputError, match="both given"):
+        load_study(_write(tmp_path, both, "both.toml"))

@@ -13,7 +13,7 @@ the peak memory of one does not carry into the other):
   num_resamples=B)``, the same N and B (SALib's bootstrap gives normal-theory half-widths
   ``1.96 sd``, not percentile intervals);
 * **reference**: errorlab's previous NumPy estimator,
-  :func:`~errorlab.propagate.sobol.sobol_indices_reference`, on errorlab's design (the
+  :func:`~errorlab.propagate.sobol_reference.sobol_indices_reference`, on errorlab's design (the
   comparison when SALib is absent); its point estimates must equal errorlab's.
 
 Imports and interpreter start are outside the timed section.  Memory: the peak resident
@@ -88,7 +88,8 @@ def _worker(impl: str, n: int, n_bootstrap: int, seed: int) -> dict:
                "total_half_width": np.asarray(si["ST_conf"]).tolist(),
                "version": version("SALib")}
     else:
-        from ..propagate.sobol import saltelli_design, sobol_indices, sobol_indices_reference
+        from ..propagate.sobol import saltelli_design, sobol_indices
+        from ..propagate.sobol_reference import sobol_indices_reference
 
         estimator = sobol_indices if impl == "errorlab" else sobol_indices_reference
         rss0 = _rss_mb()

@@ -33,7 +33,7 @@ from ..devices import sharding_for
 from ..model.robot import RobotModel
 from ..propagate.montecarlo import BLOCK, normal_draws
 from ..propagate.problem import Problem
-from ..propagate.sweep import SEED_CENTRE_DEG, SEED_TARGETS_DEG, seed_scenario
+from ..seed.findings import SEED_CENTRE_DEG, SEED_TARGETS_DEG, seed_scenario
 from ..sources import REGISTRY
 
 
@@ -66,7 +66,7 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
 
     @jax.jit
     def step(block_ids):
-        x = problem.perturbations_from_normal(normal_draws(problem, 0, block_ids))
+        x = problem.perturbations_from_normal(normal_draws(problem.random_names, 0, block_ids))
         out = problem.evaluate(x).outputs
         return jnp.sum(out, axis=0), jnp.sum(out**2, axis=0)
 
@@ -93,7 +93,7 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
     # excludes drawing the samples).
     n_vec = min(200_000, n_done)
     x = np.asarray(problem.perturbations_from_normal(
-        normal_draws(problem, 1, jnp.arange(-(-n_vec // BLOCK))))[:n_vec])
+        normal_draws(problem.random_names, 1, jnp.arange(-(-n_vec // BLOCK))))[:n_vec])
     params = reference_params()
     simulate_vectorised(params, x[:1000])  # warm caches
     t0 = time.perf_counter()
@@ -127,12 +127,9 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
         "peak_rss_mb": rss_full, "peak_rss_mb_at_quarter": rss_quarter,
     }
     if image:
-        try:
-            from ..cli.locate import bench_locate
+        from ..cli.locate import bench_locate
 
-            res["image_locate_2000px_s"] = bench_locate(size_px=2000)["seconds_median"]
-        except ImportError:  # pragma: no cover
-            pass
+        res["image_locate_2000px_s"] = bench_locate(size_px=2000)["seconds_median"]
     return res
 
 
@@ -141,10 +138,12 @@ def _stage_times(problem: Problem, chunk: int, shard, blocks: int, repeat: int =
     already): the draws (Philox normals -> perturbations) and the model (evaluate),
     each on its own, on the devices the bench uses (``taskset -c 0 errorlab bench``
     gives the figures for one core)."""
-    from ..propagate.montecarlo import _chunk_function
+    from ..propagate.montecarlo import draw_blocks
 
-    _chunk_function(problem, "random")
-    draw = problem.__dict__["_compiled"]["draw_random"]
+    draws = problem.draws
+
+    def draw(block_ids, seed):
+        return draw_blocks(draws, block_ids, seed)
 
     def ids(c):
         a = jnp.arange(c * blocks, (c + 1) * blocks)
@@ -168,7 +167,7 @@ def _rng_rates(problem: Problem, blocks: int = 64, repeat: int = 5) -> dict:
 
     @jax.jit
     def philox(b):
-        return jnp.sum(normal_draws(problem, 0, b), axis=0)
+        return jnp.sum(normal_draws(problem.random_names, 0, b), axis=0)
 
     @jax.jit
     def threefry(b):

@@ -17,13 +17,8 @@ import sys
 import threading
 from pathlib import Path
 
+from .. import enable_x64
 from ..errors import GeometryError, InputError
-
-
-def _enable_x64() -> None:
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
 
 
 def cmd_sources(args) -> int:
@@ -69,22 +64,14 @@ def cmd_run(args) -> int:
     out_text = args.out if args.out is not None else str(Path("out") / study.name)
     check_out(out_text)  # before any work; Path("") would mean "."
     out = Path(out_text)
+    for note in study.notes:
+        print(f"errorlab: note: {note}", file=sys.stderr)
     cmd = "errorlab run " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else None
-    summary = run_study(study, out, progress=not args.quiet and sys.stderr.isatty(),
-                        command=cmd)
+    done = run_study(study, out, progress=not args.quiet and sys.stderr.isatty(), command=cmd)
     print(f"wrote {out}/ (summary.json, tables, report) for study '{study.name}' "
           f"[{study.kind}]")
-    for name in ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm"):
-        o = summary.get("outputs", {}).get(name)
-        if o:
-            print(f"  {name:<14} mean {o['mean']:+.3f}  sd {o['sd']:.3f} {o['unit']}")
-    for f in summary.get("sweep", {}).get("findings", []):
-        print(f"  finding {f['finding']}: {'agrees' if f['agrees'] else 'DIFFERS'} - "
-              f"{f['seed']}")
-    tol = summary.get("tolerance")
-    if tol:
-        for line in tol.get("headline", []):
-            print(f"  {line}")
+    for line in study.analysis_kind.lines(study, done.result):
+        print(line)
     return 0
 
 
@@ -214,12 +201,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-class Terminated(BaseException):
-    """SIGTERM, raised where the program is so that every clean-up runs (as for Ctrl-C)."""
+def _on_signal(signum, frame):
+    """SIGTERM or SIGINT: put back whatever is being written, say so, and exit at once
+    (128 + the signal's number). Raising an exception from here instead would not always
+    reach the clean-up: it can land in a callback of XLA's, which swallows it."""
+    from ..results import abort_writes
 
-
-def _on_sigterm(signum, frame):
-    raise Terminated()
+    abort_writes()
+    what = "terminated" if signum == signal.SIGTERM else "interrupted"
+    print(f"errorlab: {what}; nothing written", file=sys.stderr)
+    sys.stderr.flush()
+    os._exit(128 + signum)
 
 
 def main(argv=None) -> int:
@@ -228,26 +220,24 @@ def main(argv=None) -> int:
     configure_host_devices()
     parser = build_parser()
     args = parser.parse_args(argv)
-    _enable_x64()
+    enable_x64()
     main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)} \
+        if main_thread else {}
     try:
         return args.func(args)
     except (InputError, GeometryError) as exc:
         print(f"errorlab: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # raised by code, not by Ctrl-C (handled by _on_signal)
         print("errorlab: interrupted; nothing written", file=sys.stderr)
         return 130
-    except Terminated:
-        print("errorlab: terminated; nothing written", file=sys.stderr)
-        return 143
     except BrokenPipeError:  # output piped into head & co.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def entry() -> None:  # pragma: no cover - the console script

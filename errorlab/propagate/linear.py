@@ -29,7 +29,8 @@ import numpy as np
 
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import simulate
-from .problem import OUTPUTS, Problem, _trial_arrays
+from ..outputs import index
+from .problem import Problem, trial_arrays
 
 # Outputs that are norms of a vector: linearised through the vector (module docstring).
 NORMS = ("tip_error_mm", "visible_centre_error_mm")
@@ -62,7 +63,7 @@ def source_covariance(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
 
 def _outputs_and_vectors(scenario, nominal_index, x):
     trial = simulate(scenario, perturbation_from_vector(x))
-    outs, _ = _trial_arrays(trial, nominal_index)
+    outs, _ = trial_arrays(trial, nominal_index)
     o = trial.outcome
     vis = jnp.broadcast_to(o.visible_offset_mm, o.landing_offset_mm.shape)
     return outs, jnp.stack([o.landing_offset_mm, vis], axis=1)  # (T, 2, 3)
@@ -109,7 +110,7 @@ def linearise(problem: Problem) -> LinearResult:
     """First-order propagation of the problem's sources (see module docstring)."""
     x0 = jnp.asarray(problem.nominal_vector())
     (mean, vec0), (jac, jac_v) = _value_and_jacobian(
-        problem.scenario, jnp.int32(problem.nominal_trocar()), x0)
+        problem.scenario, jnp.int32(problem.nominal_trocar), x0)
     mean, vec0 = np.array(mean), np.asarray(vec0)
     jac, jac_v = np.array(jac), np.asarray(jac_v)  # (T, K, 21), (T, 2, 3, 21)
     sd, cov_x = source_covariance(problem)
@@ -117,7 +118,7 @@ def linearise(problem: Problem) -> LinearResult:
     contribution = np.abs(jac) * sd[None, None, :]
     norm_sd = {}
     for j, name in enumerate(NORMS):
-        k = OUTPUTS.index(name)
+        k = index(name)
         jv = jac_v[:, j]  # (T, 3, 21)
         first_mean[:, k], norm_sd[k] = norm_moments(
             vec0[:, j], np.einsum("tai,ij,tbj->tab", jv, cov_x, jv))

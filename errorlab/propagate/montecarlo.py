@@ -17,6 +17,7 @@ are identical for any chunk size; means and SDs agree to floating-point rounding
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
@@ -26,10 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..devices import sharding_for
+from ..outputs import FLAG_NAMES, OUTPUT_NAMES
 from ..sources import SOURCE_INDEX
 from . import stats
 from .philox import block_normals, seed_key
-from .problem import FLAGS, OUTPUTS, Problem
+from .problem import Draws, Problem
 from .qmc import unit_samples
 from .reduce import ChunkReducer
 
@@ -51,61 +53,63 @@ class MonteCarloResult(NamedTuple):
     pooled_counts: np.ndarray | None = None  # (K, n_bins + 2) with under/overflow bins
 
 
-def normal_draws(problem: Problem, seed, block_ids):
+def normal_draws(names, seed, block_ids):
     """Standard normals for the given blocks, shape (len(block_ids) * BLOCK, d).
 
-    Column j is the Philox stream of source ``problem.random_names[j]``, numbered by
-    its registry index (``philox.block_normals``)."""
-    ids = [SOURCE_INDEX[n] for n in problem.random_names]
+    Column j is the Philox stream of source ``names[j]`` (a problem's random sources),
+    numbered by its registry index (``philox.block_normals``)."""
+    ids = [SOURCE_INDEX[n] for n in names]
     block_ids = jnp.asarray(block_ids)
     if not ids:
         return jnp.zeros((block_ids.shape[0] * BLOCK, 0))
     return block_normals(seed_key(seed), block_ids, ids, BLOCK)
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def draw_blocks(draws: Draws, block_ids, seed):
+    """The perturbation vectors of whole blocks of a random-sampler run (compiled once
+    per ``Draws``: equal distributions share it)."""
+    return draws.from_normal(normal_draws(draws.names, seed, block_ids))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def draw_unit(draws: Draws, u):
+    """The perturbation vectors of unit-cube points (the QMC samplers)."""
+    return draws.from_unit(u)
+
+
 def perturbation_samples(problem: Problem, n: int, seed: int, sampler: str = "random",
                          start: int = 0) -> np.ndarray:
     """The (n, 21) perturbation vectors of samples [start, start + n) of a run."""
-    cache = problem.__dict__.setdefault("_compiled", {})
-    if "draw" not in cache:
-        cache["draw"] = jax.jit(lambda b, s: problem.perturbations_from_normal(
-            normal_draws(problem, s, b)))
-        cache["from_unit"] = jax.jit(problem.perturbations_from_unit)
+    draws = problem.draws
     if sampler == "random":
         b0, b1 = start // BLOCK, math.ceil((start + n) / BLOCK)
-        x = cache["draw"](jnp.arange(b0, b1), seed)
+        x = draw_blocks(draws, jnp.arange(b0, b1), seed)
         return np.asarray(x[start - b0 * BLOCK: start - b0 * BLOCK + n])
     u = unit_samples(sampler, n, problem.dimension, seed, start=start,
                      n_total=start + n if sampler == "lhs" else None)
-    return np.asarray(cache["from_unit"](jnp.asarray(u)))
+    return np.asarray(draw_unit(draws, jnp.asarray(u)))
 
 
 def _threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
-    lists = [list(thresholds.get(name, [])) for name in OUTPUTS]
+    lists = [list(thresholds.get(name, [])) for name in OUTPUT_NAMES]
     width = max([1] + [len(t) for t in lists])
-    arr = np.empty((len(OUTPUTS), width))
+    arr = np.empty((len(OUTPUT_NAMES), width))
     for k, t in enumerate(lists):
         t = t or [np.inf]
         arr[k] = t + [t[-1]] * (width - len(t))
-    return arr, {name: lst for name, lst in zip(OUTPUTS, lists, strict=True) if lst}
+    return arr, {name: lst for name, lst in zip(OUTPUT_NAMES, lists, strict=True) if lst}
 
 
 def _chunk_function(problem: Problem, sampler: str):
-    """Draws -> perturbations -> outputs for one chunk. The draws and the model are
-    compiled separately and cached on the problem (the seed is an argument), so other
-    seeds, sample counts and the tolerance search reuse one compiled model."""
-    cache = problem.__dict__.setdefault("_compiled", {})
-    key = f"draw_{sampler}"
-    if key not in cache:
-        if sampler == "random":
-            cache[key] = jax.jit(lambda b, s: problem.perturbations_from_normal(
-                normal_draws(problem, s, b)))
-        else:
-            cache[key] = jax.jit(lambda u, s: problem.perturbations_from_unit(u))
-    draw = cache[key]
+    """Draws -> perturbations -> outputs for one chunk: the draws and the model are the
+    module-level compiled functions (the seed is an argument), so other seeds, sample
+    counts, problems with equal distributions and the tolerance search reuse them."""
+    draws = problem.draws
 
     def run(ids_or_u, seed):
-        x = draw(ids_or_u, seed)
+        x = draw_blocks(draws, ids_or_u, seed) if sampler == "random" else \
+            draw_unit(draws, ids_or_u)
         ev = problem.evaluate_jit(x)
         return x, ev.outputs, ev.flags
 
@@ -157,7 +161,7 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
         return run(put(jnp.asarray(u), shard_rows), seed)
 
     reducer = None
-    flag_counts = np.zeros((n_targets, len(FLAGS)), dtype=np.int64)
+    flag_counts = np.zeros((n_targets, len(FLAG_NAMES)), dtype=np.int64)
     kept = []
     bar = _progress(n_samples, progress)
     start, pending = 0, None
@@ -169,17 +173,7 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
             x, outs, flags = chunk_at(start)
             take = min(chunk, n_samples - start)
             if reducer is None:
-                pilot = np.asarray(outs[:min(BLOCK, take)])
-                if not np.all(np.isfinite(pilot)):
-                    bad = int(np.count_nonzero(~np.isfinite(pilot)))
-                    raise FloatingPointError(f"{bad} non-finite outputs in samples 0..."
-                                             f"{len(pilot) - 1}: the model left its domain")
-                flat_pilot = pilot.reshape(-1, pilot.shape[-1])
-                reducer = ChunkReducer(
-                    stats.init(pilot.shape[1:], stats.edges_from_pilot(pilot),
-                               thresholds=np.broadcast_to(thr, pilot.shape[1:] + thr.shape[-1:])),
-                    stats.init(pilot.shape[2:], stats.edges_from_pilot(flat_pilot),
-                               thresholds=thr))
+                reducer = _reducer_from_pilot(np.asarray(outs[:min(BLOCK, take)]), thr)
             dispatched = (reducer.reduce(outs, flags, take), take, start, outs)
             if keep_samples:
                 kept.append((start, np.asarray(x)[:take], np.asarray(outs)[:take]))
@@ -189,14 +183,27 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
             bar.update(pending[1])
         pending = dispatched
     bar.close()
-    acc, pooled = reducer.per_target, reducer.pooled
-    per_target = stats.finalize(acc, quantiles)
-    pooled_summary = stats.finalize(pooled, quantiles)
+    pooled = reducer.pooled
     frac = flag_counts / n_samples
     samples = _to_frame(problem, kept) if keep_samples else None
-    return MonteCarloResult(n_samples, seed, sampler, per_target, pooled_summary, frac,
-                            frac.mean(axis=0), thr_report, samples,
-                            np.asarray(pooled.edges), np.asarray(pooled.hist))
+    return MonteCarloResult(n_samples, seed, sampler, stats.finalize(reducer.per_target, quantiles),
+                            stats.finalize(pooled, quantiles), frac, frac.mean(axis=0),
+                            thr_report, samples, np.asarray(pooled.edges),
+                            np.asarray(pooled.hist))
+
+
+def _reducer_from_pilot(pilot: np.ndarray, thr: np.ndarray) -> ChunkReducer:
+    """The chunk reducer, with histogram edges from the first block (a fixed pilot, so
+    the quantiles do not depend on the chunk size)."""
+    if not np.all(np.isfinite(pilot)):
+        bad = int(np.count_nonzero(~np.isfinite(pilot)))
+        raise FloatingPointError(f"{bad} non-finite outputs in samples 0...{len(pilot) - 1}: "
+                                 "the model left its domain")
+    flat_pilot = pilot.reshape(-1, pilot.shape[-1])
+    return ChunkReducer(
+        stats.init(pilot.shape[1:], stats.edges_from_pilot(pilot),
+                   thresholds=np.broadcast_to(thr, pilot.shape[1:] + thr.shape[-1:])),
+        stats.init(pilot.shape[2:], stats.edges_from_pilot(flat_pilot), thresholds=thr))
 
 
 def _lhs_rows(problem, n_total, seed, start, chunk):
@@ -236,7 +243,7 @@ def _to_frame(problem: Problem, kept):
         data = {"sample": idx, "target": tgt}
         for name in problem.random_names:
             data[name] = np.repeat(x[:, PERTURBATION_FIELDS.index(name)], t)
-        for k, name in enumerate(OUTPUTS):
+        for k, name in enumerate(OUTPUT_NAMES):
             data[name] = outs[:, :, k].ravel()
         frames.append(pd.DataFrame(data))
     return pd.concat(frames, ignore_index=True)

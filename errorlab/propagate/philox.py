@@ -68,7 +68,7 @@ def _unit_from_words(hi, lo):
     return (bits | jnp.uint64(_ONE)).view(jnp.float64)
 
 
-def _sincos_turn(u):
+def sincos_turn(u):
     """(sin, cos) of 2 pi u for u in [0, 1), without a general range reduction:
     2 pi u = (q + 1/2) pi/2 + g pi/2 with the quadrant q = floor(4u) and
     g in [-1/2, 1/2), so only the polynomials on [-pi/4, pi/4] and a rotation by
@@ -113,7 +113,7 @@ def block_normals(key, blocks, streams, block_size: int):
     u1 = 2.0 - _unit_from_words(x0, x1)  # (0, 1]
     u2 = _unit_from_words(x2, x3) - 1.0  # [0, 1)
     r = jnp.sqrt(-2.0 * jnp.log(u1))
-    s, c = _sincos_turn(u2)
+    s, c = sincos_turn(u2)
     # (B, half, 2, d): samples 2m, 2m + 1. A select on the parity, not a stack: XLA
     # fuses a stack's producers into each of its operands, so the bits and the sincos
     # were computed once per normal instead of once per pair (27 % of the draws).

@@ -3,7 +3,12 @@ their correlation, and the outputs that propagation reports.
 
 The model for ONE perturbation is ``errorlab.model.workflow.simulate``; this module vmaps
 it and maps standard-normal or uniform draws to perturbations through the sources'
-marginals and a Gaussian copula. Sources not named are fixed at zero.
+marginals and a Gaussian copula (``Draws``). Sources not named are fixed at zero. The
+outputs and flags are those of ``errorlab.outputs``, in its order.
+
+Compilation: the model is one module-level jit (``evaluate_jit``), shared by every
+problem whose scenario has the same structure; the draws are one module-level jit per
+``Draws`` (a hashable value: equal distributions share one compiled function).
 """
 
 from __future__ import annotations
@@ -19,32 +24,17 @@ from jax.scipy.special import ndtri
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import Scenario, simulate, simulate_jit
 from ..sources import Correlation, Distribution, check_correlation, get_source
-
-# Outputs per target, the names used in summary.json (errors, not planned values).
-OUTPUTS = ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm", "tip_gap_mm",
-           "visible_centre_error_mm")
-OUTPUT_UNITS = {"theta2_deg": "deg", "theta4_deg": "deg", "depth_mm": "mm",
-                "tip_error_mm": "mm", "tip_gap_mm": "mm", "visible_centre_error_mm": "mm"}
-OUTPUT_MEANING = {
-    "theta2_deg": "theta2 error: planned minus the command that truly reaches the target",
-    "theta4_deg": "theta4 error: planned minus the command that truly reaches the target",
-    "depth_mm": "depth Z error: planned minus the depth that truly reaches the target",
-    "tip_error_mm": "distance on the retina from the target to where the instrument lands",
-    "tip_gap_mm": "commanded tip to retina along the instrument (+ short, - pierces)",
-    "visible_centre_error_mm": "true centre of the visible area to the target centre",
-}
-# Flags per target (fractions over samples are reported).
-FLAGS = ("trocar_switched", "outside_working_angle", "outside_visible", "tilt_limited",
-         "theta_ini_limited", "initial_position_at_limit", "misses_retina",
-         "depth_out_of_range")
+from .chunks import map_chunks
 
 
 class Evaluation(NamedTuple):
-    outputs: jnp.ndarray  # (n, T, K) in OUTPUTS order
-    flags: jnp.ndarray  # (n, T, F) bool in FLAGS order
+    outputs: jnp.ndarray  # (n, T, K) in OUTPUT_NAMES order
+    flags: jnp.ndarray  # (n, T, F) bool in FLAG_NAMES order
 
 
-def _trial_arrays(trial, nominal_index):
+def trial_arrays(trial, nominal_index):
+    """(outputs (T, K), flags (T, F)) of one trial, in the vocabulary's order; a flag or
+    output of the whole trial (the tilt, the visible centre) is repeated per target."""
     p, o = trial.plan, trial.outcome
     t = p.theta2_deg.shape[-1]
 
@@ -65,7 +55,7 @@ def _trial_arrays(trial, nominal_index):
 def evaluate_scenario(scenario: Scenario, nominal_index, x) -> Evaluation:
     """Outputs and flags of the workflow for perturbation vectors x (n, 21)."""
     def one(v):
-        return _trial_arrays(simulate(scenario, perturbation_from_vector(v)), nominal_index)
+        return trial_arrays(simulate(scenario, perturbation_from_vector(v)), nominal_index)
 
     outs, flags = jax.vmap(one)(x)
     return Evaluation(outs, flags)
@@ -73,7 +63,40 @@ def evaluate_scenario(scenario: Scenario, nominal_index, x) -> Evaluation:
 
 # Module-level, so every problem with a scenario of the same structure (static fields,
 # shapes) shares one compiled model: the distributions only enter the draws.
-_evaluate_jit = jax.jit(evaluate_scenario)
+evaluate_jit = jax.jit(evaluate_scenario)
+
+
+@dataclasses.dataclass(frozen=True)
+class Draws:
+    """How standard normals (or unit-cube points) become perturbation vectors: the
+    marginals of the random sources (in registry order, the columns of z and u), the
+    values of the fixed ones, and the Cholesky factor of the copula's correlation.
+    Hashable, so it is a static argument of the compiled draws."""
+
+    random: tuple  # ((name, Distribution), ...) in registry order
+    fixed: tuple  # (value per registry source; 0 where not named)
+    cholesky: tuple | None  # rows of the lower Cholesky factor over the random sources
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.random)
+
+    def from_normal(self, z):
+        """(n, d) independent standard normals -> (n, 21) perturbation vectors."""
+        z = jnp.asarray(z)
+        if self.cholesky is not None:
+            z = z @ jnp.asarray(np.array(self.cholesky)).T
+        column = {name: (j, dist) for j, (name, dist) in enumerate(self.random)}
+        cols = [column[n][1].from_normal(z[..., column[n][0]]) if n in column
+                else jnp.full(z.shape[:-1], self.fixed[i])
+                for i, n in enumerate(PERTURBATION_FIELDS)]
+        # Materialised: fused into the model, XLA recomputes the draws in every consumer
+        # of a source (25 % of a Monte Carlo step in ``errorlab bench``).
+        return jax.lax.optimization_barrier(jnp.stack(cols, axis=-1))
+
+    def from_unit(self, u):
+        """(n, d) points of the unit cube (QMC) -> (n, 21) perturbation vectors."""
+        return self.from_normal(ndtri(jnp.asarray(u)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,12 +110,9 @@ class Problem:
     scenario: Scenario
     distributions: dict
     correlation: Correlation | None = None
+    nominal_trocar: int = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        # The nominal trocar, once, outside any trace (evaluate() is traced often; the
-        # compiled nominal plan is shared with nominal_plan()).
-        self.__dict__.setdefault("_compiled", {})["nominal_trocar"] = int(
-            simulate_jit(self.scenario).plan.trocar_index)
         for name, dist in self.distributions.items():
             get_source(name)
             if not isinstance(dist, Distribution):
@@ -103,6 +123,10 @@ class Problem:
                 if n not in self.random_names:
                     raise ValueError(f"correlated source {n!r} has no random distribution "
                                      "(allowed: sources with sd > 0 or a range)")
+        # The nominal trocar, once, outside any trace (the compiled nominal plan is shared
+        # with nominal_plan()).
+        object.__setattr__(self, "nominal_trocar",
+                           int(simulate_jit(self.scenario).plan.trocar_index))
 
     @property
     def random_names(self) -> tuple[str, ...]:
@@ -122,64 +146,41 @@ class Problem:
                 x[i] = self.distributions[n].expectation
         return x
 
-    def _fixed_vector(self) -> np.ndarray:
-        x = np.zeros(len(PERTURBATION_FIELDS))
+    @property
+    def draws(self) -> Draws:
+        fixed = np.zeros(len(PERTURBATION_FIELDS))
         for i, n in enumerate(PERTURBATION_FIELDS):
             d = self.distributions.get(n)
             if d is not None and not d.random:
-                x[i] = d.value if d.kind == "fixed" else d.mean
-        return x
-
-    def _cholesky_full(self) -> np.ndarray:
-        """Cholesky factor over the random sources (identity where uncorrelated)."""
+                fixed[i] = d.value if d.kind == "fixed" else d.mean
         names = self.random_names
-        c = np.eye(len(names))
+        chol = None
         if self.correlation is not None:
+            c = np.eye(len(names))
             idx = [names.index(n) for n in self.correlation.names]
             c[np.ix_(idx, idx)] = np.asarray(self.correlation.matrix, dtype=float)
-        return np.linalg.cholesky(c)
+            chol = tuple(map(tuple, np.linalg.cholesky(c)))
+        return Draws(tuple((n, self.distributions[n]) for n in names),
+                     tuple(float(v) for v in fixed), chol)
 
     def perturbations_from_normal(self, z):
         """(n, d) independent standard normals -> (n, 21) perturbation vectors."""
-        z = jnp.asarray(z)
-        if self.correlation is not None:
-            z = z @ jnp.asarray(self._cholesky_full()).T
-        fixed = self._fixed_vector()
-        random = {name: j for j, name in enumerate(self.random_names)}
-        cols = [self.distributions[n].from_normal(z[..., random[n]]) if n in random
-                else jnp.full(z.shape[:-1], fixed[i]) for i, n in enumerate(PERTURBATION_FIELDS)]
-        # Materialised: fused into the model, XLA recomputes the draws in every consumer
-        # of a source (25 % of a Monte Carlo step in ``errorlab bench``).
-        return jax.lax.optimization_barrier(jnp.stack(cols, axis=-1))
+        return self.draws.from_normal(z)
 
     def perturbations_from_unit(self, u):
         """(n, d) points of the unit cube (QMC) -> (n, 21) perturbation vectors."""
-        return self.perturbations_from_normal(ndtri(jnp.asarray(u)))
-
-    def nominal_trocar(self):
-        """Trocar the nominal plan chooses (cached: evaluate() is traced often)."""
-        return self.__dict__["_compiled"]["nominal_trocar"]
+        return self.draws.from_unit(u)
 
     def evaluate(self, x) -> Evaluation:
         """Outputs and flags for perturbation vectors x (n, 21) (vmapped simulate)."""
-        return evaluate_scenario(self.scenario, self.nominal_trocar(), jnp.asarray(x))
+        return evaluate_scenario(self.scenario, self.nominal_trocar, jnp.asarray(x))
 
     def evaluate_jit(self, x) -> Evaluation:
-        """``evaluate`` compiled once per problem (and input shape)."""
+        """``evaluate`` compiled once per scenario structure (and input shape)."""
         x = x if isinstance(x, jax.Array) else jnp.asarray(x)
-        return _evaluate_jit(self.scenario, jnp.int32(self.nominal_trocar()), x)
+        return evaluate_jit(self.scenario, jnp.int32(self.nominal_trocar), x)
 
     def evaluate_rows(self, x, chunk: int) -> Evaluation:
         """``evaluate`` of many rows in padded chunks of one compiled shape (the one
         the Monte Carlo runner uses), returned as NumPy arrays."""
-        x = np.asarray(x)
-        outs, flags = [], []
-        for i in range(0, len(x), chunk):
-            part = x[i:i + chunk]
-            pad = chunk - len(part)
-            if pad:
-                part = np.concatenate([part, np.repeat(part[-1:], pad, axis=0)])
-            ev = self.evaluate_jit(part)
-            outs.append(np.asarray(ev.outputs)[:chunk - pad])
-            flags.append(np.asarray(ev.flags)[:chunk - pad])
-        return Evaluation(np.concatenate(outs), np.concatenate(flags))
+        return Evaluation(*map_chunks(lambda part: tuple(self.evaluate_jit(part)), x, chunk))

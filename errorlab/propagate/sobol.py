@@ -75,14 +75,13 @@ References
 
 from __future__ import annotations
 
-import contextlib
 import inspect
 from typing import NamedTuple
 
 import numpy as np
 from scipy.stats import qmc
 
-__all__ = ["SobolResult", "saltelli_design", "sobol_indices", "sobol_indices_reference"]
+__all__ = ["SobolResult", "saltelli_design", "sobol_indices"]
 
 
 class SobolResult(NamedTuple):
@@ -187,7 +186,7 @@ RESAMPLE_GROUP = 128
 _CHUNK_BUDGET = 1 << 21
 
 
-def _check_outputs(
+def check_outputs(
     fA, fB, fAB, confidence: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Validate and reshape to ``fa, fb (n, k)``, ``fab (d, n, k)``; ``scalar`` if 1-D."""
@@ -214,7 +213,7 @@ def _check_outputs(
     return fa, fb, fab, scalar
 
 
-def _percentile_intervals(boot_first, boot_total, confidence, shape):
+def percentile_intervals(boot_first, boot_total, confidence, shape):
     if len(boot_first) == 0:
         return np.full((2,) + shape, np.nan), np.full((2,) + shape, np.nan)
     alpha = 1.0 - confidence
@@ -222,7 +221,7 @@ def _percentile_intervals(boot_first, boot_total, confidence, shape):
     return np.quantile(boot_first, levels, axis=0), np.quantile(boot_total, levels, axis=0)
 
 
-def _result(first, total, var, first_ci, total_ci, scalar) -> SobolResult:
+def make_result(first, total, var, first_ci, total_ci, scalar) -> SobolResult:
     if scalar:
         first, total, var = first[:, 0], total[:, 0], var[0]
         first_ci, total_ci = first_ci[..., 0], total_ci[..., 0]
@@ -271,7 +270,7 @@ def _block_counts(totals: np.ndarray, size: int, seed: int, block: int, group: i
     out[:size] = np.bincount(ids, minlength=size * g).reshape(size, g)
 
 
-def _bootstrap_counts(n: int, n_bootstrap: int, seed: int) -> np.ndarray:
+def bootstrap_counts(n: int, n_bootstrap: int, seed: int) -> np.ndarray:
     """The full ``(n_bootstrap, n)`` count matrix the estimator uses (for tests: it is
     ``n_bootstrap * n`` floats, which the estimator itself never holds)."""
     totals = _block_totals(n, n_bootstrap, seed)
@@ -288,7 +287,7 @@ def _bootstrap_counts(n: int, n_bootstrap: int, seed: int) -> np.ndarray:
 # ----------------------------------------------------------------------- weighted estimator
 
 
-def _row_terms(fa, fb, fab, centre, out) -> None:
+def row_terms(fa, fb, fab, centre, out) -> None:
     """Per-row terms whose weighted sums give every statistic, into ``out (rows, 2+3d, k)``:
     ``a + b``, ``a^2 + b^2``, ``b * D_i``, ``D_i``, ``D_i^2`` with ``a = fA - centre``,
     ``b = fB - centre``, ``D_i = fAB_i - fA`` (``D_i`` does not depend on the centring)."""
@@ -302,8 +301,8 @@ def _row_terms(fa, fb, fab, centre, out) -> None:
     np.multiply(diff, diff, out=out[:, 2 + 2 * d:])
 
 
-def _indices_from_sums(sums: np.ndarray, n: int, d: int, degenerate: np.ndarray):
-    """First, total and variance from weighted sums ``(..., 2+3d, k)`` of :func:`_row_terms`
+def indices_from_sums(sums: np.ndarray, n: int, d: int, degenerate: np.ndarray):
+    """First, total and variance from weighted sums ``(..., 2+3d, k)`` of :func:`row_terms`
     with weights summing to ``n`` (formulas in the module docstring)."""
     mu = sums[..., 0, :] / (2 * n)
     # Raw second moment minus the mean: no cancellation, mu is the resample's offset from
@@ -329,10 +328,8 @@ def _one_blas_thread():
     threads and 1.2-1.4 s with one; at N ~ 10^4 it was 10x.  The limit is process-wide
     while it lasts (threadpoolctl's semantics).
     """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - a declared dependency; only slower without it
-        return contextlib.nullcontext()
+    from threadpoolctl import threadpool_limits
+
     return threadpool_limits(limits=1, user_api="blas")
 
 
@@ -341,7 +338,7 @@ def _default_chunk_rows(n_resamples: int, d: int, k: int) -> int:
     return max(RESAMPLE_BLOCK, _CHUNK_BUDGET // per_row // RESAMPLE_BLOCK * RESAMPLE_BLOCK)
 
 
-def _sobol_estimates(fa, fb, fab, n_bootstrap: int, seed: int, chunk_rows: int | None = None):
+def sobol_estimates(fa, fb, fab, n_bootstrap: int, seed: int, chunk_rows: int | None = None):
     """Point estimates and bootstrap replicates by chunked weighted sums.
 
     ``fa, fb (n, k)``, ``fab (d, n, k)`` (validated).  Returns ``first, total (d, k)``,
@@ -371,8 +368,8 @@ def _sobol_estimates(fa, fb, fab, n_bootstrap: int, seed: int, chunk_rows: int |
     boot = np.zeros((n_bootstrap, m * k))
     with _one_blas_thread():
         _accumulate(fa, fb, fab, centre, seed, totals, groups, per_chunk, point, boot)
-    first, total, var = _indices_from_sums(point.reshape(m, k), n, d, degenerate)
-    boot_first, boot_total, _ = _indices_from_sums(boot.reshape(-1, m, k), n, d, degenerate)
+    first, total, var = indices_from_sums(point.reshape(m, k), n, d, degenerate)
+    boot_first, boot_total, _ = indices_from_sums(boot.reshape(-1, m, k), n, d, degenerate)
     return first, total, var, boot_first, boot_total
 
 
@@ -387,7 +384,7 @@ def _accumulate(fa, fb, fab, centre, seed, totals, groups, per_chunk, point, boo
         blocks = range(c0, min(c0 + per_chunk, len(sizes)))
         r0, r1 = c0 * width, min(n, (c0 + len(blocks)) * width)
         terms = np.zeros((len(blocks) * width, m, k))  # zero rows pad a short last block
-        _row_terms(fa[r0:r1], fb[r0:r1], fab[:, r0:r1], centre, terms[:r1 - r0])
+        row_terms(fa[r0:r1], fb[r0:r1], fab[:, r0:r1], centre, terms[:r1 - r0])
         terms = terms.reshape(len(blocks), width, m * k)
         # Point estimates: unit weights.  Summed on their own (not as one more column of the
         # product below), so they do not depend on n_bootstrap even in the last bit.
@@ -466,132 +463,8 @@ def sobol_indices(
     .. [3] B. Efron, R. J. Tibshirani, *An Introduction to the Bootstrap*, Chapman & Hall,
        1993, ch. 13 (percentile intervals).
     """
-    fa, fb, fab, scalar = _check_outputs(fA, fB, fAB, confidence)
+    fa, fb, fab, scalar = check_outputs(fA, fB, fAB, confidence)
     n_bootstrap = max(0, int(n_bootstrap))  # as before: <= 0 means no bootstrap
-    first, total, var, boot_first, boot_total = _sobol_estimates(fa, fb, fab, n_bootstrap, seed)
-    first_ci, total_ci = _percentile_intervals(boot_first, boot_total, confidence, first.shape)
-    return _result(first, total, var, first_ci, total_ci, scalar)
-
-
-# ------------------------------------------------------------------ reference (the old code)
-
-
-def _estimate(
-    fa: np.ndarray, fb: np.ndarray, fab: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Point estimates on a (possibly bootstrap-resampled) batch.
-
-    Shapes: ``fa``, ``fb`` ``(..., n, k)``; ``fab`` ``(..., d, n, k)``.  Returns first and total
-    of shape ``(..., d, k)`` and the variance ``(..., k)``.
-    """
-    pooled = np.concatenate([fa, fb], axis=-2)
-    mu = pooled.mean(axis=-2, keepdims=True)
-    var = pooled.var(axis=-2, ddof=1)
-    fa_c, fb_c = fa - mu, fb - mu
-    fab_c = fab - mu[..., None, :, :]
-    diff = fab_c - fa_c[..., None, :, :]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        first = np.mean(fb_c[..., None, :, :] * diff, axis=-2) / var[..., None, :]
-        total = 0.5 * np.mean(diff**2, axis=-2) / var[..., None, :]
-    return first, total, var
-
-
-def sobol_indices_reference(
-    fA: np.ndarray,
-    fB: np.ndarray,
-    fAB: np.ndarray,
-    n_bootstrap: int = 200,
-    confidence: float = 0.95,
-    seed: int = 0,
-) -> SobolResult:
-    """errorlab's previous estimator, kept as the reference for tests and ``errorlab bench
-    --sobol``: the same estimators and percentile bootstrap as :func:`sobol_indices`, by
-    direct NumPy arithmetic on each resample's gathered rows (``fa[idx]`` for ``idx`` from
-    ``numpy.random.default_rng(seed).integers(0, n, (chunk, n))``, chunks of resamples
-    sized to ~2**22 floats).  Slow (it materialises every resample) but plainly the
-    textbook formulas; its intervals differ from :func:`sobol_indices`' only by the random
-    stream.  Same parameters and result.  One difference: an output column whose values
-    are all equal but whose mean rounds inexactly gets a tiny nonzero variance here, and
-    indices of 0 rather than NaN.
-    """
-    fa, fb, fab, scalar = _check_outputs(fA, fB, fAB, confidence)
-    first, total, var = _estimate(fa, fb, fab)
-
-    d, k = fab.shape[0], fa.shape[1]
-    n = fa.shape[0]
-    n_bootstrap = int(n_bootstrap)
-    boot_first = np.empty((max(n_bootstrap, 0), d, k))
-    boot_total = np.empty((max(n_bootstrap, 0), d, k))
-    if n_bootstrap > 0:
-        rng = np.random.default_rng(seed)
-        # Resample in chunks so peak memory stays ~chunk * (d + 2) * n * k floats.
-        chunk = max(1, min(n_bootstrap, int(2**22 // max(1, (d + 2) * n * k))))
-        for s in range(0, n_bootstrap, chunk):
-            idx = rng.integers(0, n, size=(min(chunk, n_bootstrap - s), n))
-            bf, bt, _ = _estimate(fa[idx], fb[idx], fab[:, idx].transpose(1, 0, 2, 3))
-            boot_first[s : s + len(idx)] = bf
-            boot_total[s : s + len(idx)] = bt
-    first_ci, total_ci = _percentile_intervals(boot_first, boot_total, confidence, first.shape)
-    return _result(first, total, var, first_ci, total_ci, scalar)
-
-
-SOBOL_OUTPUTS = ("theta2_deg", "theta4_deg", "depth_mm", "tip_error_mm")
-
-
-def run_sobol(problem, n: int, seed: int = 0, n_bootstrap: int = 200,
-              confidence: float = 0.95, chunk_size: int = 65536) -> dict:
-    """Sobol' indices of the problem's random sources for the joint and tip errors.
-
-    The Saltelli design lives on the unit cube of the random sources and is mapped by
-    ``problem.perturbations_from_unit`` (inverse CDFs and the copula; with correlated
-    sources the indices are those of the independent copula variables). Cost:
-    n (d + 2) model runs. Indices are estimated per target; the pooled index of an
-    output is the variance-weighted mean over targets, i.e. the index of the output
-    of a target drawn at random.
-    """
-    import jax
-    import jax.numpy as jnp
-    import pandas as pd
-
-    from .problem import OUTPUTS
-
-    d = problem.dimension
-    a, b, ab = saltelli_design(d, n, seed)
-    keep = [OUTPUTS.index(o) for o in SOBOL_OUTPUTS]
-    run = jax.jit(lambda u: problem.evaluate(problem.perturbations_from_unit(u)).outputs)
-
-    def f(u):
-        outs = [np.asarray(run(jnp.asarray(u[i:i + chunk_size])))
-                for i in range(0, len(u), chunk_size)]
-        y = np.concatenate(outs)[:, :, keep]  # (n, T, K')
-        return y.reshape(len(u), -1)
-
-    fa, fb = f(a), f(b)
-    fab = np.stack([f(ab[i]) for i in range(d)])
-    res = sobol_indices(fa, fb, fab, n_bootstrap=n_bootstrap, confidence=confidence,
-                        seed=seed)
-    t = fa.shape[1] // len(keep)
-    shape = (d, t, len(keep))
-    first, total = res.first.reshape(shape), res.total.reshape(shape)
-    fci, tci = res.first_ci.reshape((2,) + shape), res.total_ci.reshape((2,) + shape)
-    var = np.asarray(res.variance).reshape(t, len(keep))
-    w = var / np.where(var.sum(0) > 0, var.sum(0), 1.0)
-
-    def pool(x):
-        return np.einsum("...tk,tk->...k", np.nan_to_num(x), w)
-
-    rows, summary = [], {}
-    for k, o in enumerate(SOBOL_OUTPUTS):
-        summary[o] = {}
-        for i, name in enumerate(problem.random_names):
-            summary[o][name] = {
-                "first": pool(first)[i, k], "first_ci": pool(fci)[:, i, k].tolist(),
-                "total": pool(total)[i, k], "total_ci": pool(tci)[:, i, k].tolist()}
-            for j in range(t):
-                rows.append({"output": o, "source": name, "target": j,
-                             "first": first[i, j, k], "first_low": fci[0, i, j, k],
-                             "first_high": fci[1, i, j, k], "total": total[i, j, k],
-                             "total_low": tci[0, i, j, k], "total_high": tci[1, i, j, k]})
-    return {"summary": {"base_samples": n, "model_runs": n * (d + 2),
-                        "confidence": confidence, "indices": summary},
-            "table": pd.DataFrame(rows)}
+    first, total, var, boot_first, boot_total = sobol_estimates(fa, fb, fab, n_bootstrap, seed)
+    first_ci, total_ci = percentile_intervals(boot_first, boot_total, confidence, first.shape)
+    return make_result(first, total, var, first_ci, total_ci, scalar)

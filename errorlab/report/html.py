@@ -19,7 +19,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..propagate.problem import OUTPUT_UNITS
+from ..outputs import BY_NAME
+from ..sources import REGISTRY
 
 Cell = str | tuple  # text, or (text, css class)
 
@@ -135,10 +136,13 @@ def fmt_pct(p) -> str:
 
 
 def unit_of_source(name: str) -> str:
-    from ..sources import REGISTRY
-
     s = REGISTRY.get(name)
     return s.unit if s is not None else ""
+
+
+def unit_of_output(name: str) -> str:
+    o = BY_NAME.get(name)
+    return o.unit if o is not None else ""
 
 
 _SUFFIX_UNITS = (("_deg", "deg"), ("_mm", "mm"), ("_percent", "%"), ("_px", "px"))
@@ -157,8 +161,8 @@ def _is_quantile(col: str) -> bool:
 def column_unit(col: str) -> str:
     """Unit of a column from its name (suffix _deg, _mm, _percent, rmse_<output>, ...);
     '1' for a dimensionless quantity, '' where a unit makes no sense (labels)."""
-    if col.startswith("rmse_") and col[5:] in OUTPUT_UNITS:
-        return OUTPUT_UNITS[col[5:]]
+    if col.startswith("rmse_") and col[5:] in BY_NAME:
+        return BY_NAME[col[5:]].unit
     if col in _DIMENSIONLESS:
         return "1"
     for suffix, unit in _SUFFIX_UNITS:
@@ -179,7 +183,7 @@ def table_with_units(df):
     per_ratio = [c for c in df.columns if c in _PER_RATIO]
     insert_at = (list(df.columns).index("output") + 1) if has_out else None
     if has_out and per_out:
-        df.insert(insert_at, "unit", df["output"].map(lambda o: OUTPUT_UNITS.get(o, "")))
+        df.insert(insert_at, "unit", df["output"].map(unit_of_output))
         units["unit"] = ""
         for c in per_out:
             units[c] = "→ unit"
@@ -195,7 +199,7 @@ def table_with_units(df):
         units["value"] = "→ value unit"
     if has_out and has_src and per_ratio:
         col = f"{per_ratio[0]} unit"
-        df.insert(insert_at, col, [f"{OUTPUT_UNITS.get(o, '?')}/{unit_of_source(s)}"
+        df.insert(insert_at, col, [f"{unit_of_output(o) or '?'}/{unit_of_source(s)}"
                                    for o, s in zip(df["output"], df["source"], strict=True)])
         units[col] = ""
         for c in per_ratio:

@@ -12,9 +12,9 @@ from typing import NamedTuple
 class Measured(NamedTuple):
     label: str
     section: str
-    theta2_deg: tuple[float, float] | None  # (mean, sd)
-    theta4_deg: tuple[float, float] | None
-    depth_mm: tuple[float, float] | None
+    theta2_error_deg: tuple[float, float] | None  # (mean, sd) of the measured errors
+    theta4_error_deg: tuple[float, float] | None
+    depth_error_mm: tuple[float, float] | None
     note: str
 
 

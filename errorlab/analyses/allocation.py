@@ -1,0 +1,362 @@
+"""Tolerance requirements: the search behind the tolerance kind.
+
+A spec bounds one or more error outputs jointly, e.g. "tip_error_mm <= 0.5 mm with
+probability >= 95 %" or "|theta2_error_deg| <= 1 and |theta4_error_deg| <= 1 at 95 %".
+The spec must hold at every target of the study (the worst target decides).
+
+Every tolerance is a spread of a source's distribution about its centre: a scale s
+applied as x = centre + s (x0 - centre) to draws x0 of the study's distribution
+(for a normal, sd -> s sd; for a uniform, the half-width -> s half-width). So the
+same base draws serve every candidate tolerance (common random numbers: one compiled
+model, monotone estimates).
+
+1. Linear model. With J from ``linearise``, an output is y = y0 + J (x - x0) and the
+   tip error |d0 + J_d (x - x0)|. P(spec) under the linear model is exact for one
+   signed output (a normal with SD sqrt(J Sigma J^T)); for norms and joint specs it is
+   estimated on 20 000 fixed Gaussian surrogate draws. Sources are treated as normal
+   with their SD (an approximation for uniform ones). The largest scale that meets the
+   spec is found by bisection (``single_source_sd``).
+2. Allocation across all sources (``allocate``): equal contribution (sigma_i
+   proportional to 1 / sqrt(a_i), with a_i = sum over targets and outputs of
+   (J_i / limit)^2, so every source adds the same share of the root-sum-square) or
+   weighted by a cost c_i per source (the cost of a tolerance taken as c_i / sigma_i;
+   minimising sum c_i / sigma_i at fixed sum a_i sigma_i^2 gives sigma_i proportional to
+   (c_i / a_i)^(1/3)); then one common scale by bisection on the linear model.
+3. Monte Carlo check: the full model on the allocated tolerances; the common scale is
+   corrected by bisection on Monte Carlo estimates (target probability p + 2 standard
+   errors), and a final verification run with fresh draws reports P(spec) with its
+   Wilson 95 % interval (``verify``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.stats import norm
+
+from ..model.scene import PERTURBATION_FIELDS
+from ..outputs import BY_NAME, index
+from ..propagate.linear import NORMS, source_covariance
+from ..propagate.montecarlo import perturbation_samples
+from ..propagate.problem import Problem
+
+
+class Spec(NamedTuple):
+    outputs: tuple[str, ...]
+    limits: tuple[float, ...]
+    probability: float
+
+    @property
+    def label(self) -> str:
+        parts = [f"|{o}| <= {lim:g} {BY_NAME[o].unit}" if o not in NORMS
+                 else f"{o} <= {lim:g} {BY_NAME[o].unit}"
+                 for o, lim in zip(self.outputs, self.limits, strict=True)]
+        return " and ".join(parts) + f" with probability >= {self.probability:.0%}"
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k / n (95 % for z = 1.96)."""
+    p = k / n
+    d = 1 + z**2 / n
+    c = (p + z**2 / (2 * n)) / d
+    h = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / d
+    return float(c - h), float(c + h)
+
+
+class Evaluator:
+    """Full-model and linear-model P(spec) as functions of per-source scales."""
+
+    def __init__(self, problem: Problem, n: int, seed: int, lin, chunk: int):
+        self.problem = problem
+        self.chunk = chunk
+        self.names = problem.random_names
+        self.cols = np.array([PERTURBATION_FIELDS.index(n) for n in self.names])
+        self.centre = np.array([problem.distributions[n].expectation for n in self.names])
+        self.x0 = perturbation_samples(problem, n, seed)
+        self.lin = lin
+        # Gaussian surrogate draws of the sources' deviations, in units of their SD.
+        rng = np.random.default_rng(seed + 7919)
+        g = rng.standard_normal((max(n, 20_000), len(PERTURBATION_FIELDS)))
+        if problem.correlation is not None:
+            sd, cov = source_covariance(problem)
+            corr = cov / np.where(np.outer(sd, sd) > 0, np.outer(sd, sd), 1.0)
+            np.fill_diagonal(corr, 1.0)
+            g = g @ np.linalg.cholesky(corr).T
+        self.g = g
+        self.base_sd = np.array([problem.distributions[n].sd_equivalent for n in self.names])
+        self.full_sd = np.zeros(len(PERTURBATION_FIELDS))
+        self.full_sd[self.cols] = self.base_sd
+
+    def _x(self, scales, x0):
+        x = np.array(x0)
+        x[:, self.cols] = self.centre + scales * (x0[:, self.cols] - self.centre)
+        return x
+
+    def mc_pass(self, spec: Spec, scales, x0=None):
+        """(worst-target pass count, n) from the full model."""
+        x0 = self.x0 if x0 is None else x0
+        outs = self.problem.evaluate_rows(self._x(np.asarray(scales), x0), self.chunk).outputs
+        ok = np.ones(outs.shape[:2], dtype=bool)
+        for o, lim in zip(spec.outputs, spec.limits, strict=True):
+            ok &= np.abs(outs[:, :, index(o)]) <= lim
+        k = ok.sum(axis=0)
+        return int(k.min()), outs.shape[0]
+
+    def linear_probability(self, spec: Spec, scales) -> float:
+        """Worst-target P(spec) under the linear model with SDs base_sd * scales."""
+        lin = self.lin
+        sd = np.zeros(len(PERTURBATION_FIELDS))
+        sd[self.cols] = self.base_sd * np.asarray(scales)
+        if len(spec.outputs) == 1 and spec.outputs[0] not in NORMS:
+            # one signed output: y ~ N(y0, J Sigma J^T) exactly under the linear model
+            _, cov0 = source_covariance(self.problem)
+            base = np.where(self.full_sd > 0, self.full_sd, 1.0)
+            corr = cov0 / np.outer(base, base)
+            cov = corr * np.outer(sd, sd)
+            j = lin.jacobian[:, index(spec.outputs[0]), :]
+            s = np.sqrt(np.einsum("ti,ij,tj->t", j, cov, j))
+            mu, lim = lin.mean[:, index(spec.outputs[0])], spec.limits[0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p = np.where(s > 0, norm.cdf((lim - mu) / s) - norm.cdf((-lim - mu) / s),
+                             (np.abs(mu) <= lim).astype(float))
+            return float(p.min())
+        dx = self.g * sd  # (n, 21)
+        ok = np.ones((dx.shape[0], lin.jacobian.shape[0]), dtype=bool)
+        for o, lim in zip(spec.outputs, spec.limits, strict=True):
+            k = index(o)
+            if o in NORMS:
+                jv = lin.vector_jacobian[NORMS.index(o)]  # (T, 3, 21)
+                t = jv.shape[0]
+                d = (dx @ jv.reshape(t * 3, -1).T).reshape(-1, t, 3)  # BLAS, not einsum
+                d += lin.vector_nominal[NORMS.index(o)][None]
+                ok &= np.sum(d * d, axis=-1) <= lim * lim
+            else:
+                y = lin.mean[None, :, k] + dx @ lin.jacobian[:, k, :].T
+                ok &= np.abs(y) <= lim
+        return float(ok.mean(axis=0).min())
+
+
+def bisect(pred, start: float = 1.0, iters: int = 40, rtol: float = 1e-4,
+            factor: float = 4.0) -> float:
+    """Largest s > 0 with pred(s) True, for pred decreasing in s (geometric bisection).
+
+    Returns inf when pred holds at 1e6 * start (the source does not bound the spec) and
+    0 when it fails at 1e-9 * start (nothing meets it).
+    """
+    if pred(start):
+        lo, hi = start, factor * start
+        while pred(hi):
+            lo, hi = hi, factor * hi
+            if hi > 1e6 * start:
+                return float("inf")
+    else:
+        lo, hi = start / factor, start
+        while not pred(lo):
+            lo, hi = lo / factor, lo
+            if lo < 1e-9 * start:
+                return 0.0
+    for _ in range(iters):
+        mid = float(np.sqrt(lo * hi))
+        if pred(mid):
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo - 1.0 < rtol:
+            break
+    return lo
+
+
+def allocation_weights(lin, spec: Spec, names, cols, costs, method: str) -> np.ndarray:
+    """Relative SDs of the allocation (before the common scale)."""
+    a = np.zeros(len(names))
+    for o, lim in zip(spec.outputs, spec.limits, strict=True):
+        if o in NORMS:
+            jv = lin.vector_jacobian[NORMS.index(o)][:, :, cols]  # (T, 3, m)
+            a += np.sum(jv**2, axis=(0, 1)) / lim**2
+        else:
+            j = lin.jacobian[:, index(o), :][:, cols]
+            a += np.sum(j**2, axis=0) / lim**2
+    a = np.where(a > 0, a, np.nan)
+    w = 1.0 / np.sqrt(a) if method == "equal" else (np.asarray(costs) / a) ** (1.0 / 3.0)
+    return np.where(np.isfinite(w), w, np.inf)
+
+
+
+
+class SourceTolerance(NamedTuple):
+    """The largest SD of one source alone that meets a spec (the others at zero)."""
+
+    linear_sd: float
+    mc_sd: float
+    current_sd: float
+    unit: str
+
+
+class Allocated(NamedTuple):
+    """A source's share of an allocation across all sources."""
+
+    linear_sd: float
+    mc_sd: float
+    current_sd: float
+    factor: float  # current SD / allocated SD: > 1 means it must improve by that factor
+    meets: bool
+    cost: float
+    unit: str
+
+
+class Verification(NamedTuple):
+    samples: int
+    probability: float
+    ci_low: float
+    ci_high: float
+    meets: bool
+
+
+class CurrentBudget(NamedTuple):
+    probability: float  # P(spec) with every source at its current SD
+    ci: list
+    meets: bool
+
+
+class SpecResult(NamedTuple):
+    label: str
+    outputs: list
+    limits: list
+    probability: float
+    allocation_method: str
+    single_source: dict  # {source: SourceTolerance}
+    allocation: dict  # {source: Allocated}
+    linear_scale: float
+    mc_scale: float
+    verification: Verification
+    current: CurrentBudget
+
+
+class ToleranceCurves(NamedTuple):
+    """Allowed SD of each source alone against the limit (linear model)."""
+
+    output: str  # the outputs, joined by " and "
+    outputs: list
+    probability: float
+    limits: list
+    sources: dict  # {source: [allowed SD per limit]}
+    unit: dict  # {source: unit}
+
+
+class Search(NamedTuple):
+    """What every step of the search shares."""
+
+    ev: Evaluator
+    names: tuple
+    costs: list
+    units: dict
+
+
+def mc_meets(ev: Evaluator, spec: Spec, scales) -> bool:
+    """Whether the full model meets the spec with a margin of 2 standard errors."""
+    k, n = ev.mc_pass(spec, scales)
+    p = spec.probability
+    return k / n >= p + 2 * np.sqrt(p * (1 - p) / n)
+
+
+def single_source_sd(search: Search, spec: Spec, i: int) -> SourceTolerance:
+    """The largest SD of source i alone (others at zero): linear model, then Monte Carlo."""
+    ev, m = search.ev, len(search.names)
+
+    def lin_ok(s):
+        e = np.zeros(m)
+        e[i] = s
+        return ev.linear_probability(spec, e) >= spec.probability
+
+    s_lin = bisect(lin_ok)
+    if np.isfinite(s_lin) and s_lin > 0:
+        def mc_ok(c):
+            e = np.zeros(m)
+            e[i] = c * s_lin
+            return mc_meets(ev, spec, e)
+        c = bisect(mc_ok, iters=8, rtol=1e-2, factor=1.25)
+        s_mc = c * s_lin if np.isfinite(c) else float("inf")
+    else:
+        s_mc = s_lin
+    nm = search.names[i]
+    return SourceTolerance(s_lin * ev.base_sd[i], s_mc * ev.base_sd[i], ev.base_sd[i],
+                           search.units[nm])
+
+
+def allocate(search: Search, spec: Spec, method: str) -> tuple:
+    """(scales_lin, s_lin, c, finite): the allocation's per-source scales on the linear
+    model, its common scale, the Monte Carlo correction and which sources are bounded."""
+    ev = search.ev
+    w = allocation_weights(ev.lin, spec, search.names, ev.cols, search.costs, method)
+    finite = np.isfinite(w)
+    rel = np.where(finite, w, 0.0) / ev.base_sd  # scales per unit of common factor
+    s_lin = bisect(lambda s: ev.linear_probability(spec, s * rel) >= spec.probability)
+    scales_lin = s_lin * rel
+    c = bisect(lambda c: mc_meets(ev, spec, c * scales_lin), iters=10, rtol=5e-3,
+               factor=1.25)
+    return scales_lin, s_lin, c, finite
+
+
+def verify(search: Search, spec: Spec, scales, x_fresh) -> Verification:
+    """P(spec) of the full model on fresh draws, with its Wilson interval."""
+    k, n = search.ev.mc_pass(spec, scales, x0=x_fresh)
+    lo, hi = wilson(k, n)
+    return Verification(n, k / n, lo, hi, bool(k / n >= spec.probability))
+
+
+def allocation_table(search: Search, scales_lin, scales_mc, finite) -> dict:
+    """{source: Allocated} of an allocation."""
+    ev, out = search.ev, {}
+    for i, nm in enumerate(search.names):
+        lin_sd = scales_lin[i] * ev.base_sd[i] if finite[i] else float("inf")
+        mc_sd = scales_mc[i] * ev.base_sd[i] if finite[i] else float("inf")
+        factor = ev.base_sd[i] / mc_sd if mc_sd > 0 else float("inf")
+        out[nm] = Allocated(lin_sd, mc_sd, ev.base_sd[i], factor, bool(factor <= 1.0),
+                            search.costs[i], search.units[nm])
+    return out
+
+
+def solve_spec(search: Search, spec: Spec, method: str, x_fresh) -> SpecResult:
+    """Everything the tolerance kind reports for one spec."""
+    m = len(search.names)
+    single = {nm: single_source_sd(search, spec, i) for i, nm in enumerate(search.names)}
+    scales_lin, s_lin, c, finite = allocate(search, spec, method)
+    scales_mc = c * scales_lin
+    verification = verify(search, spec, scales_mc, x_fresh)
+    alloc = allocation_table(search, scales_lin, scales_mc, finite)
+    k0, n0 = search.ev.mc_pass(spec, np.ones(m), x0=x_fresh)
+    current = CurrentBudget(k0 / n0, list(wilson(k0, n0)), bool(k0 / n0 >= spec.probability))
+    return SpecResult(spec.label, list(spec.outputs), list(spec.limits), spec.probability,
+                      method, single, alloc, s_lin, c, verification, current)
+
+
+def headline(r: SpecResult) -> str:
+    must = [nm for nm, a in r.allocation.items() if not a.meets]
+    v = r.verification
+    return (f"{r.label}: current budget gives {r.current.probability:.1%} "
+            f"({'meets' if r.current.meets else 'fails'}); allocation verified at "
+            f"{v.probability:.1%} [{v.ci_low:.1%}, {v.ci_high:.1%}]; must improve: "
+            + (", ".join(f"{nm} x{r.allocation[nm].factor:.2g}" for nm in must) or "none"))
+
+
+def tolerance_curves(search: Search, base: Spec) -> ToleranceCurves:
+    """Allowed SD of each source alone against the limit, from 1/4 to 4 times the
+    spec's limit (linear model)."""
+    ev, m = search.ev, len(search.names)
+    limits = list(np.round(np.geomspace(0.25, 4.0, 9) * base.limits[0], 6))
+    curves = {}
+    for i, nm in enumerate(search.names):
+        vals = []
+        for lim in limits:
+            sp = Spec(base.outputs, tuple([lim] * len(base.outputs)), base.probability)
+
+            def ok(s, i=i, sp=sp):
+                e = np.zeros(m)
+                e[i] = s
+                return ev.linear_probability(sp, e) >= sp.probability
+
+            vals.append(bisect(ok, rtol=1e-3) * ev.base_sd[i])
+        curves[nm] = vals
+    return ToleranceCurves(" and ".join(base.outputs), list(base.outputs), base.probability,
+                           limits, curves, dict(search.units))

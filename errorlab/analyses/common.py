@@ -1,0 +1,323 @@
+"""What several study kinds share: the problem of a study, the summary header (study,
+sources, nominal plan), output statistics from Monte Carlo and the linearisation, the
+comparison with the seed's measurements, and the tables built from them.
+
+Everything here is typed (NamedTuples); ``results.jsonable`` turns it into summary.json
+once, when the runner writes it. Field names are the summary.json keys.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..model.scene import PERTURBATION_FIELDS
+from ..model.workflow import nominal_plan
+from ..outputs import BY_NAME, FLAG_NAMES, JOINTS, OUTPUTS
+from ..propagate.linear import LinearResult
+from ..propagate.montecarlo import MonteCarloResult
+from ..propagate.problem import Problem
+from ..seed import MEASURED
+from ..sources import REGISTRY
+from ..study import Study
+
+SCHEMA_VERSION = 2
+
+
+class StudyInfo(NamedTuple):
+    name: str
+    kind: str
+    file: str
+    description: str
+
+
+class SourceInfo(NamedTuple):
+    unit: str
+    side: str
+    meaning: str
+    seed_error: int
+    distribution: str
+    sd_equivalent: float
+    cost: float
+
+
+class NominalTarget(NamedTuple):
+    theta_deg: float
+    phi_deg: float
+    theta2_deg: float  # planned joint values (not errors)
+    theta4_deg: float
+    depth_mm: float
+    outside_working_angle: bool
+    outside_visible: bool
+
+
+class NominalPlan(NamedTuple):
+    alpha_deg: float
+    beta_deg: float
+    alpha_required_deg: float
+    beta_required_deg: float
+    tilt_limited: bool
+    trocar_index: int
+    theta_ini_deg: float
+    theta_ini_limited: bool
+    gamma_deg: float
+    initial_position_mm: float
+    initial_position_at_limit: bool
+    theta2_range_deg: list
+    theta4_limit_deg: float
+    targets: list  # [NominalTarget]
+
+
+class Header(NamedTuple):
+    """The blocks every summary.json starts with."""
+
+    schema_version: int
+    errorlab_version: str
+    study: StudyInfo
+    analysis: dict
+    sources: dict  # {name: SourceInfo}
+    nominal_plan: NominalPlan
+
+
+def problem_of(study: Study, sources: dict | None = None) -> Problem:
+    """The study's propagation problem (``sources``: a variant's source specs)."""
+    specs = study.sources if sources is None else sources
+    return Problem(study.scenario, {n: s.distribution for n, s in specs.items()},
+                   study.correlation)
+
+
+def plan_summary(study: Study) -> NominalPlan:
+    p = nominal_plan(study.scenario)
+    f = float
+    targets = [NominalTarget(f(t[0]), f(t[1]), f(a), f(b), f(z), bool(w), bool(v))
+               for t, a, b, z, w, v in zip(np.asarray(study.scenario.targets_deg),
+                                           np.asarray(p.theta2_deg), np.asarray(p.theta4_deg),
+                                           np.asarray(p.depth_mm),
+                                           np.asarray(p.outside_working_angle),
+                                           np.asarray(p.outside_visible), strict=True)]
+    return NominalPlan(
+        f(p.alpha_deg), f(p.beta_deg), f(p.alpha_required_deg), f(p.beta_required_deg),
+        bool(p.tilt_limited), int(p.trocar_index), f(p.theta_ini_deg),
+        bool(p.theta_ini_limited), f(p.gamma_deg), f(p.initial_position_mm),
+        bool(p.initial_position_at_limit), [f(p.theta2_min_deg), f(p.theta2_max_deg)],
+        f(p.theta4_limit_deg), targets)
+
+
+def sources_summary(study: Study) -> dict:
+    out = {}
+    for n, spec in study.sources.items():
+        s = REGISTRY[n]
+        out[n] = SourceInfo(s.unit, s.side, s.meaning, s.seed_error,
+                            spec.distribution.describe(), spec.distribution.sd_equivalent,
+                            spec.cost)
+    return out
+
+
+def header(study: Study) -> Header:
+    return Header(SCHEMA_VERSION, __version__,
+                  StudyInfo(study.name, study.kind, study.path, study.description),
+                  dict(study.analysis), sources_summary(study), plan_summary(study))
+
+
+# --- output statistics -----------------------------------------------------------------------
+
+class TargetStats(NamedTuple):
+    theta_deg: float
+    phi_deg: float
+    mean: float
+    sd: float
+    quantiles: dict  # {level: value}
+    p_within: dict  # {threshold: probability}
+
+
+class LinearStats(NamedTuple):
+    mean: float  # first-order mean, averaged over the targets
+    sd: float  # first-order SD, RMS over the targets
+    sd_by_target: list
+
+
+class Sensitivity(NamedTuple):
+    per_unit: float  # d output / d source, mean over the targets
+    per_unit_rms: float
+    per_unit_by_target: list
+    sd_contribution: float  # |J| sigma, RMS over the targets
+    unit: str
+
+
+class OutputStats(NamedTuple):
+    """One output of a Monte Carlo run, pooled over the targets and per target."""
+
+    unit: str
+    meaning: str
+    mean: float
+    sd: float
+    sem: float
+    min: float
+    max: float
+    quantiles: dict
+    p_within: dict
+    per_target: list  # [TargetStats]
+    linear: LinearStats | None
+    sensitivities: dict | None  # {source: Sensitivity}
+
+
+class LinearOutput(NamedTuple):
+    """One output of the linearised propagation (the linear kind)."""
+
+    unit: str
+    meaning: str
+    mean: float
+    sd: float
+    linear: LinearStats
+    sensitivities: dict
+
+
+def sensitivities(lin: LinearResult, k: int) -> dict:
+    """Per source: d output / d source (mean over targets) and |J| sigma (RSS over
+    targets / sqrt(T), i.e. the RMS contribution)."""
+    out = {}
+    # Rounding noise (|J| ~ 1e-17 where a source cannot act) is not a sensitivity.
+    floor_j = 1e-12 * max(1.0, float(np.max(np.abs(lin.jacobian[:, k, :]))))
+    floor_c = 1e-12 * max(1e-300, float(np.max(lin.contribution_sd[:, k, :])))
+    for i, n in enumerate(PERTURBATION_FIELDS):
+        j = np.where(np.abs(lin.jacobian[:, k, i]) > floor_j, lin.jacobian[:, k, i], 0.0)
+        c = np.where(lin.contribution_sd[:, k, i] > floor_c, lin.contribution_sd[:, k, i], 0.0)
+        if np.all(j == 0) and np.all(c == 0):
+            continue
+        out[n] = Sensitivity(float(np.mean(j)), float(np.sqrt(np.mean(j**2))), j.tolist(),
+                             float(np.sqrt(np.mean(c**2))),
+                             f"{OUTPUTS[k].unit}/{REGISTRY[n].unit}")
+    return out
+
+
+def linear_stats(lin: LinearResult, k: int) -> LinearStats:
+    return LinearStats(float(np.mean(lin.first_order_mean[:, k])),
+                       float(np.sqrt(np.mean(lin.sd[:, k] ** 2))), lin.sd[:, k].tolist())
+
+
+def _levels(values: dict, levels, column) -> dict:
+    return {f"{q:g}": float(column[i]) for i, q in enumerate(levels)}
+
+
+def output_stats(study: Study, mc: MonteCarloResult, lin: LinearResult | None) -> dict:
+    """{output: OutputStats} of a Monte Carlo run (and its linearisation)."""
+    targets = np.asarray(study.scenario.targets_deg)
+    pool, pt = mc.pooled, mc.per_target
+    out = {}
+    for k, o in enumerate(OUTPUTS):
+        thr = mc.thresholds.get(o.name, [])
+        per_target = [
+            TargetStats(float(targets[t, 0]), float(targets[t, 1]), float(pt["mean"][t, k]),
+                        float(pt["sd"][t, k]),
+                        {f"{q:g}": float(pt["quantiles"][i, t, k])
+                         for i, q in enumerate(pt["quantile_levels"])},
+                        {f"{th:g}": float(pt["p_within"][t, k, i]) for i, th in enumerate(thr)})
+            for t in range(len(targets))]
+        out[o.name] = OutputStats(
+            o.unit, o.meaning, float(pool["mean"][k]), float(pool["sd"][k]),
+            float(pool["sem"][k]), float(pool["min"][k]), float(pool["max"][k]),
+            {f"{q:g}": float(pool["quantiles"][i, k])
+             for i, q in enumerate(pool["quantile_levels"])},
+            {f"{t:g}": float(pool["p_within"][k, i]) for i, t in enumerate(thr)},
+            per_target,
+            linear_stats(lin, k) if lin is not None else None,
+            sensitivities(lin, k) if lin is not None else None)
+    return out
+
+
+def linear_outputs(lin: LinearResult) -> dict:
+    """{output: LinearOutput} of the linearised propagation."""
+    out = {}
+    for k, o in enumerate(OUTPUTS):
+        ls = linear_stats(lin, k)
+        out[o.name] = LinearOutput(o.unit, o.meaning, ls.mean, ls.sd, ls, sensitivities(lin, k))
+    return out
+
+
+def flag_fractions(mc: MonteCarloResult) -> dict:
+    """{flag: fraction of samples x targets}."""
+    return {f: float(v) for f, v in zip(FLAG_NAMES, mc.flag_fraction_pooled, strict=True)}
+
+
+# --- comparison with the seed's measurements --------------------------------------------------
+
+class ComparisonRow(NamedTuple):
+    seed_mean: float
+    seed_sd: float
+    errorlab_mean: float
+    errorlab_sd: float
+
+
+class Comparison(NamedTuple):
+    experiment: str
+    variant: str
+    label: str
+    section: str
+    note: str
+    verdict: str
+    rows: dict  # {output: ComparisonRow}
+
+
+def comparison(experiment: str | None, outputs: dict, variant: str = "base") -> Comparison | None:
+    """The study's outputs ({name: stats with mean and sd}) beside a seed experiment."""
+    if experiment is None:
+        return None
+    m = MEASURED[experiment]
+    rows = {}
+    for name in JOINTS:
+        seed_mean, seed_sd = getattr(m, name)
+        o = outputs[name]
+        rows[name] = ComparisonRow(float(seed_mean), float(seed_sd), o.mean, o.sd)
+    verdict = comparison_verdict(rows)
+    return Comparison(experiment, variant, m.label, m.section, m.note + ". " + verdict,
+                      verdict, rows)
+
+
+def comparison_verdict(rows: dict) -> str:
+    """One sentence: which share of the measured spread the model explains, and which
+    measured biases it does not (a bias is 'unexplained' when it exceeds twice the
+    standard error of a 16-sample mean of the measured SD and the model predicts none)."""
+    shares = ", ".join(f"{BY_NAME[k].label.removesuffix(' error')} "
+                       f"{r.errorlab_sd / r.seed_sd:.0%}"
+                       for k, r in rows.items() if r.seed_sd > 0)
+    biased = [f"{BY_NAME[k].label.removesuffix(' error')} ({r.seed_mean:+.2f})"
+              for k, r in rows.items()
+              if abs(r.seed_mean - r.errorlab_mean) > 2 * r.seed_sd / 4.0]
+    text = f"The modelled sources give these shares of the measured SD: {shares}"
+    if biased:
+        text += ("; the measured mean errors of " + ", ".join(biased) + " are not explained: "
+                 "no modelled source has a non-zero mean, and depth changes only through "
+                 "the eye radius, kappa or the depth joint")
+    return text + "."
+
+
+# --- tables ------------------------------------------------------------------------------------
+
+def sensitivity_table(lin: LinearResult) -> pd.DataFrame:
+    rows = []
+    for k, o in enumerate(OUTPUTS):
+        for i, n in enumerate(PERTURBATION_FIELDS):
+            for t in range(lin.jacobian.shape[0]):
+                if lin.jacobian[t, k, i] == 0 and lin.contribution_sd[t, k, i] == 0:
+                    continue
+                rows.append({"output": o.name, "source": n, "target": t,
+                             "per_unit": lin.jacobian[t, k, i],
+                             "sd_contribution": lin.contribution_sd[t, k, i]})
+    return pd.DataFrame(rows)
+
+
+def per_target_table(study: Study, mc: MonteCarloResult) -> pd.DataFrame:
+    rows = []
+    t = np.asarray(study.scenario.targets_deg)
+    pt = mc.per_target
+    for j in range(len(t)):
+        for k, o in enumerate(OUTPUTS):
+            row = {"target": j, "theta_deg": t[j, 0], "phi_deg": t[j, 1], "output": o.name,
+                   "mean": pt["mean"][j, k], "sd": pt["sd"][j, k], "sem": pt["sem"][j, k]}
+            for i, q in enumerate(pt["quantile_levels"]):
+                row[f"q{q:g}"] = pt["quantiles"][i, j, k]
+            rows.append(row)
+    return pd.DataFrame(rows)

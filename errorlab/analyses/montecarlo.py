@@ -1,0 +1,253 @@
+"""Study kind ``montecarlo``: propagate the error sources by (quasi-)Monte Carlo.
+
+The run streams the samples in chunks (``propagate.montecarlo``) and reports, for every
+output, the mean, SD, quantiles and P(|error| <= t) pooled over the targets and per
+target, the fractions of flagged samples, and (``compare_linear``) the linearised mean,
+SD and per-source contributions beside them. ``[variants.NAME]`` reruns it with other
+sources (e.g. the silicon phantom), ``[compare]`` sets a seed experiment beside it, and
+``convergence`` measures the error of the mean against N for the three samplers.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError
+from ..outputs import OUTPUT_NAMES
+from ..propagate.linear import linearise
+from ..propagate.montecarlo import MonteCarloResult, run_montecarlo
+from ..report import sections
+from ..schema import Choice, as_table, check_table, reject, unknown_key
+from ..seed import MEASURED
+from ..study import BYTES_PER_ROW, NAME_TEXT, Study, analysis_key, source_specs, valid_name
+from . import common
+from .interface import Analysis, Cost, register
+
+EXPERIMENTS = tuple(MEASURED)
+COMPARE = {"experiment": Choice("seed experiment to set beside", options=EXPERIMENTS)}
+ANALYSIS_KEYS = frozenset({"samples", "seed", "sampler", "chunk_size", "quantiles",
+                           "keep_samples", "compare_linear", "convergence", "thresholds"})
+MAX_VARIANTS = 20
+
+
+class Variant(NamedTuple):
+    experiment: str | None
+    sources: dict  # {name: SourceSpec}: the study's, with the variant's changes
+
+
+class Config(NamedTuple):
+    compare: str | None
+    variants: dict  # {name: Variant}
+
+
+class VariantResult(NamedTuple):
+    experiment: str | None
+    sources: dict
+    mc: MonteCarloResult
+    outputs: dict  # {output: OutputStats}
+    flags: dict
+
+
+# One row of the convergence study: sampler, N and the RMS error of the mean of every
+# output (rmse_<output>), as summary.json and convergence.csv hold it.
+ConvergenceRow = NamedTuple("ConvergenceRow", [("sampler", str), ("samples", int)]
+                            + [(f"rmse_{o}", float) for o in OUTPUT_NAMES])
+
+
+class Result(NamedTuple):
+    mc: MonteCarloResult
+    linear: object  # LinearResult or None
+    outputs: dict  # {output: OutputStats}
+    flags: dict  # {flag: fraction}
+    comparison: common.Comparison | None
+    variants: dict  # {name: VariantResult}
+    comparisons: list  # [Comparison]: the study's and its variants'
+    convergence: list | None  # [ConvergenceRow]
+
+
+# --- parse -----------------------------------------------------------------------------------
+
+def parse(ctx) -> Config:
+    compare = check_table(ctx.path, "compare", ctx.table("compare"), COMPARE)["experiment"]
+    analysis = ctx.analysis
+    if analysis["sampler"] == "sobol" and analysis["samples"] > 2**30:
+        raise reject(ctx.path, analysis_key("samples", ctx.overrides), analysis["samples"],
+                     "<= 2^30 samples for the sobol sampler (scipy's sequence length)")
+    return Config(compare, parse_variants(ctx))
+
+
+def parse_variants(ctx) -> dict:
+    path = ctx.path
+    table = as_table(path, "variants", ctx.table("variants"), "a table of [variants.NAME] "
+                     "tables")
+    if len(table) > MAX_VARIANTS:
+        raise reject(path, "variants", list(table), f"at most {MAX_VARIANTS} variants")
+    out = {}
+    for vname, vt in table.items():
+        key = f"variants.{vname}"
+        if not valid_name(vname):
+            raise reject(path, key, "{...}", NAME_TEXT)
+        vt = as_table(path, key, vt, "a table with experiment and sources")
+        for k in vt:
+            if k not in ("experiment", "sources"):
+                raise unknown_key(path, f"{key}.{k}", vt[k], k, ["experiment", "sources"])
+        exp = Choice("", options=EXPERIMENTS).check(path, f"{key}.experiment",
+                                                    vt["experiment"]) \
+            if "experiment" in vt else None
+        vs = dict(ctx.sources)
+        vs.update(source_specs(path, f"{key}.sources", vt.get("sources", {}), ctx.scenario,
+                               ctx.analysis_kind))
+        if not any(s.distribution.random for s in vs.values()):
+            raise InputError(f"{path}: {key}.sources: no random source (allowed: at least "
+                             "one source with sd > 0 or a range)")
+        if ctx.correlation is not None:
+            for n in ctx.correlation.names:
+                if not vs[n].distribution.random:
+                    raise reject(path, f"{key}.sources.{n}", vs[n].distribution.describe(),
+                                 "a random distribution: the source is in [correlation]")
+        out[vname] = Variant(exp, vs)
+    return out
+
+
+CONVERGENCE_SAMPLES = (256, 512, 1024, 2048, 4096)
+CONVERGENCE_REPEATS = 16
+CONVERGENCE_REFERENCE = 2**16
+
+
+def estimate(study: Study) -> Cost:
+    analysis = study.analysis
+    t = study.n_targets
+    d = sum(s.distribution.random for s in study.sources.values())
+    n = analysis["samples"]
+    evaluations = n * t * (1 + len(study.config.variants))
+    if analysis["convergence"]:
+        evaluations += (CONVERGENCE_REFERENCE + 3 * CONVERGENCE_REPEATS
+                        * sum(CONVERGENCE_SAMPLES)) * t
+    memory = min(analysis["chunk_size"], n) * t * BYTES_PER_ROW
+    if analysis["sampler"] == "lhs":
+        return Cost(evaluations, memory + n * d * 8, "an lhs design is held in memory whole",
+                    "analysis.samples")
+    return Cost(evaluations, memory)
+
+
+# --- run -------------------------------------------------------------------------------------
+
+def run_sources(study: Study, sources: dict, progress: bool) -> MonteCarloResult:
+    analysis = study.analysis
+    return run_montecarlo(common.problem_of(study, sources), analysis["samples"], analysis["seed"],
+                          sampler=analysis["sampler"], chunk_size=analysis["chunk_size"],
+                          thresholds=analysis["thresholds"], quantiles=analysis["quantiles"],
+                          keep_samples=analysis["keep_samples"] and sources is study.sources,
+                          progress=progress)
+
+
+def run(study: Study, progress: bool = False) -> Result:
+    analysis, cfg = study.analysis, study.config
+    mc = run_sources(study, study.sources, progress)
+    lin = linearise(common.problem_of(study)) if analysis["compare_linear"] else None
+    outputs = common.output_stats(study, mc, lin)
+    cmp = common.comparison(cfg.compare, outputs)
+    comparisons = [cmp] if cmp is not None else []
+    variants = {}
+    for vname, v in cfg.variants.items():
+        vmc = run_sources(study, v.sources, progress)
+        vout = common.output_stats(study, vmc, None)
+        variants[vname] = VariantResult(v.experiment, v.sources, vmc, vout,
+                                        common.flag_fractions(vmc))
+        vcmp = common.comparison(v.experiment, vout, variant=vname)
+        if vcmp is not None:
+            comparisons.append(vcmp)
+    conv = convergence_study(study) if analysis["convergence"] else None
+    return Result(mc, lin, outputs, common.flag_fractions(mc), cmp, variants, comparisons,
+                  conv)
+
+
+def convergence_study(study: Study) -> list:
+    """RMS error of the mean of every output vs N for random, sobol and lhs sampling,
+    measured against a 2**16-sample Sobol' reference (per-target outputs pooled)."""
+    problem, seed = common.problem_of(study), study.analysis["seed"]
+    n_max = max(CONVERGENCE_SAMPLES)
+    ref = run_montecarlo(problem, CONVERGENCE_REFERENCE, seed=10_000 + seed, sampler="sobol",
+                         chunk_size=n_max).pooled["mean"]
+    rows = []
+    for sampler in ("random", "sobol", "lhs"):
+        for n in CONVERGENCE_SAMPLES:
+            errs = [run_montecarlo(problem, n, seed=seed + 1 + r, sampler=sampler,
+                                   chunk_size=n_max).pooled["mean"] - ref
+                    for r in range(CONVERGENCE_REPEATS)]
+            e = np.sqrt(np.mean(np.square(errs), axis=0))
+            rows.append(ConvergenceRow(sampler, n, *map(float, e)))
+    return rows
+
+
+# --- summary, tables, report --------------------------------------------------------------------
+
+def summary(study: Study, r: Result) -> dict:
+    out = {"outputs": r.outputs, "flags": r.flags}
+    if r.comparison is not None:
+        out["comparison"] = r.comparison
+    if r.variants:
+        out["variants"] = {
+            name: {"experiment": v.experiment,
+                   "sources": {n: s.distribution.describe() for n, s in v.sources.items()},
+                   "outputs": {k: {"mean": o.mean, "sd": o.sd, "quantiles": o.quantiles,
+                                   "p_within": o.p_within} for k, o in v.outputs.items()},
+                   "flags": v.flags}
+            for name, v in r.variants.items()}
+    if r.comparisons:
+        out["comparisons"] = r.comparisons
+    if r.convergence is not None:
+        out["convergence"] = r.convergence
+    return out
+
+
+def tables(study: Study, r: Result) -> dict:
+    out = {"per_target": common.per_target_table(study, r.mc)}
+    if r.linear is not None:
+        out["sensitivities"] = common.sensitivity_table(r.linear)
+    if r.mc.samples is not None:
+        out["samples"] = r.mc.samples
+    if r.convergence is not None:
+        out["convergence"] = pd.DataFrame(r.convergence, columns=ConvergenceRow._fields)
+    return out
+
+
+def report(page, study: Study, r: Result) -> None:
+    if r.comparisons:
+        sections.validation(page, r.comparisons, r.outputs)
+    sections.monte_carlo_outputs(page, study, r.mc, r.outputs, r.flags, r.comparison)
+    sections.sensitivities(page, r.outputs)
+    if r.variants:
+        sections.variants(page, study, r.variants,
+                          {c.variant: c for c in r.comparisons if c.variant != "base"})
+    if r.convergence is not None:
+        sections.convergence(page, r.convergence)
+
+
+def run_rows(study: Study, r: Result) -> list:
+    analysis = study.analysis
+    return [("samples", analysis["samples"], "per target"), ("sampler", analysis["sampler"], ""),
+            ("seed", analysis["seed"], "")]
+
+
+def output_lines(outputs: dict) -> list:
+    return [f"  {name:<16} mean {outputs[name].mean:+.3f}  sd {outputs[name].sd:.3f} "
+            f"{outputs[name].unit}" for name in ("theta2_error_deg", "theta4_error_deg",
+                                                  "depth_error_mm", "tip_error_mm")]
+
+
+def lines(study: Study, r: Result) -> list:
+    return output_lines(r.outputs)
+
+
+ANALYSIS = register(Analysis(
+    kind="montecarlo",
+    summary_line="distributions of the errors under the study's error sources",
+    tables={"compare": COMPARE, "variants": None},
+    shared=frozenset({"sources", "correlation"}),
+    analysis_keys=ANALYSIS_KEYS,
+    parse=parse, estimate=estimate, run=run, summary=summary, tables_of=tables,
+    report=report, run_rows=run_rows, lines=lines))

@@ -1,0 +1,158 @@
+"""Study kind ``sobol``: global sensitivity by Sobol' indices (Saltelli design).
+
+The first-order and total indices of every random source for the joint and tip errors,
+with bootstrap intervals (``propagate.sobol``). Cost: N (d + 2) model runs for N base
+samples and d random sources. Indices are estimated per target; the pooled index of an
+output is the variance-weighted mean over targets, i.e. the index of the output of a
+target drawn at random. With correlated sources the indices are those of the
+independent copula variables.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from ..outputs import MAIN, index
+from ..propagate.chunks import map_chunks
+from ..propagate.problem import Draws, evaluate_scenario
+from ..propagate.sobol import saltelli_design, sobol_indices
+from ..report import figures as F
+from ..report.html import TableBlock, fmt
+from ..schema import reject
+from ..study import Study, analysis_key
+from . import common
+from .interface import Analysis, Cost, no_lines, register
+
+CHUNK = 65536  # model rows per compiled call
+CONFIDENCE = 0.95
+
+
+class SobolIndex(NamedTuple):
+    first: float
+    first_ci: list  # [low, high]
+    total: float
+    total_ci: list
+
+
+class Result(NamedTuple):
+    base_samples: int
+    model_runs: int
+    confidence: float
+    indices: dict  # {output: {source: SobolIndex}}, pooled over the targets
+    table: pd.DataFrame  # per target
+
+
+def parse(ctx) -> None:
+    n = ctx.analysis["samples"]
+    if n & (n - 1):
+        raise reject(ctx.path, analysis_key("samples", ctx.overrides), n,
+                     "a power of two for kind = sobol")
+
+
+def estimate(study: Study) -> Cost:
+    n, t = study.analysis["samples"], study.n_targets
+    d = sum(s.distribution.random for s in study.sources.values())
+    return Cost(n * (d + 2) * t, n * d * (d + 2) * 8 + n * (d + 2) * t * len(MAIN) * 8 * 2,
+                "the Saltelli design and its outputs are held in memory", "analysis.samples")
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _outputs_at(scenario, draws: Draws, nominal, u):
+    """The model's outputs at unit-cube points (one compiled function per Draws)."""
+    return evaluate_scenario(scenario, nominal, draws.from_unit(u)).outputs
+
+
+def run(study: Study, progress: bool = False) -> Result:
+    analysis = study.analysis
+    problem = common.problem_of(study)
+    n, seed, d = analysis["samples"], analysis["seed"], problem.dimension
+    a, b, ab = saltelli_design(d, n, seed)
+    keep = [index(o) for o in MAIN]
+    draws, nominal = problem.draws, jnp.int32(problem.nominal_trocar)
+
+    def f(u):
+        y = map_chunks(lambda part: _outputs_at(problem.scenario, draws, nominal,
+                                                jnp.asarray(part)), u, min(CHUNK, len(u)))
+        return y[:, :, keep].reshape(len(u), -1)  # (n, T * K')
+
+    fa, fb = f(a), f(b)
+    fab = np.stack([f(ab[i]) for i in range(d)])
+    res = sobol_indices(fa, fb, fab, n_bootstrap=analysis["bootstrap"], confidence=CONFIDENCE,
+                        seed=seed)
+    t = fa.shape[1] // len(keep)
+    shape = (d, t, len(keep))
+    first, total = res.first.reshape(shape), res.total.reshape(shape)
+    fci, tci = res.first_ci.reshape((2,) + shape), res.total_ci.reshape((2,) + shape)
+    var = np.asarray(res.variance).reshape(t, len(keep))
+    w = var / np.where(var.sum(0) > 0, var.sum(0), 1.0)
+
+    def pool(x):
+        return np.einsum("...tk,tk->...k", np.nan_to_num(x), w)
+
+    rows, indices = [], {}
+    for k, o in enumerate(MAIN):
+        indices[o] = {}
+        for i, name in enumerate(problem.random_names):
+            indices[o][name] = SobolIndex(float(pool(first)[i, k]), pool(fci)[:, i, k].tolist(),
+                                          float(pool(total)[i, k]), pool(tci)[:, i, k].tolist())
+            for j in range(t):
+                rows.append({"output": o, "source": name, "target": j,
+                             "first": first[i, j, k], "first_low": fci[0, i, j, k],
+                             "first_high": fci[1, i, j, k], "total": total[i, j, k],
+                             "total_low": tci[0, i, j, k], "total_high": tci[1, i, j, k]})
+    return Result(n, n * (d + 2), CONFIDENCE, indices, pd.DataFrame(rows))
+
+
+def summary(study: Study, r: Result) -> dict:
+    return {"sobol": {"base_samples": r.base_samples, "model_runs": r.model_runs,
+                      "confidence": r.confidence, "indices": r.indices}}
+
+
+def tables(study: Study, r: Result) -> dict:
+    return {"sobol": r.table}
+
+
+def report(page, study: Study, r: Result) -> None:
+    page.section("Sobol' sensitivity indices", "sobol")
+    page.figure(
+        "sobol", lambda: F.sobol_figure(r.indices),
+        f"First-order (light) and total (dark) Sobol' indices of the error sources for the "
+        f"θ2, θ4, Z and tip errors, with {r.confidence:.0%} bootstrap intervals (error bars), "
+        f"from {r.base_samples} base samples ({r.model_runs} model runs); pooled over "
+        "targets by variance weights. Only sources with a total index above 0.005 are shown "
+        "(at most 10).", alt="bar chart of Sobol' indices")
+    rows = []
+    for out, per in r.indices.items():
+        for s in sorted(per, key=lambda s: -per[s].total):
+            v = per[s]
+            rows.append([out, s, fmt(v.first, 3),
+                         f"[{fmt(v.first_ci[0], 3)}, {fmt(v.first_ci[1], 3)}]",
+                         fmt(v.total, 3), f"[{fmt(v.total_ci[0], 3)}, {fmt(v.total_ci[1], 3)}]"])
+    page.table(TableBlock("Sobol' indices (pooled over targets)",
+                          ["output", "source", "first", "first CI", "total", "total CI"],
+                          ["", "", "1", "1", "1", "1"], rows,
+                          [False, False, True, True, True, True],
+                          note="Indices of a source that does not act on an output are 0 up "
+                               "to sampling noise; per target in `sobol.csv`."))
+
+
+def run_rows(study: Study, r: Result) -> list:
+    analysis = study.analysis
+    return [("samples", analysis["samples"], "sobol: base samples"), ("sampler", "saltelli", ""),
+            ("seed", analysis["seed"], ""), ("model runs", r.model_runs, ""),
+            ("bootstrap resamples", analysis["bootstrap"], "")]
+
+
+ANALYSIS = register(Analysis(
+    kind="sobol",
+    summary_line="global sensitivity: first-order and total Sobol' indices",
+    tables={}, shared=frozenset({"sources", "correlation"}),
+    analysis_keys=frozenset({"samples", "seed", "bootstrap"}),
+    parse=parse, estimate=estimate, run=run, summary=summary, tables_of=tables,
+    report=report, run_rows=run_rows, lines=no_lines))

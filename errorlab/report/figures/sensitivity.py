@@ -1,0 +1,159 @@
+"""Sensitivity charts: linearised SD contributions (tornado) and Sobol' indices."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from ...outputs import MAIN
+from .style import (
+    BLUE,
+    COLUMN_WIDTH_IN,
+    NOISE,
+    SKY,
+    axes_for,
+    legend_from,
+    new_figure,
+    output_label,
+    output_unit,
+    styled,
+)
+
+
+@styled
+def plot_tornado(contributions: Mapping[str, float], *, output: str, top: int = 10,
+                 total: float | None = None, ax: Axes | None = None) -> Axes:
+    """Horizontal bars of |J| sigma per source (largest on top) for one output.
+
+    contributions {source: sd contribution in the output's unit}; total: the output's
+    linearised SD, quoted in the panel.
+    """
+    items = sorted(((k, float(v)) for k, v in contributions.items()
+                    if v is not None and float(v) > 0), key=lambda kv: -kv[1])
+    if items:  # below 1e-9 of the largest is floating-point noise, not a sensitivity
+        items = [kv for kv in items if kv[1] > NOISE * items[0][1]]
+    shown = items[:top]
+    ax = axes_for(ax, 0.45 + 0.14 * max(len(shown), 2))
+    unit = output_unit(output)
+    if not shown:
+        ax.text(0.5, 0.5, "no source acts on this output", transform=ax.transAxes,
+                ha="center", va="center", color="0.3")
+        ax.set_yticks([])
+    else:
+        y = np.arange(len(shown))[::-1]
+        vals = [v for _, v in shown]
+        ax.barh(y, vals, height=0.7, color=BLUE)
+        ax.set_yticks(y, [k for k, _ in shown])
+        vmax = max(vals)
+        for yi, v in zip(y, vals, strict=True):
+            ax.text(v + 0.01 * vmax, yi, f"{v:.2g}", va="center", ha="left", fontsize=7)
+        ax.set_xlim(0, 1.18 * vmax)
+        ax.set_ylim(-0.6, len(shown) - 0.4)
+    note = []
+    if total is not None:
+        note.append(f"linear SD {total:.3g} {unit}")
+    if len(items) > len(shown):
+        note.append(f"{len(items) - len(shown)} smaller not shown")
+    # The note sits on its own line under the title (the left title's second line is
+    # empty), so the two never overlap however long the source names are.
+    ax.set_title(output_label(output, unit=False) + ("\n" if note else ""), loc="left")
+    if note:
+        ax.set_title("; ".join(note), loc="right", fontsize=7, color="0.3")
+    ax.set_xlabel(f"SD contribution |J|σ ({unit})")
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    return ax
+
+
+@styled
+def tornado_figure(outputs: Mapping, names: Sequence[str] = MAIN, top: int = 10) -> Figure:
+    """plot_tornado stacked for the θ2, θ4, Z and tip errors. outputs: {name: stats with
+    ``sensitivities`` {source: Sensitivity} (sd_contribution: the RMS over targets) and
+    ``linear`` (its sd is quoted)}."""
+    data = []
+    for name in names:
+        o = outputs[name]
+        c = {k: v.sd_contribution for k, v in (o.sensitivities or {}).items()}
+        vals = [float(v) for v in c.values() if v]
+        n = sum(1 for v in vals if v > NOISE * max(vals)) if vals else 0
+        total = o.linear.sd if o.linear is not None else None
+        data.append((name, c, total, min(max(n, 1), top)))
+    heights = [0.62 + 0.13 * n for *_, n in data]
+    fig = new_figure(COLUMN_WIDTH_IN, sum(heights) + 0.1)
+    axs = fig.subplots(len(data), 1, height_ratios=heights)
+    for ax, (name, c, total, _) in zip(np.atleast_1d(axs), data, strict=True):
+        plot_tornado(c, output=name, total=total, top=top, ax=ax)
+    return fig
+
+
+def select_sobol_sources(indices: Mapping[str, Mapping], min_total: float = 0.005,
+                         top: int = 10) -> tuple[list[str], int]:
+    """Sources with total index > min_total, largest first, at most ``top`` (the top
+    ``top`` if none passes); returns (names, number left out)."""
+    def total(s):
+        v = indices[s].total
+        return v if v is not None and np.isfinite(v) else 0.0
+
+    ranked = sorted(indices, key=lambda s: -total(s))
+    keep = [s for s in ranked if total(s) > min_total][:top]
+    if not keep:
+        keep = ranked[:top]
+    return keep, len(ranked) - len(keep)
+
+
+@styled
+def plot_sobol(indices: Mapping[str, Mapping], *, output: str, min_total: float = 0.005,
+               top: int = 10, ax: Axes | None = None) -> Axes:
+    """First-order and total Sobol' indices with their bootstrap intervals, one pair of
+    bars per source (sources as in select_sobol_sources).
+
+    indices: {source: SobolIndex (first, first_ci [lo, hi], total, total_ci)}.
+    """
+    keep, left = select_sobol_sources(indices, min_total, top)
+    ax = axes_for(ax, 0.5 + 0.2 * max(len(keep), 2))
+    y = np.arange(len(keep))[::-1].astype(float)
+    h = 0.38
+    hi_all = 1.0
+    lo_all = 0.0
+    for off, key, colour, label in ((h / 2, "first", SKY, "first-order index"),
+                                    (-h / 2, "total", BLUE, "total index")):
+        vals = np.array([getattr(indices[s], key) for s in keep], dtype=float)
+        vals = np.nan_to_num(vals)
+        ci = np.array([[np.nan if v is None else v for v in getattr(indices[s], f"{key}_ci")]
+                       for s in keep], dtype=float).reshape(-1, 2)
+        err = np.vstack([np.clip(vals - ci[:, 0], 0, None), np.clip(ci[:, 1] - vals, 0, None)])
+        err = np.nan_to_num(err)
+        ax.barh(y + off, vals, height=h, color=colour, label=label,
+                xerr=err if len(keep) else None,
+                error_kw={"elinewidth": 0.7, "capsize": 1.5, "ecolor": "0.2"})
+        if len(keep):
+            hi_all = max(hi_all, float(np.nanmax(vals + err[1])))
+            lo_all = min(lo_all, float(np.nanmin(vals - err[0])))
+    ax.set_yticks(y, keep)
+    ax.set_xlim(min(-0.05, lo_all - 0.02), max(1.05, hi_all + 0.02))
+    ax.axvline(0, color="0.5", lw=0.5)
+    ax.set_xlabel("Sobol' index (fraction of variance)")
+    ax.set_title(output_label(output, unit=False) + ("\n" if left else ""), loc="left")
+    if left:
+        ax.set_title(f"{left} more with total ≤ {min_total:g}", loc="right", fontsize=7,
+                     color="0.3")
+    if len(keep):
+        ax.set_ylim(-0.6, len(keep) - 0.4)
+    return ax
+
+
+@styled
+def sobol_figure(indices: Mapping[str, Mapping], names: Sequence[str] | None = None,
+                 min_total: float = 0.005, top: int = 10) -> Figure:
+    names = [n for n in (names or indices) if n in indices]
+    counts = [max(len(select_sobol_sources(indices[n], min_total, top)[0]), 1) for n in names]
+    heights = [0.55 + 0.2 * c for c in counts]
+    fig = new_figure(COLUMN_WIDTH_IN, sum(heights) + 0.3)
+    axs = np.atleast_1d(fig.subplots(len(names), 1, height_ratios=heights))
+    for ax, n in zip(axs, names, strict=True):
+        plot_sobol(indices[n], output=n, min_total=min_total, top=top, ax=ax)
+    legend_from(fig, axs[:1], ncol=2)
+    return fig

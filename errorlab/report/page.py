@@ -1,0 +1,111 @@
+"""``Page``: the report of one study while it is being written.
+
+A study kind's ``report`` function gets a Page and adds its sections to it: headings,
+paragraphs, tables and figures. ``figure`` draws and saves a figure (PNG for the page,
+PDF for papers) and adds it with its number and caption; a figure that fails to draw
+does not lose the run (the failure is written on the page, returned under "warnings"
+and printed to stderr with its traceback).
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+from . import figures as F
+from .html import (
+    Bullets,
+    Document,
+    FigureBlock,
+    Heading,
+    Links,
+    Para,
+    TableBlock,
+    frame_table,
+    render_html,
+    render_markdown,
+)
+
+DISPLAY_PPI = 144
+
+
+class Page:
+    """The document of a report, the figures written for it and the tables it shows.
+
+    out: the result folder (figures go to ``out/figures``); tables: the study's CSV tables
+    by name, so a section can show one (``data_table``) and the rest are listed at the end.
+    """
+
+    def __init__(self, out: Path, title: str, tables: Mapping | None = None):
+        self.out = Path(out)
+        self.tables = dict(tables or {})
+        self.doc = Document(title)
+        self.figures: list[str] = []
+        self.warnings: list[str] = []
+        self.shown_tables: set[str] = set()
+        self.sections: list[tuple[str, str]] = []
+        self._n_fig = 0
+
+    def add(self, *blocks) -> None:
+        self.doc.add(*blocks)
+
+    def section(self, title: str, anchor: str) -> None:
+        """A level-2 heading, listed in the contents."""
+        self.sections.append((title, anchor))
+        self.doc.add(Heading(title, 2, anchor))
+
+    def heading(self, text: str, level: int = 3) -> None:
+        self.doc.add(Heading(text, level))
+
+    def para(self, text: str, css: str | None = None) -> None:
+        self.doc.add(Para(text, css))
+
+    def bullets(self, items) -> None:
+        self.doc.add(Bullets([str(i) for i in items]))
+
+    def table(self, block: TableBlock) -> None:
+        self.doc.add(block)
+
+    def figure(self, stem: str, build: Callable, caption: str, alt: str = "") -> None:
+        """Draw ``build()``, save it as figures/<stem>.png and .pdf, and add it with its
+        caption."""
+        try:
+            fig = build()
+            F.save_figure(fig, self.out / "figures" / stem)
+        except Exception as exc:  # a failed figure must not lose the run
+            msg = f"figure {stem} could not be drawn: {type(exc).__name__}: {exc}"
+            self.warnings.append(msg)
+            print(f"errorlab report: {msg}\n{traceback.format_exc()}", file=sys.stderr)
+            self.doc.add(Para(f"[{msg}]", css="warn"))
+            return
+        self._n_fig += 1
+        png, pdf = f"figures/{stem}.png", f"figures/{stem}.pdf"
+        self.figures += [png, pdf]
+        # Shown at 144 px per inch, so 7.5 pt text reads like the page's own text.
+        width = round(F.png_width_px(self.out / png) * DISPLAY_PPI / F.DPI)
+        self.doc.add(FigureBlock(self._n_fig, png, pdf, caption, alt, width))
+
+    def data_table(self, name: str, title: str = "", note: str = "",
+                   max_rows: int = 40) -> None:
+        """Show the study's table ``name`` (its first ``max_rows`` rows)."""
+        if name not in self.tables:
+            return
+        self.shown_tables.add(name)
+        self.doc.add(frame_table(title or f"Table `{name}`", self.tables[name],
+                                 csv=f"{name}.csv", max_rows=max_rows, note=note))
+
+    def contents(self, at: int) -> None:
+        """Insert the list of sections at block ``at`` (when there are more than two)."""
+        if len(self.sections) > 2:
+            self.doc.blocks.insert(at, Links([(t, f"#{a}", "") for t, a in self.sections]))
+
+    def write(self) -> dict:
+        """Write index.html and index.md; return what was written."""
+        (self.out / "index.html").write_text(render_html(self.doc), encoding="utf-8")
+        (self.out / "index.md").write_text(render_markdown(self.doc), encoding="utf-8")
+        written = {"figures": self.figures, "html": "index.html", "markdown": "index.md"}
+        if self.warnings:
+            written["warnings"] = self.warnings
+        return written

@@ -1,0 +1,128 @@
+"""The seed's error-source protocol (Discussion, Fig. errorsourse) and its five findings.
+
+The seed sweeps each source alone over +-10 deg (the instrument offset over +-1 mm) at
+four targets 10 deg from the posterior pole and reads the slopes of the joint errors.
+``seed_findings`` turns errorlab's fitted slopes into a verdict on each finding. "Only" /
+"mainly" joint A is read as: the mean |slope| on the other joint is below ``MAINLY``
+times that on A; "larger" as at least ``LARGER`` times the largest of the others.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+
+from ..model.workflow import Scenario, make_scenario
+
+SEED_TARGETS_DEG = ((170.0, 0.0), (170.0, 90.0), (170.0, 180.0), (170.0, 270.0))
+SEED_CENTRE_DEG = (180.0, 0.0)
+SEED_ANGLES_DEG = (-10.0, -5.0, -2.0, -1.0, 0.0, 1.0, 2.0, 5.0, 10.0)
+SEED_OFFSETS_MM = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0)
+# The seed's swept sources: (1) alignment, (2) instrument offset, (4a) trocar roll,
+# (4b) trocar yaw, (5) eye-pose detection.
+SEED_SWEEPS = {
+    "robot_alignment_z_deg": SEED_ANGLES_DEG,
+    "instrument_offset_x_mm": SEED_OFFSETS_MM,
+    "instrument_offset_y_mm": SEED_OFFSETS_MM,
+    "trocar_roll_deg": SEED_ANGLES_DEG,
+    "trocar_yaw_deg": SEED_ANGLES_DEG,
+    "eye_detection_x_deg": SEED_ANGLES_DEG,
+    "eye_detection_y_deg": SEED_ANGLES_DEG,
+}
+MAINLY = 0.25
+LARGER = 1.1
+T2, T4 = "theta2_error_deg", "theta4_error_deg"
+
+
+class Finding(NamedTuple):
+    finding: str  # the seed's number: 1, 2, 4a, 4b, 5
+    seed: str  # what the seed says
+    errorlab: str  # the slopes errorlab finds
+    agrees: bool
+    note: str  # the mechanism
+
+
+def seed_scenario(**kwargs) -> Scenario:
+    """The seed's sweep scenario: four targets 10 deg from the posterior pole."""
+    return make_scenario(SEED_TARGETS_DEG, SEED_CENTRE_DEG, **kwargs)
+
+
+def has_seed_sweep(sweeps) -> bool:
+    """Whether a study sweeps every source the seed's findings are about."""
+    need = {"robot_alignment_z_deg", "instrument_offset_x_mm", "instrument_offset_y_mm",
+            "trocar_roll_deg", "trocar_yaw_deg", "eye_detection_x_deg", "eye_detection_y_deg"}
+    return need <= set(sweeps)
+
+
+def mean_abs_slope(fits: pd.DataFrame, source: str, output: str) -> float:
+    s = fits[(fits.source == source) & (fits.output == output)]["slope"]
+    return float(np.mean(np.abs(s))) if len(s) else float("nan")
+
+
+def _alignment(fits) -> Finding:
+    a2, a4 = mean_abs_slope(fits, "robot_alignment_z_deg", T2), \
+        mean_abs_slope(fits, "robot_alignment_z_deg", T4)
+    return Finding(
+        "1", "robot-eye alignment about Z causes error only in theta2",
+        f"|d theta2/d input| = {a2:.3f}, |d theta4/d input| = {a4:.3f} deg/deg",
+        bool(a4 < MAINLY * a2),
+        f"theta4 gets {a4 / a2:.0%} of theta2's slope, not zero: the rotation about the "
+        "vertical through the RCM moves off-axis targets across the robot's X axis mostly, "
+        "but a little along Y")
+
+
+def _offset(fits) -> Finding:
+    sub = fits[(fits.source == "instrument_offset_x_mm") & (fits.output == T2)]
+    r2 = float(sub["r2"].min()) if len(sub) else float("nan")
+    ox2 = mean_abs_slope(fits, "instrument_offset_x_mm", T2)
+    oy4 = mean_abs_slope(fits, "instrument_offset_y_mm", T4)
+    ox4 = mean_abs_slope(fits, "instrument_offset_x_mm", T4)
+    return Finding(
+        "2", "instrument offset is almost linear and affects theta2 and theta4",
+        f"x offset: {ox2:.3f} deg/mm on theta2 (min R^2 {r2:.5f}), {ox4:.3f} on theta4; "
+        f"y offset: {oy4:.3f} deg/mm on theta4",
+        bool(r2 > 0.999 and oy4 > 0.5 * ox2),
+        "Eq. (error2) is an arctan, nearly linear for |x| <= 1 mm; an offset along X bends "
+        "theta2 and one along Y bends theta4, so a general offset affects both")
+
+
+def _trocar(fits) -> list[Finding]:
+    r2, r4 = mean_abs_slope(fits, "trocar_roll_deg", T2), mean_abs_slope(fits,
+                                                                         "trocar_roll_deg", T4)
+    y2, y4 = mean_abs_slope(fits, "trocar_yaw_deg", T2), mean_abs_slope(fits,
+                                                                        "trocar_yaw_deg", T4)
+    return [
+        Finding("4a", "trocar roll mainly affects theta4",
+                f"theta2 {r2:.3f}, theta4 {r4:.3f} deg/deg", bool(r2 < MAINLY * r4),
+                "roll turns the registered robot frame about the ring tangent (the robot's X)"),
+        Finding("4b", "trocar yaw mainly affects theta2",
+                f"theta2 {y2:.3f}, theta4 {y4:.3f} deg/deg", bool(y4 < MAINLY * y2),
+                "yaw turns the registered robot frame about the sclera normal, which is "
+                "tilted from the robot's Z, so part of it also reaches theta4")]
+
+
+def _eye_pose(fits) -> Finding:
+    def joint_size(src):
+        return max(mean_abs_slope(fits, src, T2), mean_abs_slope(fits, src, T4))
+
+    eye = max(joint_size("eye_detection_x_deg"), joint_size("eye_detection_y_deg"))
+    others = {s: joint_size(s) for s in ("robot_alignment_z_deg", "trocar_roll_deg",
+                                        "trocar_yaw_deg")}
+    return Finding(
+        "5", "eye-pose detection error causes larger joint error than the others",
+        f"eye detection {eye:.3f} deg/deg vs "
+        + ", ".join(f"{k} {v:.3f}" for k, v in others.items()),
+        bool(eye > LARGER * max(others.values())),
+        "errorlab's robot docks on the true trocar, so an eye-pose detection error, which "
+        "rotates the believed target and trocar together about the eye centre, turns the "
+        "RCM-to-target direction by exactly the error: 1 deg/deg, the same as a trocar roll "
+        "and more than the alignment or yaw. The seed's larger effect would need the RCM "
+        "itself placed from the believed pose")
+
+
+def seed_findings(fits: pd.DataFrame) -> list[Finding]:
+    """Verdict on each of the seed's findings from the fitted slopes (mean |slope| over
+    the targets, in output units per input unit)."""
+    return [_alignment(fits), _offset(fits), *_trocar(fits), _eye_pose(fits)]

@@ -1,0 +1,36 @@
+"""The README's tables of study keys and of the kinds, generated from the schema."""
+
+from __future__ import annotations
+
+from ..schema import markdown_rows
+from .sourcespecs import CORRELATION_SCHEMA
+
+
+def schema_markdown() -> str:
+    """The README's table of study keys, generated from SCHEMA and the kinds' tables."""
+    from ..analyses import interface
+    from . import SCHEMA
+
+    rows = ["| key | type | default | unit / allowed | meaning |",
+            "|---|---|---|---|---|"]
+    for section, fields in SCHEMA.items():
+        rows += markdown_rows(section, fields)
+    rows += markdown_rows("correlation", CORRELATION_SCHEMA)
+    for name, owner in interface.defined_tables().items():
+        fields = interface.kinds()[owner].tables[name]
+        if fields:
+            rows += markdown_rows(name, fields)
+    return "\n".join(rows)
+
+
+def kinds_markdown() -> str:
+    """The README's table of which tables and analysis keys each kind reads."""
+    from ..analyses import interface
+
+    rows = ["| kind | what it answers | tables besides `study`, `scenario` | `analysis` keys |",
+            "|---|---|---|---|"]
+    for k in interface.kinds().values():
+        tables = ", ".join(f"`[{t}]`" for t in sorted(k.uses)) or "—"
+        keys = ", ".join(f"`{a}`" for a in sorted(k.analysis_keys)) or "—"
+        rows.append(f"| `{k.kind}` | {k.summary_line} | {tables} | {keys} |")
+    return "\n".join(rows)

@@ -1,0 +1,147 @@
+"""``[scenario]``: the targets and the nominal geometry of eye, image, trocars, planner,
+robot and instrument, checked against physical ranges (README, "Study files"), into a
+``Scenario``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.execute import Instrument
+from ..model.eye import EyeGeometry, FundusImage
+from ..model.plan import PlannerConfig
+from ..model.robot import RobotModel
+from ..model.scene import TrocarLayout
+from ..model.workflow import Scenario, make_scenario
+from ..schema import Choice, Field, Flag, Number, Numbers, Pair, Pairs, check_table, reject
+
+MAX_TARGETS = 1000
+_THETA = Number("theta", unit="deg", low=90.0, high=180.0)
+_PHI = Number("phi", unit="deg", low=-360.0, high=360.0)
+SUBTABLES = ("eye", "image", "trocars", "planner", "robot", "instrument")
+# Sources that act only through Function 1 (targets clicked on the image).
+FUNCTION1_SOURCES = ("kappa_deg", "d_pixel_percent")
+
+SCENARIO: dict[str, dict[str, Field]] = {
+    "scenario": {
+        "targets_deg": Pairs("[[theta, phi], ...] on the posterior retina", unit="deg",
+                             first=_THETA, second=_PHI, pair_text="[theta, phi]",
+                             max_length=MAX_TARGETS),
+        "centre_deg": Pair("[theta, phi] the planner centres on (default: mean direction "
+                           "of the targets)", unit="deg", first=_THETA, second=_PHI,
+                           pair_text="[theta, phi]"),
+        "side": Choice("o'clock side of the robot and the main trocar", 3, options=(3, 9)),
+        "through_image": Flag("targets are clicks that go through Function 1", False),
+        "compensate_kappa": Flag("planner applies the fovea compensation", True),
+    },
+    "scenario.eye": {
+        "radius_mm": Number("eyeball radius r", 12.1, "mm", low=8.0, high=16.0),
+        "kappa_deg": Number("angle kappa", 5.0, "deg", low=-15.0, high=15.0),
+        "nodal_mm": Number("nodal point from the posterior pole (< 2 radius_mm: inside "
+                           "the eye)", 16.4, "mm", low=0.0, high=32.0, low_open=True),
+    },
+    "scenario.image": {
+        "d_pixel": Number("image disc diameter D_pixel", 1000.0, "px", low=10.0, high=1e5),
+        "fov_deg": Number("angle of view psi_view", 45.0, "deg", low=0.0, high=180.0,
+                          low_open=True, high_open=True),
+    },
+    "scenario.trocars": {
+        "ring_radius_mm": Number("trocar ring radius rho (< eye.radius_mm)",
+                                 float(TrocarLayout().ring_radius_mm), "mm", low=0.0,
+                                 high=16.0, low_open=True, high_open=True),
+        "offsets_deg": Numbers("clock offsets of the trocars", [-20.0, 0.0, 20.0], "deg",
+                               low=-180.0, high=180.0, low_open=True, max_length=12,
+                               distinct=True),
+    },
+    "scenario.planner": {
+        "tilt_limit_deg": Number("eye tilt limit", 10.0, "deg", low=0.0, high=45.0),
+        "theta_ini_deg": Number("centre of the robot's initial tilt range", 23.0, "deg",
+                                low=0.0, high=89.0),
+        "theta_ini_range_deg": Number("half-width of that range", 8.0, "deg", low=0.0,
+                                      high=89.0),
+        "visible_half_angle_deg": Number("half-angle of the visible area", 20.0, "deg",
+                                         low=0.0, high=90.0, low_open=True),
+        "max_depth_mm": Number("deepest insertion", 30.0, "mm", low=0.0, high=100.0,
+                               low_open=True),
+        "trocar_selection": Choice("trocar choice", "nearest", options=("nearest", "soft")),
+        "selection_temperature_mm": Number("temperature of the soft choice", 0.3, "mm",
+                                           low=0.0, high=100.0, low_open=True),
+    },
+    "scenario.robot": {
+        "lever_mm": Number("actuator lever L (calibrated)", RobotModel().lever_mm, "mm",
+                           low=0.0, high=1000.0, low_open=True),
+        "stroke_mm": Number("actuator half stroke S", 13.5, "mm", low=0.0, high=100.0,
+                            low_open=True),
+        "stroke_offset_mm": Number("stroke centre offset b (calibrated; |b| < stroke_mm)",
+                                   RobotModel().stroke_offset_mm, "mm", low=-100.0,
+                                   high=100.0, low_open=True, high_open=True),
+        "grid_step_mm": Number("grid step of the initial-position search (<= stroke_mm)",
+                               0.1, "mm", low=0.0, high=100.0, low_open=True),
+        "initial_position": Choice("initial-position search", "grid",
+                                   options=("grid", "exact")),
+    },
+    "scenario.instrument": {
+        "length_mm": Number("instrument length (Eq. (error2))", 35.0, "mm", low=0.0,
+                            high=200.0, low_open=True),
+        "insert_mm": Number("insertion depth at the bend (Eq. (error2); < length_mm)",
+                            20.0, "mm", low=0.0, high=200.0, low_open=True),
+    },
+}
+
+
+def unused_without_image(path: str, key: str) -> InputError:
+    """The error for a key that only Function 1 reads, in a study with polar targets."""
+    return InputError(f"{path}: {key} is not used when scenario.through_image = false (the "
+                      "targets are given in polar coordinates, so Function 1, the image and "
+                      "kappa do not act; allowed: set scenario.through_image = true, or "
+                      "remove it)")
+
+
+def parse_scenario(path: str, data: dict) -> Scenario:
+    """The validated ``Scenario`` of a ``[scenario]`` table."""
+    sc = check_table(path, "scenario", data, SCENARIO["scenario"], subtables=SUBTABLES)
+    sub = {s: check_table(path, f"scenario.{s}", data.get(s, {}), SCENARIO[f"scenario.{s}"])
+           for s in SUBTABLES}
+    if sc["targets_deg"] is None:
+        raise InputError(f"{path}: scenario.targets_deg is missing (allowed: "
+                         f"{SCENARIO['scenario']['targets_deg'].allowed()})")
+    if not sc["through_image"]:
+        given = [k for k in ("compensate_kappa", "image") if k in data] + [
+            f"eye.{k}" for k in ("kappa_deg", "nodal_mm")
+            if isinstance(data.get("eye"), dict) and k in data["eye"]]
+        if given:
+            raise unused_without_image(path, f"scenario.{given[0]}")
+    eye, tro, rob, ins = sub["eye"], sub["trocars"], sub["robot"], sub["instrument"]
+    # Cross-key physical ranges (the single-key ones are in SCHEMA).
+    if not eye["nodal_mm"] < 2 * eye["radius_mm"]:
+        raise reject(path, "scenario.eye.nodal_mm", eye["nodal_mm"],
+                     f"< 2 radius_mm = {2 * eye['radius_mm']:g} mm: the nodal point lies "
+                     "inside the eye")
+    if not tro["ring_radius_mm"] < eye["radius_mm"]:
+        raise reject(path, "scenario.trocars.ring_radius_mm", tro["ring_radius_mm"],
+                     f"< scenario.eye.radius_mm = {eye['radius_mm']:g} mm: the trocar ring "
+                     "lies on the eye")
+    if not abs(rob["stroke_offset_mm"]) < rob["stroke_mm"]:
+        raise reject(path, "scenario.robot.stroke_offset_mm", rob["stroke_offset_mm"],
+                     f"|b| < stroke_mm = {rob['stroke_mm']:g} mm")
+    if not rob["grid_step_mm"] <= rob["stroke_mm"]:
+        raise reject(path, "scenario.robot.grid_step_mm", rob["grid_step_mm"],
+                     f"<= stroke_mm = {rob['stroke_mm']:g} mm")
+    if not ins["insert_mm"] < ins["length_mm"]:
+        raise reject(path, "scenario.instrument.insert_mm", ins["insert_mm"],
+                     f"< length_mm = {ins['length_mm']:g} mm")
+    planner = dict(sub["planner"])
+    kw = dict(
+        eye=EyeGeometry(**eye),
+        image=FundusImage(d_pixel=sub["image"]["d_pixel"], fov_deg=sub["image"]["fov_deg"]),
+        layout=TrocarLayout(ring_radius_mm=tro["ring_radius_mm"],
+                            offsets_deg=tuple(tro["offsets_deg"]), side=sc["side"]),
+        planner=PlannerConfig(compensate_kappa=sc["compensate_kappa"], **planner),
+        robot=RobotModel(**rob),
+        instrument=Instrument(**ins),
+        through_image=sc["through_image"],
+    )
+    try:
+        return make_scenario(np.asarray(sc["targets_deg"]), sc["centre_deg"], **kw)
+    except ValueError as exc:  # targets imaged outside the fundus image
+        raise InputError(f"{path}: scenario.targets_deg: {exc}") from None
