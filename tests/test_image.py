@@ -13,10 +13,10 @@ from errorlab.cli import locate as image_cli
 from errorlab.errors import InputError
 from errorlab.image import (
     DiscDetection,
-    _ellipse_distance,
     bench_locate,
     characterise_d_pixel,
     detect_disc,
+    ellipse_distance,
     load_image,
     synthetic_cornea,
     synthetic_fundus,
@@ -127,7 +127,7 @@ def test_fast_residuals_match_skimage():
     rng = np.random.default_rng(0)
     t = rng.uniform(0, 2 * np.pi, 60)
     pts = model.predict_xy(t) + rng.normal(0, 3.0, (60, 2))
-    ours = _ellipse_distance(pts, 10.0, -4.0, 30.0, 18.0, 0.6)
+    ours = ellipse_distance(pts, 10.0, -4.0, 30.0, 18.0, 0.6)
     np.testing.assert_allclose(ours, np.abs(model.residuals(pts)), atol=1e-6)
 
 

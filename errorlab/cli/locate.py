@@ -75,7 +75,8 @@ def locate(args) -> dict:
     import jax
     import numpy as np
 
-    from ..image import detect_disc, load_image
+    from ..image.detect import detect_disc
+    from ..image.load import load_image
     from ..model.eye import EyeGeometry, locate_target, pixel_scale_mm
 
     jax.config.update("jax_enable_x64", True)
@@ -156,10 +157,10 @@ def bench_locate(size_px: int = 2000, repeats: int = 3) -> dict:
     """
     import jax
 
-    from ..image import bench_locate as _bench
+    from ..image.characterise import bench_locate as bench_image
 
     jax.config.update("jax_enable_x64", True)
-    return _bench(size_px=size_px, repeats=repeats, reference="fundus")
+    return bench_image(size_px=size_px, repeats=repeats, reference="fundus")
 
 
 def run(args) -> int:
