@@ -127,15 +127,17 @@ def cmd_bench(args) -> int:
 
     from ..bench.throughput import format_bench, run_bench
 
-    _check_count("--samples", args.samples, 16384, 10**10)
-    _check_count("--loop-samples", args.loop_samples, 1, 10**6)
+    check_count("--samples", args.samples, 16384, 10**10)
+    check_count("--loop-samples", args.loop_samples, 1, 10**6)
     res = run_bench(samples=args.samples, loop_samples=args.loop_samples,
                     image=not args.no_image)
     print(json.dumps(res, indent=2) if args.json else format_bench(res))
     return 0
 
 
-def _check_count(flag: str, value: int, low: int, high: int) -> None:
+def check_count(flag: str, value: int, low: int, high: int) -> None:
+    """``InputError`` unless ``low <= value <= high`` (an integer option such as
+    ``--samples``; the message names the flag, the value and the allowed range)."""
     if not low <= value <= high:
         raise InputError(f"{flag} = {value} is not allowed (allowed: an integer in "
                          f"[{low}, {high:.0e}])")
@@ -208,9 +210,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
 
+    from . import characterise
     from . import locate as image_cli
 
     image_cli.add_parser(sub)
+    characterise.add_parser(sub)
     return p
 
 
@@ -250,11 +254,12 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
-def entry() -> None:  # pragma: no cover - the console script
-    """``errorlab`` on the command line. After an interrupt (Ctrl-C, SIGTERM), whose
-    clean-up has run, the process ends at once: XLA's threads may still be busy, and a
-    normal interpreter shutdown under them can crash."""
-    code = main()
+def entry(argv=None) -> None:  # pragma: no cover - the console script
+    """``errorlab`` on the command line (``argv``: the arguments, default sys.argv[1:]).
+    After an interrupt (Ctrl-C, SIGTERM), whose clean-up has run, the process ends at
+    once: XLA's threads may still be busy, and a normal interpreter shutdown under them
+    can crash."""
+    code = main(argv)
     if code in (130, 143):
         sys.stdout.flush()
         sys.stderr.flush()

@@ -12,7 +12,7 @@ Submodules:
 - ``characterise``: ``characterise_d_pixel`` (D_pixel errors versus image noise) and
   ``bench_locate`` (speed).
 
-``python -m errorlab.image`` prints the characterisation and the speed (``__main__``).
+``python -m errorlab.image`` is ``errorlab characterise`` (``errorlab.cli.characterise``).
 """
 
 from .characterise import bench_locate, characterise_d_pixel, markdown_table
