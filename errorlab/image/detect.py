@@ -74,6 +74,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 from scipy import ndimage, spatial, stats
 from skimage import filters, measure, morphology, transform
 
@@ -313,7 +314,7 @@ def _edge_points(img, params, polarity, half_width, n_rays, sigma):
     return pts[good]
 
 
-def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
+def detect_disc(gray: npt.ArrayLike, reference: str = "fundus", *, name: str | None = None,
                 n_rays: int | None = None) -> DiscDetection:
     """Locate the reference disc (fundus image disc or cornea) and measure D_pixel.
 
@@ -327,6 +328,39 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
     Raises ``InputError`` (one line) when no disc is found, when several discs of
     comparable size are found, or when the fit is poor (module docstring).
     """
+    img, small, f = _prepare(gray, reference, name)
+    cp, polarity = _coarse_fit(small, reference, name, f)
+    # low-res pixel i covers full-res pixels i f .. i f + f - 1
+    params = np.array([cp[0] * f + (f - 1) / 2, cp[1] * f + (f - 1) / 2,
+                       cp[2] * f, cp[3] * f, cp[4]])
+    a_mean = 0.5 * (params[2] + params[3])
+    if n_rays is None:
+        n_rays = int(np.clip(2 * np.pi * a_mean / 3.0, 180, 2048))
+    pts, params, inl = _edge_fit(img, params, polarity, f, n_rays, name)
+    params, cov, inl = _polish_inliers(pts, params, inl)
+    # a sector counts as seen when it holds a quarter of the rays it would get on a
+    # full rim, so that a few stray noise points do not make a short arc look complete
+    min_count = max(2.0, 0.25 * n_rays / 36)
+    use, params, cov = _trim_arc_ends(pts, params, cov, inl, min_count)
+    infl = _ray_overlap_inflation(params, n_rays)
+    params, cov, is_ellipse = _circle_or_ellipse(pts[use], params, cov, infl)
+    inl, rms, frac, coverage = _final_inliers(pts, use, params, min_count)
+    d_se, c_se = _standard_errors(params, cov, infl, reference)
+    xc, yc, a, b, th = canonical_ellipse(params)
+    d_pixel = 2.0 * math.sqrt(a * b) if reference == "fundus" else 2.0 * a
+    det = DiscDetection(
+        centre_x_px=float(xc), centre_y_px=float(yc), semi_major_px=float(a),
+        semi_minor_px=float(b), angle_deg=float(np.degrees(th)) % 180.0,
+        d_pixel=float(d_pixel), inlier_fraction=frac, residual_rms_px=rms,
+        n_edge_points=int(len(pts)), arc_coverage=float(coverage), d_pixel_se_px=d_se,
+        centre_se_px=c_se, reference=reference, model="ellipse" if is_ellipse else "circle",
+    )
+    _check_quality(det, int(inl.sum()), img.shape, name)
+    return det
+
+
+def _prepare(gray, reference, name):
+    """Check the input; (image, image downscaled to <= COARSE_SIDE_PX a side, factor)."""
     if reference not in REFERENCES:
         raise InputError(f"reference = {reference!r} is not allowed "
                          f"(allowed: {', '.join(REFERENCES)})")
@@ -341,14 +375,12 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
     lo, hi = np.percentile(small, [0.5, 99.5])
     if not np.isfinite([lo, hi]).all() or hi - lo < BLANK_RANGE:
         raise InputError(f"{_prefix(name)}image is blank (99% intensity range {hi - lo:.2g})")
-    cp, polarity = _coarse_fit(small, reference, name, f)
-    # low-res pixel i covers full-res pixels i f .. i f + f - 1
-    params = np.array([cp[0] * f + (f - 1) / 2, cp[1] * f + (f - 1) / 2,
-                       cp[2] * f, cp[3] * f, cp[4]])
-    a_mean = 0.5 * (params[2] + params[3])
-    if n_rays is None:
-        n_rays = int(np.clip(2 * np.pi * a_mean / 3.0, 180, 2048))
-    h, w = img.shape
+    return img, small, f
+
+
+def _edge_fit(img, params, polarity, f, n_rays, name):
+    """Edge points along the normals of the coarse ellipse and a RANSAC fit to them, in
+    two passes; (points, params, inlier mask) of the second."""
     inl = None
     pts = np.empty((0, 2))
     # pass 1: wide window, a quarter of the rays; pass 2: narrow window, all rays
@@ -364,19 +396,36 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
             raise InputError(f"{_prefix(name)}fit quality too poor: only {len(pts)} edge "
                              "points found along the disc rim")
         params, inl = fit
-    for _ in range(2):  # polish, re-select the inliers around the polished fit, polish
+    return pts, params, inl
+
+
+def _polish_inliers(pts, params, inl):
+    """Polish, re-select the inliers around the polished fit, polish; (params, cov,
+    inlier mask)."""
+    for _ in range(2):
         params, cov = polish_ellipse(pts[inl], params)
         res = ellipse_distance(pts, *params)
         inl = res < 1.0 + 2.5 * float(np.sqrt(np.mean(res[inl] ** 2)))
         if inl.sum() < 12:
             break
-    # where the rim disappears (under an eyelid shadow, or at the sensor's edge) the
-    # occluder's own edge pulls the last few edge points inward: leave out the sector
-    # at each end of every visible arc from the final fit
-    min_count = max(2.0, 0.25 * n_rays / 36)
-    sec = np.floor(ellipse_angle(pts, params) / (2 * np.pi / 36)).astype(int) % 36
+    return params, cov, inl
+
+
+def _sectors(pts, params):
+    """The 10-deg sector (0-35) of the ellipse that each point lies in."""
+    return np.floor(ellipse_angle(pts, params) / (2 * np.pi / 36)).astype(int) % 36
+
+
+def _trim_arc_ends(pts, params, cov, inl, min_count):
+    """The points to fit (mask) without the sector at each end of a visible arc, and the
+    fit to them; (mask, params, cov).
+
+    Where the rim disappears (under an eyelid shadow, or at the sensor's edge) the
+    occluder's own edge pulls the last few edge points inward; points in sectors too
+    sparse to count as seen (fewer than ``min_count`` inliers) are stray noise maxima.
+    """
+    sec = _sectors(pts, params)
     seen = np.bincount(sec[inl], minlength=36) >= min_count
-    # (and points in sectors too sparse to count as seen are stray noise maxima)
     use = inl
     if seen.any() and not seen.all():
         arc_end = seen & ~(np.roll(seen, 1) & np.roll(seen, -1))
@@ -384,17 +433,27 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
         if trimmed.sum() >= 12:
             use = trimmed
             params, cov = polish_ellipse(pts[use], params)
-    # neighbouring rays share pixels (7 px tangential averaging), so the points are not
-    # independent: n_eff = n / infl^2 for the test and the standard errors
+    return use, params, cov
+
+
+def _ray_overlap_inflation(params, n_rays):
+    """Neighbouring rays share pixels (7 px tangential averaging), so the points are not
+    independent: n_eff = n / infl^2 for the F test and the standard errors."""
     spacing = 2 * np.pi * math.sqrt(0.5 * (params[2] ** 2 + params[3] ** 2)) / n_rays
-    infl = math.sqrt(max(1.0, 7.0 / spacing))
-    # circle unless the ellipse fits significantly better (F test at ELLIPSE_TEST_P):
-    # both discs are circles up to a small foreshortening, and the two extra
-    # parameters are poorly determined on a partly hidden rim
-    circ, ccov = polish_circle(pts[use], params)
-    n_in = int(use.sum())
-    rss_e = float(np.sum(ellipse_distance(pts[use], *params) ** 2))
-    rss_c = float(np.sum(ellipse_distance(pts[use], *circ) ** 2))
+    return math.sqrt(max(1.0, 7.0 / spacing))
+
+
+def _circle_or_ellipse(points, params, cov, infl):
+    """A circle unless the ellipse fits significantly better (F test at
+    ELLIPSE_TEST_P); (params, cov, is_ellipse).
+
+    Both discs are circles up to a small foreshortening, and the two extra parameters
+    are poorly determined on a partly hidden rim.
+    """
+    circ, ccov = polish_circle(points, params)
+    n_in = len(points)
+    rss_e = float(np.sum(ellipse_distance(points, *params) ** 2))
+    rss_c = float(np.sum(ellipse_distance(points, *circ) ** 2))
     n_eff = n_in / infl**2
     is_ellipse = False
     if n_eff > 8 and rss_e > 0:
@@ -402,15 +461,24 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
         is_ellipse = bool(stats.f.sf(f_stat, 2, n_eff - 5) < ELLIPSE_TEST_P)
     if not is_ellipse:
         params, cov = circ, ccov
+    return params, cov, is_ellipse
+
+
+def _final_inliers(pts, use, params, min_count):
+    """Inliers of the final fit among all edge points; (mask, rms, fraction, fraction of
+    the 36 sectors seen)."""
     res = ellipse_distance(pts, *params)
     inl = res < 1.0 + 2.5 * float(np.sqrt(np.mean(res[use] ** 2)))
     rms = float(np.sqrt(np.mean(res[inl] ** 2))) if np.any(inl) else float("nan")
     frac = float(np.mean(inl)) if len(inl) else 0.0
-    # a sector counts as seen when it holds a quarter of the rays it would get on a
-    # full rim, so that a few stray noise points do not make a short arc look complete
-    sec = np.floor(ellipse_angle(pts[inl], params) / (2 * np.pi / 36)).astype(int) % 36
+    sec = _sectors(pts[inl], params)
     coverage = float(np.mean(np.bincount(sec, minlength=36) >= min_count))
-    # standard errors, inflated for the correlation of neighbouring rays
+    return inl, rms, frac, coverage
+
+
+def _standard_errors(params, cov, infl, reference):
+    """Standard errors of D_pixel and of the centre, inflated for the correlation of
+    neighbouring rays."""
     aa, bb = params[2], params[3]
     if reference == "fundus":
         grad = np.array([0.0, 0.0, math.sqrt(bb / aa), math.sqrt(aa / bb), 0.0])
@@ -418,30 +486,27 @@ def detect_disc(gray, reference: str = "fundus", *, name: str | None = None,
         grad = np.array([0.0, 0.0, 2.0 * (aa >= bb), 2.0 * (bb > aa), 0.0])
     d_se = infl * float(np.sqrt(max(grad @ cov @ grad, 0.0)))
     c_se = infl * float(np.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)))
-    xc, yc, a, b, th = canonical_ellipse(params)
-    d_pixel = 2.0 * math.sqrt(a * b) if reference == "fundus" else 2.0 * a
+    return d_se, c_se
+
+
+def _check_quality(det, n_inliers, shape, name):
+    """``InputError`` when the fit is below the quality limits (module docstring)."""
+    h, w = shape
+    frac, coverage, d_pixel = det.inlier_fraction, det.arc_coverage, det.d_pixel
+    a, b, xc, yc = det.semi_major_px, det.semi_minor_px, det.centre_x_px, det.centre_y_px
     where = f"{_prefix(name)}fit quality too poor"
     if frac < MIN_INLIER_FRACTION:
         raise InputError(f"{where}: inlier fraction {frac:.2f} < {MIN_INLIER_FRACTION} "
-                         f"({len(pts)} edge points)")
+                         f"({det.n_edge_points} edge points)")
     if coverage < MIN_ARC_COVERAGE:
         raise InputError(f"{where}: the rim is seen over only {coverage:.0%} of its "
                          f"circumference (< {MIN_ARC_COVERAGE:.0%})")
-    if not d_se <= MAX_D_SE_PCT / 100.0 * d_pixel:
+    if not det.d_pixel_se_px <= MAX_D_SE_PCT / 100.0 * d_pixel:
         raise InputError(f"{where}: D_pixel = {d_pixel:.1f} px is uncertain (standard error "
-                         f"{d_se:.2g} px > {MAX_D_SE_PCT:g} %; {int(inl.sum())} inliers, rms "
-                         f"{rms:.2g} px)")
+                         f"{det.d_pixel_se_px:.2g} px > {MAX_D_SE_PCT:g} %; {n_inliers} "
+                         f"inliers, rms {det.residual_rms_px:.2g} px)")
     if b < MIN_AXIS_RATIO * a:
         raise InputError(f"{where}: axis ratio {b / a:.2f} < {MIN_AXIS_RATIO} is not a disc")
     if not (0 <= xc < w and 0 <= yc < h):
         raise InputError(f"{_prefix(name)}no disc found (fitted centre ({xc:.0f}, {yc:.0f}) "
                          "lies outside the image)")
-    return DiscDetection(
-        centre_x_px=float(xc), centre_y_px=float(yc), semi_major_px=float(a),
-        semi_minor_px=float(b), angle_deg=float(np.degrees(th)) % 180.0,
-        d_pixel=float(d_pixel), inlier_fraction=frac, residual_rms_px=rms,
-        n_edge_points=int(len(pts)), arc_coverage=float(coverage), d_pixel_se_px=d_se,
-        centre_se_px=c_se, reference=reference, model="ellipse" if is_ellipse else "circle",
-    )
-
-
