@@ -24,7 +24,7 @@ MAX_SIZE_PX = 10_000
 MAX_N_IMAGES = 100_000
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the ``characterise`` subcommand to an argparse ``subparsers`` object."""
     p = subparsers.add_parser(
         "characterise", help=HELP,

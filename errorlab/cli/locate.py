@@ -16,6 +16,7 @@ Bad input (file, target, options) is reported as one line on stderr, exit status
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -23,7 +24,7 @@ import sys
 from ..errors import InputError
 
 
-def add_parser(subparsers):
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the ``locate`` subcommand to an argparse ``subparsers`` object."""
     p = subparsers.add_parser(
         "locate",
@@ -70,7 +71,7 @@ def parse_target(text: str) -> tuple[float, float]:
     return x, y
 
 
-def locate(args) -> dict:
+def locate(args: argparse.Namespace) -> dict:
     """Do the work of ``run`` and return the result dict (raises ``InputError``)."""
     import jax
     import numpy as np
@@ -163,7 +164,7 @@ def bench_locate(size_px: int = 2000, repeats: int = 3) -> dict:
     return bench_image(size_px=size_px, repeats=repeats, reference="fundus")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     """Run ``errorlab locate``; 0 on success, 2 (one line on stderr) for bad input."""
     try:
         res = locate(args)
