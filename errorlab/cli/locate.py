@@ -73,14 +73,14 @@ def parse_target(text: str) -> tuple[float, float]:
 
 def locate(args: argparse.Namespace) -> dict:
     """Do the work of ``run`` and return the result dict (raises ``InputError``)."""
-    import jax
     import numpy as np
 
+    from .. import enable_x64
     from ..image.detect import detect_disc
     from ..image.load import load_image
     from ..model.eye import EyeGeometry, locate_target, pixel_scale_mm
 
-    jax.config.update("jax_enable_x64", True)
+    enable_x64()
     x, y = parse_target(args.target)
     eye = EyeGeometry()
     fov = float(args.fov_deg)
@@ -156,11 +156,10 @@ def bench_locate(size_px: int = 2000, repeats: int = 3) -> dict:
     ``seconds_median`` is the median over ``repeats`` of ``detect_disc`` +
     ``locate_target`` (synthetic image, not timed; see ``errorlab.image.bench_locate``).
     """
-    import jax
-
+    from .. import enable_x64
     from ..image.characterise import bench_locate as bench_image
 
-    jax.config.update("jax_enable_x64", True)
+    enable_x64()
     return bench_image(size_px=size_px, repeats=repeats, reference="fundus")
 
 

@@ -36,9 +36,6 @@ from .ellipse import ellipse_distance
 from .load import load_image
 from .synthetic import synthetic_cornea, synthetic_fundus
 
-# the name ``ellipse_distance`` had before the split (tests imported it)
-_ellipse_distance = ellipse_distance
-
 __all__ = [
     "AMBIGUOUS_AREA_RATIO", "BLANK_RANGE", "CHANNELS", "COARSE_SIDE_PX", "ELLIPSE_TEST_P",
     "MAX_D_SE_PCT", "MIN_ARC_COVERAGE", "MIN_AREA_FRACTION", "MIN_AXIS_RATIO",
