@@ -1,13 +1,13 @@
 """Where a run writes: checked before any work, written atomically, never destructive.
 
 errorlab writes a result folder whole or not at all, and replaces an existing folder
-only if it is an errorlab result: it holds errorlab's ``summary.json`` and nothing
-errorlab does not write there (the files that summary lists, or, for results written
-before the list existed, the names errorlab writes: ``RESULT_FILES`` and figures).
-It refuses, before computing anything and with one line that says why and what to do:
-an empty path, any other non-empty folder, a file, a symbolic link, the current folder
-or any folder above it, the home folder, the filesystem root, and a place where it
-cannot create a folder.
+only if it is an errorlab result: its ``summary.json`` lists the files errorlab wrote
+there and the folder holds nothing else. It refuses, before computing anything and with
+one line that says why and what to do: an empty path, any other non-empty folder (a
+result of errorlab 0.1, without that list, included), a file, a symbolic link, the
+current folder or any folder above it, the home folder, the filesystem root, a folder
+inside an errorlab result, a path too long for the filesystem, an unknown ``~user``, and
+a place where it cannot create a folder.
 
 Writing (``write_result``): the result is written into a hidden temporary folder
 beside the target; an existing result is moved aside, the new one renamed into place,
@@ -26,15 +26,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .errors import InputError
+from .schema import shown_text
 
-RESULT_FILES = {"summary.json", "study.toml", "index.html", "index.md", "map.html"}
-RESULT_SUFFIXES = {".csv", ".parquet"}
-FIGURE_SUFFIXES = {".png", ".pdf", ".svg"}
 _TMP_PREFIX = ".errorlab-"
 
 
-def _refuse(out: str, why: str, todo: str) -> InputError:
-    return InputError(f"--out {out}: {why}; {todo}")
+def _refuse(label: str, why: str, todo: str) -> InputError:
+    return InputError(f"{label}: {why}; {todo}")
 
 
 def _is_errorlab_summary(path: Path) -> dict | None:
@@ -48,107 +46,137 @@ def _is_errorlab_summary(path: Path) -> dict | None:
 
 
 def foreign_entries(folder: Path) -> list[str]:
-    """Entries of ``folder`` that errorlab did not write (empty for an errorlab result).
-    A folder without errorlab's summary.json has every entry foreign."""
+    """Entries of ``folder`` that errorlab did not write (empty for an errorlab result:
+    its summary.json lists every file errorlab wrote there). A folder without such a
+    summary has every entry foreign."""
     entries = sorted(p.name for p in folder.iterdir())
     summary = _is_errorlab_summary(folder / "summary.json")
-    if summary is None:
+    listed = summary.get("files") if summary is not None else None
+    if not isinstance(listed, list):
         return entries
-    listed = summary.get("files")
+    listed = set(map(str, listed))
     foreign = []
     for root, dirs, files in os.walk(folder):
         rel_root = Path(root).relative_to(folder)
-        for d in dirs:
-            rel = rel_root / d
-            if Path(root, d).is_symlink() or not (rel == Path("figures")):
-                foreign.append(str(rel))
-        dirs[:] = [d for d in dirs if (rel_root / d) == Path("figures")
-                   and not Path(root, d).is_symlink()]
+        for d in list(dirs):
+            prefix = str(rel_root / d) + "/" if str(rel_root) != "." else d + "/"
+            if Path(root, d).is_symlink() or not any(f.startswith(prefix) for f in listed):
+                foreign.append(str(rel_root / d))
+                dirs.remove(d)
         for f in files:
             rel = rel_root / f
-            if Path(root, f).is_symlink():
-                foreign.append(str(rel))
-            elif isinstance(listed, list):
-                if str(rel) not in listed:
-                    foreign.append(str(rel))
-            elif not _written_by_errorlab(rel):
+            if Path(root, f).is_symlink() or str(rel) not in listed:
                 foreign.append(str(rel))
     return foreign
 
 
-def _written_by_errorlab(rel: Path) -> bool:
-    if rel.parent == Path("."):
-        return rel.name in RESULT_FILES or rel.suffix in RESULT_SUFFIXES
-    return rel.parent == Path("figures") and rel.suffix in FIGURE_SUFFIXES
+def _inside_a_result(path: Path) -> Path | None:
+    """The errorlab result folder ``path`` lies inside, if any."""
+    for parent in path.parents:
+        if _is_errorlab_summary(parent / "summary.json") is not None:
+            return parent
+    return None
 
 
-def check_out(out: str | os.PathLike) -> Path:
+NAME_MAX = 200  # bytes of one path component: the temporary names add up to 40 more
+PATH_MAX = 3000
+
+
+def check_out(out: str | os.PathLike, label: str | None = None) -> Path:
     """Check that a run may write its result to ``out``; return the absolute path.
 
     Raises ``InputError`` (one line: what, why, what to do) for every case the module
-    docstring lists. Creates nothing (it probes that a folder can be created with a
-    temporary folder it removes at once)."""
+    docstring lists; ``label`` names the folder in it (default '--out OUT'). Creates
+    nothing (it probes that a folder can be created with a temporary folder it removes
+    at once)."""
     text = os.fspath(out)
+    label = label or f"--out {shown_text(text)}"
     if not text.strip():
         raise InputError("--out '' is not allowed (allowed: a folder path, e.g. --out "
                          "out/my_study)")
-    path = Path(os.path.abspath(os.path.expanduser(text)))
+    expanded = os.path.expanduser(text)
+    if expanded.startswith("~"):
+        raise _refuse(label, f"{shown_text(text.split('/')[0])} is not a known home folder",
+                      "give a path without ~, or with the ~ of a user that exists")
+    parts = Path(expanded).parts
+    if len(expanded.encode()) > PATH_MAX or any(len(p.encode()) > NAME_MAX for p in parts):
+        raise _refuse(label, f"is too long (allowed: folder names of at most {NAME_MAX} "
+                      f"bytes, paths of at most {PATH_MAX})", "give a shorter path")
+    try:
+        return _check_out(Path(os.path.abspath(expanded)), label)
+    except OSError as exc:
+        raise _refuse(label, f"cannot be checked ({exc.strerror})",
+                      "give a folder you can write to") from None
+
+
+def _check_out(path: Path, label: str) -> Path:
     home = Path(os.path.expanduser("~")).resolve()
     real = path.resolve()
     cwd = Path.cwd().resolve()
     if real == Path(real.anchor):
-        raise _refuse(text, "is the filesystem root", "give a new folder for the result")
+        raise _refuse(label, "is the filesystem root", "give a new folder for the result")
     if real == home:
-        raise _refuse(text, "is your home folder", "give a new folder for the result, "
+        raise _refuse(label, "is your home folder", "give a new folder for the result, "
                       "e.g. --out out/my_study")
     if cwd == real or real in cwd.parents:
-        raise _refuse(text, "is the current folder or a folder above it",
+        raise _refuse(label, "is the current folder or a folder above it",
                       "give a new folder for the result, e.g. --out out/my_study")
     if path.is_symlink():
-        raise _refuse(text, "is a symbolic link", "give the folder itself or a new one")
+        raise _refuse(label, "is a symbolic link", "give the folder itself or a new one")
+    inside = _inside_a_result(real)
+    if inside is not None:
+        raise _refuse(label, f"lies inside the errorlab result {inside}",
+                      "give a folder outside it")
     if path.exists():
         if not path.is_dir():
-            raise _refuse(text, "is an existing file, not a folder",
+            raise _refuse(label, "is an existing file, not a folder",
                           "give a new folder for the result")
         foreign = foreign_entries(path)
         if foreign:
             shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more"
                                               if len(foreign) > 3 else "")
-            raise _refuse(text, f"is a folder that holds files errorlab did not write "
-                          f"({shown})", "errorlab replaces only its own result folders; "
-                          "give a new or empty folder")
+            raise _refuse(label, f"is a folder that holds files errorlab did not write "
+                          f"({shown_text(shown)})", "errorlab replaces only its own result "
+                          "folders (those whose summary.json lists every file in them); give "
+                          "a new or empty folder")
         parent = path.parent
     else:
         parent = path.parent
         while not parent.exists():
             if parent.is_symlink():  # a dangling link
-                raise _refuse(text, f"{parent} is a broken symbolic link",
+                raise _refuse(label, f"{parent} is a broken symbolic link",
                               "give a folder that can be created")
             parent = parent.parent
         if not parent.is_dir():
-            raise _refuse(text, f"cannot create it: {parent} is a file",
+            raise _refuse(label, f"cannot create it: {parent} is a file",
                           "give a folder that can be created")
     try:
         probe = tempfile.mkdtemp(prefix=_TMP_PREFIX + "probe.", dir=parent)
         os.rmdir(probe)
     except OSError as exc:
-        raise _refuse(text, f"cannot create a folder in {parent} ({exc.strerror})",
+        raise _refuse(label, f"cannot create a folder in {parent} ({exc.strerror})",
                       "give a folder you can write to") from None
     return path
 
 
-def _make_parents(path: Path) -> list[Path]:
-    """Create the missing parents of ``path``; return the created ones, deepest last."""
+def _make_parents(path: Path, created: list[Path]) -> None:
+    """Create the missing parents of ``path``, adding each to ``created`` as it is made
+    (so that a failure half-way leaves a list of what to remove)."""
     missing = []
     p = path.parent
     while not p.exists():
         missing.append(p)
         p = p.parent
-    created = []
     for p in reversed(missing):
         p.mkdir()
         created.append(p)
-    return created
+
+
+def _readable_by_others(folder: Path) -> None:
+    """A temporary folder is 0700; the result gets the permissions of a new folder."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(folder, 0o777 & ~umask)
 
 
 class _Write:
@@ -200,15 +228,14 @@ def write_result(out: str | os.PathLike, write: Callable[[Path], object]) -> Pat
     state = _Write(path)
     _IN_PROGRESS.append(state)
     try:
-        state.created = _make_parents(path)
-        state.tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}new.{path.name}.",
-                                          dir=path.parent))
+        _make_parents(path, state.created)
+        state.tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}new.", dir=path.parent))
         write(state.tmp)
+        _readable_by_others(state.tmp)
         if path.exists():
             if foreign_entries(path):  # changed since check_out
                 check_out(out)
-            old = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}old.{path.name}.",
-                                        dir=path.parent))
+            old = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}old.", dir=path.parent))
             state.old = old
             os.replace(path, old)
         os.replace(state.tmp, path)
@@ -258,3 +285,32 @@ def jsonable(x):
         x = float(x)
         return x if np.isfinite(x) else None
     return x
+
+
+def check_container(out: str | os.PathLike) -> Path:
+    """Check the folder ``errorlab reports`` writes its result folders into: not empty,
+    not the filesystem root, the home folder or a folder above the current one, and not
+    a file. (Each result folder in it is checked by ``check_out``.)"""
+    text = os.fspath(out)
+    label = f"--out {shown_text(text)}"
+    if not text.strip():
+        raise InputError("--out '' is not allowed (allowed: a folder path, e.g. --out "
+                         "reports)")
+    expanded = os.path.expanduser(text)
+    if expanded.startswith("~") or len(expanded.encode()) > PATH_MAX or any(
+            len(p.encode()) > NAME_MAX for p in Path(expanded).parts):
+        raise _refuse(label, "is not a usable path (an unknown ~user, or too long)",
+                      "give a folder such as reports")
+    try:
+        real = Path(os.path.abspath(expanded)).resolve()
+        is_file = real.exists() and not real.is_dir()
+    except OSError as exc:
+        raise _refuse(label, f"cannot be checked ({exc.strerror})",
+                      "give a folder you can write to") from None
+    home = Path(os.path.expanduser("~")).resolve()
+    if real == Path(real.anchor) or real == home or real in Path.cwd().resolve().parents:
+        raise _refuse(label, "is the filesystem root, your home folder or a folder above the "
+                      "current one", "give a folder for the reports, such as reports")
+    if is_file:
+        raise _refuse(label, "is an existing file, not a folder", "give a folder")
+    return real

@@ -23,22 +23,34 @@ from .errors import InputError
 
 def shown(value: Any, limit: int = 60) -> str:
     """The value as the error message shows it: repr, cut to ``limit`` characters."""
-    text = repr(value)
+    text = repr(value) if not isinstance(value, dict | list) or len(value) < 50 else \
+        f"{type(value).__name__} of {len(value)} entries"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def shown_text(text: str, limit: int = 200) -> str:
+    """A user's string (a key, a path) as a message shows it: control characters escaped
+    (no terminal escapes reach the screen), cut to ``limit`` characters."""
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def reject(path: str, key: str, value: Any, allowed: str) -> InputError:
     """``InputError``: one line, 'FILE: KEY = VALUE is not allowed (allowed: ...)'."""
-    return InputError(f"{path}: {key} = {shown(value)} is not allowed (allowed: {allowed})")
+    return InputError(f"{path}: {shown_text(key)} = {shown(value)} is not allowed "
+                      f"(allowed: {allowed})")
 
 
 def suggest(name: str, options: Sequence[str]) -> str:
     """' (did you mean 'x'?)' for a near miss among ``options``, else ''."""
+    if len(str(name)) > 100:
+        return ""
     close = difflib.get_close_matches(str(name), [str(o) for o in options], n=1, cutoff=0.6)
     return f"did you mean {close[0]!r}? " if close else ""
 
 
 def unknown_key(path: str, key: str, value: Any, name: str, options: Sequence[str]) -> InputError:
+    """The error for a key that is not in its table (with a 'did you mean')."""
     return reject(path, key, value, suggest(name, options) + "one of " + ", ".join(options))
 
 
@@ -158,6 +170,9 @@ class Choice(Field):
         return " / ".join(str(o) for o in self.options)
 
     def check(self, path, key, value):
+        if isinstance(self.options[0], int) and isinstance(value, float) and \
+                is_number(value) and value.is_integer():
+            value = int(value)  # 3.0 for 3, as Integer accepts
         if isinstance(value, bool) or value not in self.options or not isinstance(
                 value, type(self.options[0])):
             hint = suggest(value, [str(o) for o in self.options]) if isinstance(value, str) else ""

@@ -304,12 +304,17 @@ def check_correlation(corr: Correlation) -> np.ndarray:
         get_source(n)
     if len(set(corr.names)) != k:
         raise ValueError(f"correlation names repeat a source: {list(corr.names)}")
-    if not np.allclose(m, m.T, atol=1e-12):
-        raise ValueError("correlation matrix is not symmetric (allowed: symmetric)")
-    if not np.allclose(np.diag(m), 1.0):
-        raise ValueError("correlation matrix diagonal is not 1 (allowed: unit diagonal)")
-    if np.any(np.abs(m) > 1 + 1e-12):
-        raise ValueError("correlation entries must lie in [-1, 1]")
+    for i in range(k):
+        if m[i, i] != 1.0:
+            raise ValueError(f"entry [{i}][{i}] = {float(m[i, i])!r} is not allowed (allowed: "
+                             "1, the unit diagonal of a correlation matrix)")
+        for j in range(k):
+            if abs(m[i, j]) > 1.0:
+                raise ValueError(f"entry [{i}][{j}] = {float(m[i, j])!r} is not allowed "
+                                 "(allowed: a correlation in [-1, 1])")
+            if abs(m[i, j] - m[j, i]) > 1e-12:
+                raise ValueError(f"entry [{i}][{j}] = {float(m[i, j])!r} differs from [{j}][{i}] = "
+                                 f"{float(m[j, i])!r} (allowed: a symmetric matrix)")
     try:
         return np.linalg.cholesky(m)
     except np.linalg.LinAlgError:

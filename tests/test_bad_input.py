@@ -455,6 +455,31 @@ STUDY_CASES = {
                           "-90"),
     "sobol_memory": C(SOBOL, "samples = 256", "samples = 268435456", "analysis.samples",
                       "268435456", "GiB"),
+    "offsets_almost_equal": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                              "[scenario.trocars]\noffsets_deg = [0.0, 1e-12]\n",
+                              "scenario.trocars.offsets_deg[1]", "1e-12"),
+    "offsets_equal_modulo_360": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                                  "[scenario.trocars]\noffsets_deg = [180.0, -179.9999999]\n",
+                                  "scenario.trocars.offsets_deg[1]", "-179.9999999"),
+    "targets_duplicated": C(MC, "[[170, 0], [170, 180]]", "[[170, 0], [170, 360]]",
+                            "scenario.targets_deg[1]", "[170.0, 360.0]"),
+    "soft_temperature_tiny": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                               "[scenario.planner]\ntrocar_selection = \"soft\"\n"
+                               "selection_temperature_mm = 1e-300\n",
+                               "scenario.planner.selection_temperature_mm", "1e-300"),
+    "sweep_one_value": C(SWEEP, "[-1, 0, 1]", "[0]", "sweep.trocar_roll_deg", "[0]"),
+    "sweep_repeated_value": C(SWEEP, "[-1, 0, 1]", "[1, 1, 1]", "sweep.trocar_roll_deg",
+                              "[1, 1, 1]", "two different"),
+    "correlation_diagonal_off": C(MC, "[analysis]",
+                                  "[correlation]\nsources = [\"joint_offset_theta2_deg\", "
+                                  "\"eye_tilt_x_deg\"]\nmatrix = [[1.000009, 0.1], [0.1, 1.0]]\n"
+                                  "[analysis]", "correlation.matrix", "[0][0] = 1.000009"),
+    "correlation_asymmetric": C(MC, "[analysis]",
+                                "[correlation]\nsources = [\"joint_offset_theta2_deg\", "
+                                "\"eye_tilt_x_deg\"]\nmatrix = [[1.0, 0.5], [0.500004, 1.0]]\n"
+                                "[analysis]", "correlation.matrix", "0.500004"),
+    "key_with_escape": C(MC, "seed = 4", "seed = 4\n\"\\u001b[31mred\" = 1",
+                         "analysis.\\x1b[31mred"),
     # --- variants ----------------------------------------------------------------------------
     "variant_bad_experiment": C(MC, "[analysis]", "[variants.v]\nexperiment = \"mars\"\n"
                                 "[analysis]", "variants.v.experiment", "'mars'"),
@@ -478,8 +503,10 @@ def _tree(root: Path) -> dict:
     """Every path under root with its content hash (folders as None)."""
     out = {}
     for p in sorted(root.rglob("*")):
-        out[str(p.relative_to(root))] = (None if p.is_dir() and not p.is_symlink()
-                                         else hashlib.sha256(p.read_bytes()).hexdigest())
+        if p.is_symlink() or not p.is_file():  # folders, FIFOs: their presence
+            out[str(p.relative_to(root))] = "dir" if p.is_dir() else "other"
+        else:
+            out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest()
     return out
 
 
@@ -579,9 +606,37 @@ CLI_CASES = {
     "reports_no_folder": (["reports", "--studies", "nowhere"], ("nowhere", "no such folder")),
     "reports_out_empty": (["reports", "--studies", "studies", "--out", ""], ("--out ''",)),
     "reports_out_foreign": (["reports", "--studies", "studies", "--out", "results"],
-                            ("--out results/old", "did not write", "data.csv")),
+                            ("(for study old: results/old)", "did not write", "data.csv")),
     "locate_missing_image": (["locate", "nope.png", "--target", "1,2"], ("nope.png",)),
     "locate_bad_target": (["locate", "notes.txt", "--target", "x"], ("--target", "'x'")),
+    "study_fifo": (["run", "{fifo}"], ("fifo.toml", "not a regular file")),
+    "study_device": (["run", "/dev/null"], ("/dev/null", "not a regular file")),
+    "study_name_too_long": (["run", "x" * 300 + ".toml"], ("xxxx", "File name too long")),
+    "study_nested_deeply": (["run", "{deep}"], ("deep.toml", "nested too deeply")),
+    "study_too_large": (["run", "{huge}"], ("huge.toml", "larger than 1 MiB")),
+    "out_name_too_long": (["run", "{good}", "--out", "a" * 256], ("--out aaaa", "too long")),
+    "out_middle_too_long": (["run", "{good}", "--out", "x/" + "c" * 300 + "/y"],
+                            ("--out x/cccc", "too long")),
+    "out_unknown_user": (["run", "{good}", "--out", "~nosuchuser/x"],
+                         ("--out ~nosuchuser/x", "not a known home folder")),
+    "out_inside_a_result": (["run", "{good}", "--out", "res/inner"],
+                            ("--out res/inner", "inside the errorlab result")),
+    "out_old_result_with_user_file": (["run", "{good}", "--out", "oldres"],
+                                      ("--out oldres", "did not write", "measurements.csv")),
+    "samples_unicode_digits": (["run", "{good}", "--samples", "٢٠٤٨"], ("--samples",)),
+    "samples_for_a_sweep": (["run", "{sweep}", "--samples", "5000", "--out", "o"],
+                            ("--samples 5000", "not used by kind = sweep")),
+    "default_out_is_foreign": (["run", "{named_results}"],
+                               ("the default output folder out/old", "did not write")),
+    "reports_out_root": (["reports", "--studies", "studies", "--out", "/"],
+                         ("--out /", "root")),
+    "reports_out_home": (["reports", "--studies", "studies", "--out", "~"],
+                         ("--out ~", "home folder")),
+    "reports_duplicate_names": (["reports", "--studies", "dupes", "--out", "rp"],
+                                ("study.name = 'same'", "also the name of")),
+    "reports_studies_too_long": (["reports", "--studies", "q" * 300], ("--studies", "qqq")),
+    "locate_path_too_long": (["locate", "p" * 300 + ".png", "--target", "1,1"], ("pppp",)),
+    "bench_samples_huge": (["bench", "--samples", "10000000000"], ("--samples",)),
 }
 
 
@@ -604,7 +659,26 @@ def test_bad_cli_call(name, sandbox, no_compute, capsys):
     binary.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00\x01")
     bad = sandbox / "bad.toml"
     bad.write_text("[study\nkind=")
-    argv = [a.format(good=good, sobol=sobol, binary=binary, badtoml=bad) for a in argv]
+    os.mkfifo(sandbox / "fifo.toml")
+    (sandbox / "deep.toml").write_text("[scenario]\ntargets_deg = " + "[" * 600 + "]" * 600)
+    (sandbox / "huge.toml").write_text(MC + "# " + "x" * 2**20 + "\n")
+    (sandbox / "sweep.toml").write_text(SWEEP)
+    (sandbox / "named.toml").write_text(MC.replace("[study]", "[study]\nname = \"old\""))
+    (sandbox / "out" / "old").mkdir(parents=True)
+    (sandbox / "out" / "old" / "mine.txt").write_text("mine")
+    (sandbox / "dupes").mkdir()
+    for n in ("a", "b"):
+        (sandbox / "dupes" / f"{n}.toml").write_text(
+            MC.replace("[study]", "[study]\nname = \"same\""))
+    _result_folder(sandbox / "res")
+    old = sandbox / "oldres"  # an errorlab 0.1 result: no list of its files
+    old.mkdir()
+    (old / "summary.json").write_text('{"schema_version": 1, "errorlab_version": "0.1.0"}')
+    (old / "measurements.csv").write_text("1,2\n")
+    argv = [a.format(good=good, sobol=sobol, binary=binary, badtoml=bad,
+                     fifo=sandbox / "fifo.toml", deep=sandbox / "deep.toml",
+                     huge=sandbox / "huge.toml", sweep=sandbox / "sweep.toml",
+                     named_results=sandbox / "named.toml") for a in argv]
     before = _tree(sandbox.parent)
     rc = _run(argv)
     line = _one_line(capsys.readouterr().err)

@@ -128,8 +128,9 @@ def estimate(study: Study) -> Cost:
                         * sum(CONVERGENCE_SAMPLES)) * t
     memory = min(analysis["chunk_size"], n) * t * BYTES_PER_ROW
     if analysis["sampler"] == "lhs":
-        return Cost(evaluations, memory + n * d * 8, "an lhs design is held in memory whole",
-                    "analysis.samples")
+        # scipy builds the design with about four n x d float64 arrays alive at once
+        return Cost(evaluations, memory + 4 * n * d * 8, "an lhs design is held in memory "
+                    "whole", "analysis.samples")
     return Cost(evaluations, memory)
 
 

@@ -48,7 +48,11 @@ def parse(ctx) -> Config:
         if n in FUNCTION1_SOURCES and not scenario.through_image:
             raise unused_without_image(path, key)
         low, high, why = value_range(n, scenario)
-        values = Numbers("", unit=REGISTRY[n].unit, max_length=1000).check(path, key, vals)
+        values = Numbers("", unit=REGISTRY[n].unit, min_length=2,
+                         max_length=1000).check(path, key, vals)
+        if len(set(values)) < 2:
+            raise reject(path, key, vals, "at least two different values (a line is fitted "
+                         "through them)")
         for i, x in enumerate(values):
             if not low - 1e-12 <= x <= high + 1e-12:
                 raise reject(path, f"{key}[{i}]", x, why)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from .. import enable_x64
 from ..errors import GeometryError, InputError
+from ..schema import shown_text
 
 
 def cmd_sources(args) -> int:
@@ -62,7 +63,9 @@ def cmd_run(args) -> int:
     study = load_study(args.study, overrides={"samples": args.samples, "seed": args.seed},
                        allow_long=args.allow_long)
     out_text = args.out if args.out is not None else str(Path("out") / study.name)
-    check_out(out_text)  # before any work; Path("") would mean "."
+    # before any work; Path("") would mean "."
+    check_out(out_text, None if args.out is not None else
+              f"the default output folder {out_text} (no --out given)")
     out = Path(out_text)
     for note in study.notes:
         print(f"errorlab: note: {note}", file=sys.stderr)
@@ -77,25 +80,35 @@ def cmd_run(args) -> int:
 
 def cmd_reports(args) -> int:
     """Run every shipped study into reports/NAME (the reports kept in the repository)."""
-    from ..results import check_out
+    from ..results import check_container, check_out
     from ..runner import run_study
     from ..study import load_study
 
     folder = Path(args.studies)
-    if not folder.is_dir():
-        raise InputError(f"--studies {args.studies}: no such folder (allowed: a folder of "
-                         "study files, *.toml)")
-    paths = sorted(folder.glob("*.toml"))
+    try:
+        found = folder.is_dir()
+        paths = sorted(folder.glob("*.toml")) if found else []
+    except OSError as exc:
+        raise InputError(f"--studies {shown_text(args.studies)}: cannot be read "
+                         f"({exc.strerror})") from None
+    if not found:
+        raise InputError(f"--studies {shown_text(args.studies)}: no such folder (allowed: a "
+                         "folder of study files, *.toml)")
     if not paths:
-        raise InputError(f"{args.studies}: no study files (*.toml) found")
-    if not str(args.out).strip():
-        raise InputError("--out '' is not allowed (allowed: a folder path, e.g. --out "
-                         "reports)")
+        raise InputError(f"{shown_text(args.studies)}: no study files (*.toml) found")
+    check_container(args.out)
     # Validate every study and every output folder before writing any.
     studies = [load_study(p, allow_long=args.allow_long) for p in paths]
+    by_name: dict[str, str] = {}
+    for st in studies:
+        if st.name in by_name:
+            raise InputError(f"{st.path}: study.name = {st.name!r} is also the name of "
+                             f"{by_name[st.name]} (allowed: one study per name; both would "
+                             f"write {Path(args.out) / st.name})")
+        by_name[st.name] = st.path
     outs = [Path(args.out) / st.name for st in studies]
-    for out in outs:
-        check_out(out)
+    for st, out in zip(studies, outs, strict=True):
+        check_out(out, f"--out {shown_text(args.out)} (for study {st.name}: {out})")
     for st, out in zip(studies, outs, strict=True):
         run_study(st, out, progress=False,
                   command=f"errorlab run {st.path} --out {out}")
@@ -114,7 +127,7 @@ def cmd_bench(args) -> int:
 
     from ..bench.throughput import format_bench, run_bench
 
-    check_count("--samples", args.samples, 16384, 10**10)
+    check_count("--samples", args.samples, 16384, 10**8)
     check_count("--loop-samples", args.loop_samples, 1, 10**6)
     res = run_bench(samples=args.samples, loop_samples=args.loop_samples,
                     image=not args.no_image)
@@ -128,6 +141,15 @@ def check_count(flag: str, value: int, low: int, high: int) -> None:
     if not low <= value <= high:
         raise InputError(f"{flag} = {value} is not allowed (allowed: an integer in "
                          f"[{low}, {high:.0e}])")
+
+
+def integer(text: str) -> int:
+    """An argparse type: a decimal integer in ASCII digits (int() would take any
+    script's digits, '٢٠٤٨' among them)."""
+    s = text.strip()
+    if not (s.lstrip("+-").isascii() and s.lstrip("+-").isdigit()):
+        raise argparse.ArgumentTypeError(f"invalid integer: {shown_text(text)!r}")
+    return int(s)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -154,8 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("run", help="validate and run a study file")
     s.add_argument("study", help="study TOML file")
     s.add_argument("--out", help="output folder (default: out/STUDY_NAME)")
-    s.add_argument("--samples", type=int, help="override analysis.samples")
-    s.add_argument("--seed", type=int, help="override analysis.seed")
+    s.add_argument("--samples", type=integer, help="override analysis.samples")
+    s.add_argument("--seed", type=integer, help="override analysis.seed")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--allow-long", action="store_true",
                    help="run a study estimated to take more than 30 minutes")
@@ -177,8 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_paper)
 
     s = sub.add_parser("bench", help="throughput of the full workflow (CPU, float64)")
-    s.add_argument("--samples", type=int, default=2_000_000)
-    s.add_argument("--loop-samples", type=int, default=2000,
+    s.add_argument("--samples", type=integer, default=2_000_000)
+    s.add_argument("--loop-samples", type=integer, default=2000,
                    help="samples for the per-sample NumPy loop reference")
     s.add_argument("--no-image", action="store_true", help="skip the image benchmark")
     s.add_argument("--sobol", action="store_true",
@@ -186,9 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "bootstrap) beside SALib, or beside the previous NumPy estimator "
                         "without SALib; each in a fresh process; exit 1 if an estimate "
                         "misses the analytic indices")
-    s.add_argument("--sobol-n", type=int, default=1 << 20,
+    s.add_argument("--sobol-n", type=integer, default=1 << 20,
                    help="base points N, a power of two (default 2^20)")
-    s.add_argument("--sobol-bootstrap", type=int, default=100,
+    s.add_argument("--sobol-bootstrap", type=integer, default=100,
                    help="bootstrap resamples (default 100)")
     s.add_argument("--sobol-baseline", default="auto",
                    choices=("auto", "salib", "reference", "all"),
@@ -221,14 +243,14 @@ def _on_signal(signum, frame):
 def main(argv=None) -> int:
     from ..devices import configure_host_devices
 
-    configure_host_devices()
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    enable_x64()
+    # First of all, so that an interrupt during the start-up is handled too.
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)} \
         if main_thread else {}
     try:
+        configure_host_devices()
+        args = build_parser().parse_args(argv)
+        enable_x64()
         return args.func(args)
     except (InputError, GeometryError) as exc:
         print(f"errorlab: error: {' '.join(str(exc).split())}", file=sys.stderr)

@@ -16,7 +16,7 @@ import math
 import time
 
 from ..errors import InputError
-from . import check_count
+from . import check_count, integer
 
 HELP = "D_pixel characterisation of the disc detector on synthetic images, and its speed"
 MIN_SIZE_PX = 16  # the smallest synthetic image
@@ -33,14 +33,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                     "time to detect the disc and locate a target in one image.")
     p.add_argument("--noise", default="0,0.02,0.05,0.1,0.2",
                    help="comma-separated noise SDs (default 0,0.02,0.05,0.1,0.2)")
-    p.add_argument("--n-images", type=int, default=40,
+    p.add_argument("--n-images", type=integer, default=40,
                    help="synthetic images per noise level (default 40)")
-    p.add_argument("--size-px", type=int, default=1024,
+    p.add_argument("--size-px", type=integer, default=1024,
                    help="side of the square synthetic images [px] (default 1024)")
     p.add_argument("--reference", choices=("fundus", "cornea"), default="fundus",
                    help="fundus image disc (default) or cornea")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--bench-size-px", type=int, default=2000,
+    p.add_argument("--seed", type=integer, default=0, help="random seed (default 0)")
+    p.add_argument("--bench-size-px", type=integer, default=2000,
                    help="side of the image timed for the speed [px] (default 2000)")
     p.set_defaults(func=run)
     return p

@@ -8,12 +8,14 @@ refuses missing, unreadable, tiny and blank images with a one-line ``InputError`
 from __future__ import annotations
 
 import os
+import stat
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from ..schema import shown_text
 from .detect import BLANK_RANGE, CHANNELS
 
 
@@ -36,11 +38,17 @@ def load_image(path: str | os.PathLike, channel: str = "luminance") -> np.ndarra
     if channel not in CHANNELS:
         raise InputError(f"channel = {channel!r} is not allowed (allowed: {', '.join(CHANNELS)})")
     p = Path(path)
-    if not p.exists():
-        raise InputError(f"{p}: no such file")
-    if p.is_dir():
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise InputError(f"{shown_text(str(p))}: no such file") from None
+    except OSError as exc:
+        raise InputError(f"{shown_text(str(p))}: cannot be read ({exc.strerror})") from None
+    if stat.S_ISDIR(st.st_mode):
         raise InputError(f"{p}: is a directory, not an image file")
-    if p.stat().st_size == 0:
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(f"{p}: is not a regular file (allowed: an image file)")
+    if st.st_size == 0:
         raise InputError(f"{p}: empty file, not an image")
     raw = _read_pixels(p)
     gray = _to_gray(raw, channel, p)

@@ -83,17 +83,29 @@ def _random_rows(n: int, d: int, seed: int, start: int) -> np.ndarray:
     return out
 
 
+# The last Sobol' engine of each (d, seed), and the row it stands at: a run asks for its
+# rows in order, chunk after chunk, and a fresh engine would fast-forward from row 0 for
+# every chunk (O(N^2 / chunk) over a run).
+_SOBOL_ENGINES: dict = {}
+
+
 def _sobol_rows(n: int, d: int, seed: int, start: int) -> np.ndarray:
-    engine = qmc.Sobol(d, scramble=True, **_qmc_kwargs(qmc.Sobol, seed))
+    engine, at = _SOBOL_ENGINES.get((d, seed), (None, -1))
+    if engine is None or at != start:
+        engine = qmc.Sobol(d, scramble=True, **_qmc_kwargs(qmc.Sobol, seed))
+        if start > 0:
+            # scipy's fast_forward(0) on a fresh engine underflows (it forwards by n - 1).
+            engine.fast_forward(start)
     if start + n > engine.maxn:
         raise ValueError(f"sobol sequence has at most {engine.maxn} rows, asked for {start + n}")
-    if start > 0:
-        # scipy's fast_forward(0) on a fresh engine underflows (it forwards by n - 1 internally).
-        engine.fast_forward(start)
     # Chunks of arbitrary size are intentional here; balance is a property of the whole run.
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="The balance properties of Sobol")
-        return engine.random(n)
+        rows = engine.random(n)
+    if len(_SOBOL_ENGINES) > 8:
+        _SOBOL_ENGINES.clear()
+    _SOBOL_ENGINES[(d, seed)] = (engine, start + n)
+    return rows
 
 
 @functools.lru_cache(maxsize=4)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -29,7 +30,17 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.workflow import Scenario
-from ..schema import Field, Text, as_table, check_table, reject, shown, suggest, unknown_key
+from ..schema import (
+    Field,
+    Text,
+    as_table,
+    check_table,
+    reject,
+    shown,
+    shown_text,
+    suggest,
+    unknown_key,
+)
 from ..sources import Correlation
 from .limits import (
     ANALYSIS,
@@ -59,6 +70,8 @@ from .sourcespecs import (
     unknown_source,
 )
 
+# A study with the most targets allowed is about 30 kB; anything much larger is not one.
+MAX_STUDY_BYTES = 2**20
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 
 
@@ -149,28 +162,43 @@ def load_study(path: str | Path, overrides: dict | None = None, *,
     named '--KEY' in errors). A run estimated above LONG_RUN_S is refused unless
     ``allow_long``."""
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder, not a study file (allowed: a .toml file)")
+    shown_path = shown_text(str(path))
     try:
-        raw = path.read_bytes()
+        mode = path.stat().st_mode
     except FileNotFoundError:
-        raise InputError(f"{path}: no such study file") from None
+        raise InputError(f"{shown_path}: no such study file") from None
     except OSError as exc:
-        raise InputError(f"{path}: cannot read the study file ({exc.strerror})") from None
+        raise InputError(f"{shown_path}: cannot read the study file ({exc.strerror})") from None
+    if stat.S_ISDIR(mode):
+        raise InputError(f"{shown_path}: is a folder, not a study file (allowed: a .toml file)")
+    if not stat.S_ISREG(mode):  # a FIFO or a device would block or never end
+        raise InputError(f"{shown_path}: is not a regular file (allowed: a .toml file)")
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_STUDY_BYTES + 1)
+    except OSError as exc:
+        raise InputError(f"{shown_path}: cannot read the study file ({exc.strerror})") from None
+    if len(raw) > MAX_STUDY_BYTES:
+        raise InputError(f"{shown_path}: is larger than {MAX_STUDY_BYTES // 2**20} MiB "
+                         "(allowed: a study file; the largest table it may hold is "
+                         f"{MAX_TARGETS} targets)")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not a UTF-8 text file (byte {exc.start}: a study is "
-                         "UTF-8 TOML)") from None
+        raise InputError(f"{shown_path}: not a UTF-8 text file (byte {exc.start}: a study "
+                         "is UTF-8 TOML)") from None
     text = text.removeprefix("\ufeff")  # a byte-order mark is not TOML, but harmless
     if "\x00" in text:
-        raise InputError(f"{path}: not a text file (it holds NUL bytes; a study is UTF-8 "
-                         "TOML)")
+        raise InputError(f"{shown_path}: not a text file (it holds NUL bytes; a study is "
+                         "UTF-8 TOML)")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
-    return parse_study(data, str(path), text, overrides, allow_long=allow_long)
+        raise InputError(f"{shown_path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{shown_path}: not valid TOML for a study (arrays or tables "
+                         "nested too deeply)") from None
+    return parse_study(data, shown_path, text, overrides, allow_long=allow_long)
 
 
 def parse_study(data: dict, path: str = "<study>", text: str = "",

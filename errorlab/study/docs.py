@@ -34,3 +34,32 @@ def kinds_markdown() -> str:
         keys = ", ".join(f"`{a}`" for a in sorted(k.analysis_keys)) or "—"
         rows.append(f"| `{k.kind}` | {k.summary_line} | {tables} | {keys} |")
     return "\n".join(rows)
+
+
+BLOCKS = {"study-keys": schema_markdown, "study-kinds": kinds_markdown}
+
+
+def update_readme(path) -> bool:
+    """Rewrite the generated tables of the README (between their comment markers);
+    True if anything changed."""
+    import re
+    from pathlib import Path
+
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    new = text
+    for name, make in BLOCKS.items():
+        pattern = re.compile(rf"(<!-- {name}:[^>]*-->\n).*?(\n<!-- /{name} -->)", re.S)
+        new = pattern.sub(lambda m, make=make: m.group(1) + make() + m.group(2), new)
+    if new != text:
+        path.write_text(new, encoding="utf-8")
+    return new != text
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+
+    if sys.argv[1:2] == ["--write"]:
+        print("updated" if update_readme(sys.argv[2]) else "unchanged")
+    else:
+        print(schema_markdown(), kinds_markdown(), sep="\n\n")

@@ -32,6 +32,7 @@ BYTES_PER_ROW = 1024
 MEMORY_LIMIT_BYTES = 4 * 2**30
 ROWS_PER_S = 1.0e6
 LONG_RUN_S = 1800.0
+MAX_CHUNK_ROWS = 2**22  # samples x targets of one chunk
 
 ANALYSIS: dict[str, dict[str, Field]] = {
     "analysis": {
@@ -68,8 +69,12 @@ def parse_analysis(path: str, kind, table, overrides, scenario, notes: list) -> 
     analysis = check_table(path, "analysis", table, ANALYSIS["analysis"],
                            subtables=("thresholds",))
     for k, v in (overrides or {}).items():
-        if v is not None:
-            analysis[k] = ANALYSIS["analysis"][k].check(path, f"--{k}", v)
+        if v is None:
+            continue
+        if k not in kind.analysis_keys:
+            raise InputError(f"--{k} {v} is not used by kind = {kind.kind} (allowed: only "
+                             "with a kind that samples; remove it)")
+        analysis[k] = ANALYSIS["analysis"][k].check(path, f"--{k}", v)
     given = as_table(path, "analysis.thresholds", table.get("thresholds", {}))
     fields = ANALYSIS["analysis.thresholds"]
     thresholds = {}
@@ -87,10 +92,13 @@ def parse_analysis(path: str, kind, table, overrides, scenario, notes: list) -> 
         thresholds[new] = fields[new].check(path, f"analysis.thresholds.{name}", value)
     analysis["thresholds"] = thresholds
     n_targets = len(scenario.targets_deg)
+    if "chunk_size" not in table:  # the default, kept within the memory bound
+        analysis["chunk_size"] = min(analysis["chunk_size"],
+                                     max(1024, (MAX_CHUNK_ROWS // n_targets) // 1024 * 1024))
     if analysis["keep_samples"] and analysis["samples"] * n_targets > 2_000_000:
         raise reject(path, "analysis.keep_samples", True, "false for more than 2e6 rows "
                      "(samples x targets); the statistics do not need the samples")
-    if analysis["chunk_size"] * n_targets > 2**22:
+    if analysis["chunk_size"] * n_targets > MAX_CHUNK_ROWS:
         raise reject(path, "analysis.chunk_size", analysis["chunk_size"],
                      f"chunk_size x {n_targets} targets <= 2^22 (about 1 kB of memory each)")
     return {k: v for k, v in analysis.items() if k in kind.analysis_keys}

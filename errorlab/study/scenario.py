@@ -64,8 +64,9 @@ SCENARIO: dict[str, dict[str, Field]] = {
         "max_depth_mm": Number("deepest insertion", 30.0, "mm", low=0.0, high=100.0,
                                low_open=True),
         "trocar_selection": Choice("trocar choice", "nearest", options=("nearest", "soft")),
-        "selection_temperature_mm": Number("temperature of the soft choice", 0.3, "mm",
-                                           low=0.0, high=100.0, low_open=True),
+        "selection_temperature_mm": Number("temperature of the soft choice (below 1e-3 mm "
+                                           "the softmax weights underflow)", 0.3, "mm",
+                                           low=1e-3, high=100.0),
     },
     "scenario.robot": {
         "lever_mm": Number("actuator lever L (calibrated)", RobotModel().lever_mm, "mm",
@@ -95,6 +96,35 @@ def unused_without_image(path: str, key: str) -> InputError:
                       "targets are given in polar coordinates, so Function 1, the image and "
                       "kappa do not act; allowed: set scenario.through_image = true, or "
                       "remove it)")
+
+
+MIN_SEPARATION_DEG = 0.01
+
+
+def _angle_gap_deg(a: float, b: float) -> float:
+    d = abs(a - b) % 360.0
+    return min(d, 360.0 - d)
+
+
+def _check_distinct_directions(path: str, targets, offsets) -> None:
+    """No two trocars at one azimuth (offsets are clock angles, modulo 360 deg) and no
+    target twice (a duplicate would count twice in the pooled statistics)."""
+    for i in range(len(offsets)):
+        for j in range(i):
+            if _angle_gap_deg(offsets[i], offsets[j]) < MIN_SEPARATION_DEG:
+                raise reject(path, f"scenario.trocars.offsets_deg[{i}]", offsets[i],
+                             f"an azimuth at least {MIN_SEPARATION_DEG:g} deg from every other "
+                             f"trocar (offsets_deg[{j}] = {offsets[j]:g}, modulo 360)")
+    unit = []
+    for i, (theta, phi) in enumerate(targets):
+        th, ph = np.radians(theta), np.radians(phi)
+        v = np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+        for j, w in enumerate(unit):
+            if np.degrees(np.arccos(np.clip(v @ w, -1.0, 1.0))) < 1e-6:
+                raise reject(path, f"scenario.targets_deg[{i}]", [theta, phi],
+                             f"a direction different from targets_deg[{j}] (a target given "
+                             "twice counts twice in the pooled statistics)")
+        unit.append(v)
 
 
 def parse_scenario(path: str, data: dict) -> Scenario:
@@ -130,6 +160,7 @@ def parse_scenario(path: str, data: dict) -> Scenario:
     if not ins["insert_mm"] < ins["length_mm"]:
         raise reject(path, "scenario.instrument.insert_mm", ins["insert_mm"],
                      f"< length_mm = {ins['length_mm']:g} mm")
+    _check_distinct_directions(path, sc["targets_deg"], tro["offsets_deg"])
     planner = dict(sub["planner"])
     kw = dict(
         eye=EyeGeometry(**eye),
@@ -144,4 +175,5 @@ def parse_scenario(path: str, data: dict) -> Scenario:
     try:
         return make_scenario(np.asarray(sc["targets_deg"]), sc["centre_deg"], **kw)
     except ValueError as exc:  # targets imaged outside the fundus image
-        raise InputError(f"{path}: scenario.targets_deg: {exc}") from None
+        raise InputError(f"{path}: scenario.targets_deg: {' '.join(str(exc).split())}") \
+            from None
