@@ -56,10 +56,12 @@ def cmd_paper(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from ..cache import enable_compilation_cache
     from ..results import check_out
     from ..runner import run_study
     from ..study import load_study
 
+    enable_compilation_cache(not args.no_cache)
     study = load_study(args.study, overrides={"samples": args.samples, "seed": args.seed},
                        allow_long=args.allow_long)
     out_text = args.out if args.out is not None else str(Path("out") / study.name)
@@ -80,6 +82,7 @@ def cmd_run(args) -> int:
 
 def cmd_reports(args) -> int:
     """Run every shipped study into reports/NAME (the reports kept in the repository)."""
+    from ..cache import enable_compilation_cache
     from ..results import check_container, check_out
     from ..runner import run_study
     from ..study import load_study
@@ -97,6 +100,7 @@ def cmd_reports(args) -> int:
     if not paths:
         raise InputError(f"{shown_text(args.studies)}: no study files (*.toml) found")
     check_container(args.out)
+    enable_compilation_cache(not args.no_cache)
     # Validate every study and every output folder before writing any.
     studies = [load_study(p, allow_long=args.allow_long) for p in paths]
     by_name: dict[str, str] = {}
@@ -117,6 +121,9 @@ def cmd_reports(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    from ..cache import enable_compilation_cache
+
+    enable_compilation_cache(not args.no_cache)
     if args.sobol:
         from ..bench.sobol import format_sobol_bench, run_sobol_bench
 
@@ -173,7 +180,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"errorlab {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("run", help="validate and run a study file")
+    compiles = _Parser(add_help=False)
+    compiles.add_argument("--no-cache", action="store_true",
+                          help="do not use the persistent compilation cache (errorlab.cache)")
+
+    s = sub.add_parser("run", help="validate and run a study file", parents=[compiles])
     s.add_argument("study", help="study TOML file")
     s.add_argument("--out", help="output folder (default: out/STUDY_NAME)")
     s.add_argument("--samples", type=integer, help="override analysis.samples")
@@ -183,7 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run a study estimated to take more than 30 minutes")
     s.set_defaults(func=cmd_run)
 
-    s = sub.add_parser("reports", help="regenerate reports/ from every shipped study")
+    s = sub.add_parser("reports", help="regenerate reports/ from every shipped study",
+                       parents=[compiles])
     s.add_argument("--studies", default="studies", help="folder of study files")
     s.add_argument("--out", default="reports", help="where the reports go")
     s.add_argument("--allow-long", action="store_true",
@@ -198,7 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_paper)
 
-    s = sub.add_parser("bench", help="throughput of the full workflow (CPU, float64)")
+    s = sub.add_parser("bench", help="throughput of the full workflow (CPU, float64)",
+                       parents=[compiles])
     s.add_argument("--samples", type=integer, default=2_000_000)
     s.add_argument("--loop-samples", type=integer, default=2000,
                    help="samples for the per-sample NumPy loop reference")

@@ -71,11 +71,18 @@ def _outputs_and_vectors(scenario, nominal_index, x):
 
 @jax.jit
 def _value_and_jacobian(scenario, nominal_index, x):
-    """Shared by every problem of the same scenario structure (one compilation)."""
+    """f(x) and its Jacobian from one forward-mode pass (jacfwd's pushforward with the
+    primal kept), so the model is traced once; shared by every problem of the same
+    scenario structure (one compilation)."""
     def f(v):
         return _outputs_and_vectors(scenario, nominal_index, v)
 
-    return f(x), jax.jacfwd(f)(x)
+    def pushforward(t):
+        return jax.jvp(f, (x,), (t,))
+
+    value, columns = jax.vmap(pushforward, out_axes=(None, -1))(jnp.eye(x.shape[0],
+                                                                         dtype=x.dtype))
+    return value, columns
 
 
 def _gauss3(n_log2: int = 16) -> np.ndarray:
