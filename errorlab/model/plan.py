@@ -169,12 +169,6 @@ def joint_sincos_local(w):
     return (-x / k, jnp.sqrt(rho2) / k), t4, k
 
 
-def joint_angles_local(w):
-    """(theta2, theta4, Z) of a robot-frame vector w (see ``joint_angles``)."""
-    t2, t4, k = joint_sincos_local(w)
-    return fm.atan2(*t2), fm.atan2(*t4), k
-
-
 def instrument_local(theta2, theta4):
     """rotx(theta4) roty(theta2) (0, 0, -1) = (-s2, c2 s4, -c2 c4), elementwise; each
     angle [rad] or its (sin, cos)."""

@@ -39,19 +39,6 @@ def rotz(a):
     return _stack([[c, -s, z], [s, c, z], [z, z, o]])
 
 
-def axis_angle(axis, a):
-    """Rotation by ``a`` [rad] about the unit vector ``axis`` (Rodrigues' formula)."""
-    axis = jnp.asarray(axis)
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zero = jnp.zeros_like(x)
-    k = _stack([[zero, -z, y], [z, zero, -x], [-y, x, zero]])
-    a = jnp.asarray(a)[..., None, None]
-    eye = jnp.eye(3, dtype=k.dtype)
-    s, c = sincos(a)
-    return eye + s * k + (1.0 - c) * (k @ k)
-
-
-
 # Rotations applied to vectors without forming matrices. Under vmap a 3x3 product is
 # a batched dot that XLA's CPU backend runs as many tiny GEMMs; these closed forms
 # are elementwise and fuse (``errorlab bench``).
@@ -140,7 +127,7 @@ def rotate_z(a, v):
 
 
 def rotate(axis, a, v):
-    """axis_angle(axis, a) @ v by Rodrigues: v c + (k x v) s + k (k . v)(1 - c)."""
+    """rot(axis, a) @ v (Rodrigues, docs/model.md section 1): v c + (k x v) s + k (k . v)(1 - c)."""
     s, c = angle_sincos(a)
     kx, ky, kz = _parts(axis)
     x, y, z = _parts(v)
