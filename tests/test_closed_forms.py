@@ -11,27 +11,37 @@ import numpy as np
 import pytest
 
 from errorlab.model.execute import Instrument, bend_angle_rad, bend_sincos
+from errorlab.model.fastmath import sincos
 from errorlab.model.plan import joint_angles, joint_sincos_local, robot_frame, turn_to_side
-from errorlab.model.robot import RobotModel, initial_position, working_angle_rad, working_angle_sin
-from errorlab.model.rotations import angle_sum, rotz, unit_pair
+from errorlab.model.robot import (
+    RobotModel,
+    initial_position,
+    initial_position_sincos,
+    working_angle_rad,
+    working_angle_sin,
+)
+from errorlab.model.rotations import angle_sum, atan2_sincos, rotz
+from errorlab.types import SinCos
 
 RNG = np.random.default_rng(20261213)
 
 
-def test_angle_sum_of_pairs_and_angles():
+def test_angle_sum_of_pairs():
     a, b, c = RNG.uniform(-7.0, 7.0, (3, 500))
     want = np.sin(a + b - c), np.cos(a + b - c)
-    for args in [(a, b, -c), ((np.sin(a), np.cos(a)), b, (np.sin(-c), np.cos(-c)))]:
-        got = angle_sum(*(tuple(jnp.asarray(x) for x in v) if isinstance(v, tuple)
-                          else jnp.asarray(v) for v in args))
+    numpy_pairs = [SinCos(jnp.asarray(np.sin(x)), jnp.asarray(np.cos(x))) for x in (a, b, -c)]
+    fastmath_pairs = [sincos(jnp.asarray(x)) for x in (a, b, -c)]
+    for pairs in [numpy_pairs, fastmath_pairs]:
+        got = angle_sum(*pairs)
+        assert isinstance(got, SinCos)
         np.testing.assert_allclose(got, want, atol=2e-15)
 
 
-def test_unit_pair_is_sincos_of_atan2_including_axes_and_origin():
+def test_atan2_sincos_is_sincos_of_atan2_including_axes_and_origin():
     y, x = RNG.normal(size=(2, 400)) * np.exp(RNG.uniform(-20, 20, (2, 400)))
     y = np.concatenate([y, [0.0, 0.0, 1.0, -2.0, 0.0]])
     x = np.concatenate([x, [3.0, -3.0, 0.0, 0.0, 0.0]])
-    s, c = unit_pair(jnp.asarray(y), jnp.asarray(x))
+    s, c = atan2_sincos(jnp.asarray(y), jnp.asarray(x))
     t = np.arctan2(y, x)
     np.testing.assert_allclose(s, np.sin(t), atol=4e-16)
     np.testing.assert_allclose(c, np.cos(t), atol=4e-16)
@@ -85,6 +95,6 @@ def test_initial_position_from_a_sincos_pair_equals_from_the_angle(mode):
     robot = RobotModel(initial_position=mode)
     g = jnp.asarray(RNG.uniform(-0.4, 0.4, 300))
     by_angle = jax.vmap(lambda a: initial_position(robot, a))(g)
-    by_pair = jax.vmap(lambda a: initial_position(robot, (jnp.sin(a), jnp.cos(a))))(g)
+    by_pair = jax.vmap(lambda a: initial_position_sincos(robot, SinCos(jnp.sin(a), jnp.cos(a))))(g)
     np.testing.assert_allclose(by_pair.position_mm, by_angle.position_mm, atol=1e-12)
     np.testing.assert_array_equal(by_pair.at_stroke_limit, by_angle.at_stroke_limit)

@@ -28,6 +28,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from ..types import SinCos
 from . import fastmath as fm
 from .fastmath import sincos
 from .plan import (
@@ -44,7 +45,7 @@ from .rotations import (
     angle_sum,
     blend,
     dot3,
-    negate_angle,
+    negated,
     norm3,
     rotate,
     rotate_x,
@@ -67,12 +68,12 @@ def bend_angle_rad(offset_mm, instrument: Instrument):
     return fm.atan(offset_mm / (instrument.length_mm - instrument.insert_mm))
 
 
-def bend_sincos(offset_mm, instrument: Instrument):
+def bend_sincos(offset_mm, instrument: Instrument) -> SinCos:
     """(sin, cos) of ``bend_angle_rad``: (t, 1) / sqrt(1 + t^2), t = x_error / (l - l_ins).
     The execution only rotates by the bend, so it needs no arctan."""
     t = offset_mm / (instrument.length_mm - instrument.insert_mm)
     c = 1.0 / jnp.sqrt(1.0 + t * t)
-    return t * c, c
+    return SinCos(t * c, c)
 
 
 @pytree_dataclass
@@ -88,8 +89,8 @@ class World:
     robot_alignment_z: jnp.ndarray
     trocar_roll: jnp.ndarray
     trocar_yaw: jnp.ndarray
-    bend_x: jnp.ndarray  # instrument bend added to theta2 [rad], or its (sin, cos)
-    bend_y: jnp.ndarray  # ... added to theta4
+    bend_x: SinCos  # of the instrument bend added to theta2
+    bend_y: SinCos  # ... added to theta4
     joint_offset_theta2: jnp.ndarray
     joint_offset_theta4: jnp.ndarray
     joint_offset_depth_mm: jnp.ndarray
@@ -120,7 +121,7 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     # applied to vectors one rotation at a time: elementwise, no 3x3 products.
     t_ax, _, n_ax = trocar_frame(rcm)
     # Each angle's (sin, cos) once: the inverse frame rotates by the negated angles.
-    ini = (plan.theta_ini_sincos[..., 0], plan.theta_ini_sincos[..., 1])
+    ini = plan.theta_ini_sincos
     roll, yaw = sincos(world.trocar_roll), sincos(world.trocar_yaw)
     dpsi = sincos(world.robot_alignment_z)
 
@@ -131,18 +132,16 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
         return rotate_z(dpsi, v)
 
     def frame_apply_t(v):
-        v = rotate_z(negate_angle(dpsi), v)
-        v = rotate(n_ax, negate_angle(yaw), v)
-        v = rotate(t_ax, negate_angle(roll), v)
+        v = rotate_z(negated(dpsi), v)
+        v = rotate(n_ax, negated(yaw), v)
+        v = rotate(t_ax, negated(roll), v)
         return to_robot(ini, side, v)
 
     # Commanded joints = planned + kinematic offset + bend, by their (sin, cos): the
     # planned angles are known that way (plan.joint_sincos_local), so only the two
     # offsets need a sincos per sample.
-    cmd2 = angle_sum((plan.theta2_sincos[..., 0], plan.theta2_sincos[..., 1]),
-                     world.joint_offset_theta2, world.bend_x)
-    cmd4 = angle_sum((plan.theta4_sincos[..., 0], plan.theta4_sincos[..., 1]),
-                     world.joint_offset_theta4, world.bend_y)
+    cmd2 = angle_sum(plan.theta2_sincos, sincos(world.joint_offset_theta2), world.bend_x)
+    cmd4 = angle_sum(plan.theta4_sincos, sincos(world.joint_offset_theta4), world.bend_y)
     depth = plan.depth_mm + world.joint_offset_depth_mm
     u = frame_apply(instrument_local(cmd2, cmd4))
     # Where the line rcm + s u leaves the sphere |p| = r: the larger root of
@@ -161,13 +160,14 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     # The joint-space error, planned minus required = (planned + offsets) - true joint
     # angle = commanded - true: the angle of the pair cmd (-) true, in (-180, 180] deg.
     true2, true4, true_depth = joint_sincos_local(frame_apply_t(targets_w - rcm))
-    err2 = fm.atan2(*angle_sum(cmd2, negate_angle(true2)))
-    err4 = fm.atan2(*angle_sum(cmd4, negate_angle(true4)))
+    err2 = fm.atan2(*angle_sum(cmd2, negated(true2)))
+    err4 = fm.atan2(*angle_sum(cmd4, negated(true4)))
     needz = true_depth - world.joint_offset_depth_mm
 
     vis_body = visible_centre_body(world.alpha, world.beta, world.radius_mm)
-    vis_w = rotate_x(world.microscope_level_x,
-                     rotate_y(world.microscope_level_y, tilt_apply(a, b, vis_body)))
+    vis_tilted = tilt_apply(a, b, vis_body)
+    vis_levelled_y = rotate_y(sincos(world.microscope_level_y), vis_tilted)
+    vis_w = rotate_x(sincos(world.microscope_level_x), vis_levelled_y)
     centre_w = tilt_apply(a, b, world.centre_body)
     outside = wider_than(targets_w, vis_w[None, :], visible_half_angle_rad)
     return Outcome(

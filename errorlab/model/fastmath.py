@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import erfc
 
+from ..types import SinCos
+
 _PIO2_1 = 1.57079632673412561417e00  # first 33 bits of pi/2
 _PIO2_2 = 6.07710050630396597660e-11  # second 33 bits
 _PIO2_2T = 2.02226624879595063154e-21  # pi/2 - (_PIO2_1 + _PIO2_2)
@@ -33,10 +35,10 @@ def _poly(z, coef):
     return acc
 
 
-def sincos_reduced(r):
+def sincos_reduced(r) -> SinCos:
     """(sin r, cos r) for |r| <= pi/4 (the polynomials alone, no reduction)."""
     z = r * r
-    return r + r * z * _poly(z, _SIN), 1.0 - 0.5 * z + z * z * _poly(z, _COS)
+    return SinCos(r + r * z * _poly(z, _SIN), 1.0 - 0.5 * z + z * z * _poly(z, _COS))
 
 
 def _sincos64(x):
@@ -55,15 +57,15 @@ def _sincos64(x):
     # it rotates. A division is an operation XLA does not duplicate; it stores the
     # result once (errorlab bench: the model 1.36 -> 0.95 us/sample on one core).
     n = jnp.sqrt(sin * sin + cos * cos)
-    return sin / n, cos / n
+    return SinCos(sin / n, cos / n)
 
 
 @jax.custom_jvp
-def sincos(x):
-    """(sin x, cos x)."""
+def sincos(x) -> SinCos:
+    """(sin x, cos x) of x [rad]."""
     x = jnp.asarray(x)
     if x.dtype != jnp.float64:
-        return jnp.sin(x), jnp.cos(x)
+        return SinCos(jnp.sin(x), jnp.cos(x))
     return _sincos64(x)
 
 
@@ -71,7 +73,7 @@ def sincos(x):
 def _sincos_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
     s, c = sincos(x)
-    return (s, c), (c * dx, -s * dx)
+    return SinCos(s, c), SinCos(c * dx, -s * dx)
 
 
 def sin(x):

@@ -13,28 +13,28 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..types import SinCos
 from . import fastmath as fm
 from .checks import check_interval, check_positive
 from .fastmath import sincos
 from .pytree import pytree_dataclass, static_field
 from .robot import (
     RobotModel,
-    initial_position,
+    initial_position_sincos,
     theta4_limit_rad,
     working_angle_rad,
     working_angle_sin,
 )
 from .rotations import (
-    angle_sincos,
+    atan2_sincos,
     blend,
     dot3,
-    negate_angle,
+    negated,
     norm3,
     rotate_x,
     rotx,
     roty,
     rotz,
-    unit_pair,
 )
 from .scene import side_rotation_rad, tilt_apply
 
@@ -141,18 +141,26 @@ def turn_to_side(side: int, v):
     return v * jnp.asarray([-1.0, -1.0, 1.0], dtype=v.dtype)
 
 
-def to_robot(theta_ini, side: int, v_world):
-    """F^T v = rotx(theta_ini) rotz(-psi_side) v, without forming F (elementwise);
-    theta_ini [rad] or its (sin, cos)."""
+def to_robot(theta_ini: SinCos, side: int, v_world):
+    """F^T v = rotx(theta_ini) rotz(-psi_side) v, without forming F (elementwise), for
+    theta_ini given by its (sin, cos)."""
     return rotate_x(theta_ini, turn_to_side(side, v_world))
 
 
-def from_robot(theta_ini, side: int, w):
+def from_robot(theta_ini: SinCos, side: int, w):
     """F w = rotz(psi_side) rotx(-theta_ini) w."""
-    return turn_to_side(side, rotate_x(negate_angle(theta_ini), w))
+    return turn_to_side(side, rotate_x(negated(theta_ini), w))
 
 
-def joint_sincos_local(w):
+class JointSinCos(NamedTuple):
+    """Joint targets by their (sin, cos), and the depth (docs/model.md section 8)."""
+
+    theta2: SinCos
+    theta4: SinCos
+    depth_mm: jnp.ndarray
+
+
+def joint_sincos_local(w) -> JointSinCos:
     """((sin, cos) theta2, (sin, cos) theta4, Z) of a robot-frame vector w, without
     inverse trigonometry.
 
@@ -165,15 +173,15 @@ def joint_sincos_local(w):
     x, y, z = w[..., 0], w[..., 1], w[..., 2]
     rho2 = y * y + z * z
     k = jnp.sqrt(x * x + rho2)
-    t4 = unit_pair(y, -z)
-    return (-x / k, jnp.sqrt(rho2) / k), t4, k
+    t4 = atan2_sincos(y, -z)
+    return JointSinCos(SinCos(-x / k, jnp.sqrt(rho2) / k), t4, k)
 
 
-def instrument_local(theta2, theta4):
-    """rotx(theta4) roty(theta2) (0, 0, -1) = (-s2, c2 s4, -c2 c4), elementwise; each
-    angle [rad] or its (sin, cos)."""
-    s2, c2 = angle_sincos(theta2)
-    s4, c4 = angle_sincos(theta4)
+def instrument_local(theta2: SinCos, theta4: SinCos):
+    """rotx(theta4) roty(theta2) (0, 0, -1) = (-s2, c2 s4, -c2 c4), elementwise, for
+    the angles given by their (sin, cos)."""
+    s2, c2 = theta2
+    s4, c4 = theta4
     return jnp.stack([-s2, c2 * s4, -c2 * c4], axis=-1)
 
 
@@ -238,7 +246,7 @@ class Plan(NamedTuple):
     robot_frame: jnp.ndarray
     theta_ini_required_deg: jnp.ndarray
     theta_ini_deg: jnp.ndarray
-    theta_ini_sincos: jnp.ndarray  # (2,) sin, cos of theta_ini, exact from the geometry
+    theta_ini_sincos: SinCos  # of theta_ini, exact from the geometry
     theta_ini_limited: jnp.ndarray
     gamma_deg: jnp.ndarray
     initial_position_mm: jnp.ndarray
@@ -248,8 +256,8 @@ class Plan(NamedTuple):
     theta4_limit_deg: jnp.ndarray
     theta2_deg: jnp.ndarray  # (T,)
     theta4_deg: jnp.ndarray  # (T,)
-    theta2_sincos: jnp.ndarray  # (T, 2) sin, cos of theta2 (what execute uses)
-    theta4_sincos: jnp.ndarray  # (T, 2)
+    theta2_sincos: SinCos  # (T,) each: of theta2 (what execute uses)
+    theta4_sincos: SinCos  # (T,) each
     depth_mm: jnp.ndarray  # (T,)
     outside_working_angle: jnp.ndarray  # (T,) bool
     outside_visible: jnp.ndarray  # (T,) bool
@@ -293,13 +301,13 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
     below, above = ini_req < lo, ini_req > hi
     # (sin, cos) of the limited tilt: of v_side itself within the range, of the limit
     # outside it (what execute rotates by; no sincos of the angle per sample).
-    in_range = unit_pair(-v_side[1], -v_side[2])
-    ini_sc = tuple(jnp.where(below, at_lo, jnp.where(above, at_hi, v))
-                   for at_lo, at_hi, v in zip(sincos(lo), sincos(hi), in_range, strict=True))
+    in_range = atan2_sincos(-v_side[1], -v_side[2])
+    ini_sc = SinCos(*(jnp.where(below, at_lo, jnp.where(above, at_hi, v))
+                      for at_lo, at_hi, v in zip(sincos(lo), sincos(hi), in_range, strict=True)))
     frame = robot_frame(ini, side)
 
     gamma_sc, _, _ = joint_sincos_local(to_robot(ini_sc, side, v_c))
-    init = initial_position(robot, gamma_sc)
+    init = initial_position_sincos(robot, gamma_sc)
     t2_lo, t2_hi = working_angle_rad(robot, init.position_mm)
     t4_lim = theta4_limit_rad(robot)
 
@@ -320,12 +328,12 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
         tilt_limited=tilt.limited, visible_centre_body=tilt.visible_centre_body,
         trocar_index=choice.index, trocar_weights=choice.weights, rcm_world=choice.rcm_world,
         robot_frame=frame, theta_ini_required_deg=deg(ini_req), theta_ini_deg=deg(ini),
-        theta_ini_sincos=jnp.stack(ini_sc, axis=-1),
+        theta_ini_sincos=ini_sc,
         theta_ini_limited=below | above, gamma_deg=deg(fm.atan2(*gamma_sc)),
         initial_position_mm=init.position_mm, initial_position_at_limit=init.at_stroke_limit,
         theta2_min_deg=deg(t2_lo), theta2_max_deg=deg(t2_hi), theta4_limit_deg=deg(t4_lim),
         theta2_deg=deg(fm.atan2(*theta2_sc)), theta4_deg=deg(fm.atan2(*theta4_sc)),
-        theta2_sincos=jnp.stack(theta2_sc, axis=-1), theta4_sincos=jnp.stack(theta4_sc, axis=-1),
+        theta2_sincos=theta2_sc, theta4_sincos=theta4_sc,
         depth_mm=depth,
         outside_working_angle=outside, outside_visible=outside_visible,
         depth_out_of_range=deep,

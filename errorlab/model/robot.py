@@ -22,10 +22,11 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ..types import SinCos
 from . import fastmath as fm
 from .checks import check_positive
+from .fastmath import sincos
 from .pytree import pytree_dataclass, static_field
-from .rotations import angle_sincos
 
 # Seed Sec. exfunction3-5: working angle of theta2 measured at the default (centre)
 # initial position and after moving to 5.90 mm, in degrees.
@@ -100,9 +101,8 @@ def theta4_limit_rad(robot: RobotModel):
     return fm.atan(robot.stroke_mm / robot.lever_mm)
 
 
-def _exact_position(robot: RobotModel, gamma):
-    """s0 whose working-angle centre equals gamma (unclipped); gamma [rad] or its
-    (sin, cos).
+def _unclipped_position_mm(robot: RobotModel, gamma: SinCos):
+    """s0 whose working-angle centre equals gamma (unclipped), from (sin, cos) gamma.
 
     With a = (S - u)/L and c = (-S - u)/L, tan(atan a + atan c) = (a + c)/(1 - a c)
     = tan(2 gamma) gives t u^2 - 2 L u - t (L^2 + S^2) = 0 (t = tan 2 gamma), whose root
@@ -110,7 +110,7 @@ def _exact_position(robot: RobotModel, gamma):
     """
     lev, s = robot.lever_mm, robot.stroke_mm
     # tan 2 gamma from (sin, cos) gamma: XLA's float64 tan runs one element at a time.
-    sg, cg = angle_sincos(gamma)
+    sg, cg = gamma
     t = 2.0 * sg * cg / ((cg - sg) * (cg + sg))
     q = lev**2 + s**2
     u = -t * q / (lev + jnp.sqrt(lev**2 + t**2 * q))
@@ -135,9 +135,31 @@ class InitialPosition(NamedTuple):
     at_stroke_limit: jnp.ndarray  # bool: gamma is beyond what the stroke can centre
 
 
-def initial_position(robot: RobotModel, gamma) -> InitialPosition:
-    """Initial actuator position whose working-angle centre is closest to gamma [rad]
-    (or to the angle of a (sin, cos) pair, which the planner has from the geometry).
+def _exact_position_mm(robot: RobotModel, gamma: SinCos):
+    """The continuous solution within the stroke, and whether the stroke clipped it."""
+    s = robot.stroke_mm
+    exact = _unclipped_position_mm(robot, gamma)
+    at_limit = jnp.abs(exact) > s
+    return jnp.clip(exact, -s, s), at_limit
+
+
+def _nearest_grid_position_mm(robot: RobotModel, clipped_mm, gamma_rad):
+    """The seed's grid argmin: the one of the two grid points bracketing the continuous
+    solution ``clipped_mm`` whose working-angle centre is closer to gamma."""
+    s = robot.stroke_mm
+    step = robot.grid_step_mm
+    n = jnp.floor(s / step + 1e-9)
+    lo_i = jnp.clip(jnp.floor(clipped_mm / step), -n, n)
+    hi_i = jnp.clip(lo_i + 1.0, -n, n)
+    lo, hi = lo_i * step, hi_i * step
+    e_lo = jnp.abs(working_centre_rad(robot, lo) - gamma_rad)
+    e_hi = jnp.abs(working_centre_rad(robot, hi) - gamma_rad)
+    # Ties go to the lower grid point, as argmin over an increasing grid does.
+    return jnp.where(e_hi < e_lo, hi, lo)
+
+
+def initial_position(robot: RobotModel, gamma_rad) -> InitialPosition:
+    """Initial actuator position whose working-angle centre is closest to gamma [rad].
 
     "grid": the seed's search over -13.5 ... 13.5 mm in 0.1 mm steps. The centre is
     strictly decreasing in s0, so the grid argmin is one of the two grid points
@@ -146,22 +168,21 @@ def initial_position(robot: RobotModel, gamma) -> InitialPosition:
     search and the tests check that both agree). "exact": the continuous solution,
     differentiable in gamma and in the robot's parameters.
     """
-    s = robot.stroke_mm
-    exact = _exact_position(robot, gamma)
-    at_limit = jnp.abs(exact) > s
-    clipped = jnp.clip(exact, -s, s)
+    clipped, at_limit = _exact_position_mm(robot, sincos(gamma_rad))
     if robot.initial_position == "exact":
         return InitialPosition(clipped, at_limit)
-    step = robot.grid_step_mm
-    n = jnp.floor(s / step + 1e-9)
-    lo_i = jnp.clip(jnp.floor(clipped / step), -n, n)
-    hi_i = jnp.clip(lo_i + 1.0, -n, n)
-    lo, hi = lo_i * step, hi_i * step
-    gamma_rad = fm.atan2(*gamma) if isinstance(gamma, tuple) else gamma
-    e_lo = jnp.abs(working_centre_rad(robot, lo) - gamma_rad)
-    e_hi = jnp.abs(working_centre_rad(robot, hi) - gamma_rad)
-    # Ties go to the lower grid point, as argmin over an increasing grid does.
-    return InitialPosition(jnp.where(e_hi < e_lo, hi, lo), at_limit)
+    return InitialPosition(_nearest_grid_position_mm(robot, clipped, gamma_rad), at_limit)
+
+
+def initial_position_sincos(robot: RobotModel, gamma: SinCos) -> InitialPosition:
+    """``initial_position`` of the angle gamma given by its (sin, cos), which the planner
+    has from the geometry (the exact solution needs no angle; the grid search takes
+    atan2 of the pair)."""
+    clipped, at_limit = _exact_position_mm(robot, gamma)
+    if robot.initial_position == "exact":
+        return InitialPosition(clipped, at_limit)
+    gamma_rad = fm.atan2(gamma.sin, gamma.cos)
+    return InitialPosition(_nearest_grid_position_mm(robot, clipped, gamma_rad), at_limit)
 
 
 class RobotFit(NamedTuple):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ..types import SinCos
 from .fastmath import sincos
 
 
@@ -71,64 +72,55 @@ def blend(weights, points):
     return sum(weights[..., i, None] * points[..., i, :] for i in range(points.shape[-2]))
 
 
-def angle_sincos(a):
-    """(sin a, cos a) of an angle [rad], or the pair itself if ``a`` is one already:
-    the rotations below take either, so a caller that rotates by a and by -a (a
-    frame and its inverse) evaluates the trigonometry once."""
-    return a if isinstance(a, tuple) else sincos(a)
+def negated(angle: SinCos) -> SinCos:
+    """(sin, cos) of -a from those of a."""
+    return SinCos(-angle.sin, angle.cos)
 
 
-def negate_angle(a):
-    """-a, for an angle or a (sin, cos) pair."""
-    if isinstance(a, tuple):
-        return -a[0], a[1]
-    return -a
-
-
-def angle_sum(*angles):
-    """(sin, cos) of the sum of angles, each an angle [rad] or a (sin, cos) pair, by the
-    addition theorem: no trigonometry for the pairs (a planned joint angle known by
-    its sin and cos plus an error angle costs one sincos, of the error)."""
-    s, c = angle_sincos(angles[0])
-    for a in angles[1:]:
-        sa, ca = angle_sincos(a)
+def angle_sum(*angles: SinCos) -> SinCos:
+    """(sin, cos) of the sum of angles given by their (sin, cos), by the addition
+    theorem: no trigonometry (a planned joint angle known by its sin and cos plus an
+    error angle costs one sincos, of the error)."""
+    s, c = angles[0]
+    for sa, ca in angles[1:]:
         s, c = s * ca + c * sa, c * ca - s * sa
-    return s, c
+    return SinCos(s, c)
 
 
-def unit_pair(y, x):
+def atan2_sincos(y, x) -> SinCos:
     """(sin, cos) of atan2(y, x) without inverse trigonometry: (y, x) / |(y, x)|, and
     (0, 1) at the origin (atan2(0, 0) = 0)."""
     r = jnp.sqrt(x * x + y * y)
     zero = r == 0.0
     safe = jnp.where(zero, 1.0, r)
-    return jnp.where(zero, 0.0, y / safe), jnp.where(zero, 1.0, x / safe)
+    return SinCos(jnp.where(zero, 0.0, y / safe), jnp.where(zero, 1.0, x / safe))
 
 
-def rotate_x(a, v):
-    """rotx(a) @ v, broadcasting a (...) over v (..., 3); a an angle or (sin, cos)."""
-    s, c = angle_sincos(a)
+def rotate_x(angle: SinCos, v):
+    """rotx(a) @ v for a given by its (sin, cos), broadcasting a (...) over v (..., 3)."""
+    s, c = angle
     x, y, z = _parts(v)
     return _out([x, c * y - s * z, s * y + c * z])
 
 
-def rotate_y(a, v):
-    """roty(a) @ v."""
-    s, c = angle_sincos(a)
+def rotate_y(angle: SinCos, v):
+    """roty(a) @ v for a given by its (sin, cos)."""
+    s, c = angle
     x, y, z = _parts(v)
     return _out([c * x + s * z, y, -s * x + c * z])
 
 
-def rotate_z(a, v):
-    """rotz(a) @ v."""
-    s, c = angle_sincos(a)
+def rotate_z(angle: SinCos, v):
+    """rotz(a) @ v for a given by its (sin, cos)."""
+    s, c = angle
     x, y, z = _parts(v)
     return _out([c * x - s * y, s * x + c * y, z])
 
 
-def rotate(axis, a, v):
-    """rot(axis, a) @ v (Rodrigues, docs/model.md section 1): v c + (k x v) s + k (k . v)(1 - c)."""
-    s, c = angle_sincos(a)
+def rotate(axis, angle: SinCos, v):
+    """rot(axis, a) @ v for a given by its (sin, cos), by Rodrigues (docs/model.md
+    section 1): v c + (k x v) s + k (k . v)(1 - c) with k the unit ``axis``."""
+    s, c = angle
     kx, ky, kz = _parts(axis)
     x, y, z = _parts(v)
     d = (kx * x + ky * y + kz * z) * (1 - c)

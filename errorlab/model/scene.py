@@ -140,7 +140,8 @@ def _displace(x, y, z, rho, q2, ring_mm, meridian_mm):
 
 def tilt_apply(alpha_rad, beta_rad, v):
     """roty(beta) rotx(alpha) v, elementwise (the hot-path form of ``tilt_matrix``)."""
-    return rotate_y(beta_rad, rotate_x(alpha_rad, v))
+    tilted_about_x = rotate_x(sincos(alpha_rad), v)
+    return rotate_y(sincos(beta_rad), tilted_about_x)
 
 
 def tilt_matrix(alpha_rad, beta_rad):
