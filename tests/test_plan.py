@@ -140,8 +140,8 @@ def plan_by_hand(targets_deg, centre_deg, side=3, tilt_limit=10.0):
 def test_eye_tilt_on_axes(theta, phi, alpha, beta):
     c = np.asarray(polar_to_point(d2r(theta), d2r(phi), R))
     tilt = eye_tilt(c, R, CFG)
-    assert r2d(float(tilt.alpha)) == pytest.approx(alpha, abs=1e-10)
-    assert r2d(float(tilt.beta)) == pytest.approx(beta, abs=1e-10)
+    assert r2d(float(tilt.alpha_rad)) == pytest.approx(alpha, abs=1e-10)
+    assert r2d(float(tilt.beta_rad)) == pytest.approx(beta, abs=1e-10)
     assert not bool(tilt.limited)
     np.testing.assert_allclose(np.asarray(tilt.visible_centre_body), c, atol=1e-10)
 
@@ -160,8 +160,8 @@ def test_eye_tilt_reaches_general_targets():
         a, b = rng.uniform(-0.16, 0.16, 2)
         c = roty(-2 * b) @ rotx(-2 * a) @ np.array([0, 0, -R])
         tilt = eye_tilt(c, R, CFG)
-        assert float(tilt.alpha) == pytest.approx(a, abs=1e-12)
-        assert float(tilt.beta) == pytest.approx(b, abs=1e-12)
+        assert float(tilt.alpha_rad) == pytest.approx(a, abs=1e-12)
+        assert float(tilt.beta_rad) == pytest.approx(b, abs=1e-12)
         np.testing.assert_allclose(np.asarray(tilt.visible_centre_body), c, atol=1e-10)
 
 
@@ -177,10 +177,10 @@ def test_eye_tilt_reaches_general_targets():
 )
 def test_eye_tilt_limit_binds(phi, alpha_req, beta_req, vis):
     tilt = eye_tilt(np.asarray(polar_to_point(d2r(150.0), d2r(phi), R)), R, CFG)
-    assert r2d(float(tilt.alpha_required)) == pytest.approx(alpha_req, abs=1e-10)
-    assert r2d(float(tilt.beta_required)) == pytest.approx(beta_req, abs=1e-10)
-    assert r2d(float(tilt.alpha)) == pytest.approx(np.clip(alpha_req, -10, 10), abs=1e-10)
-    assert r2d(float(tilt.beta)) == pytest.approx(np.clip(beta_req, -10, 10), abs=1e-10)
+    assert r2d(float(tilt.alpha_required_rad)) == pytest.approx(alpha_req, abs=1e-10)
+    assert r2d(float(tilt.beta_required_rad)) == pytest.approx(beta_req, abs=1e-10)
+    assert r2d(float(tilt.alpha_rad)) == pytest.approx(np.clip(alpha_req, -10, 10), abs=1e-10)
+    assert r2d(float(tilt.beta_rad)) == pytest.approx(np.clip(beta_req, -10, 10), abs=1e-10)
     assert bool(tilt.limited)
     np.testing.assert_allclose(np.asarray(tilt.visible_centre_body), vis, atol=1e-10)
 

@@ -16,17 +16,19 @@ def is_concrete(*values) -> bool:
     of the placeholder objects JAX passes when it rebuilds a pytree)."""
     import numbers
 
-    for v in jax.tree_util.tree_leaves(values):
-        if isinstance(v, jax.core.Tracer):
+    for leaf in jax.tree_util.tree_leaves(values):
+        if isinstance(leaf, jax.core.Tracer):
             return False
-        if not isinstance(v, numbers.Number | np.ndarray | np.generic | jax.Array):
+        if not isinstance(leaf, numbers.Number | np.ndarray | np.generic | jax.Array):
             return False
     return True
 
 
-def _fmt(v) -> str:
-    a = np.asarray(v, dtype=float)
-    return f"{float(a):g}" if a.ndim == 0 else np.array2string(a, precision=4, threshold=6)
+def _format(value) -> str:
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        return f"{float(array):g}"
+    return np.array2string(array, precision=4, threshold=6)
 
 
 def check_interval(name: str, value, low: float, high: float, *, closed=(True, True),
@@ -34,20 +36,21 @@ def check_interval(name: str, value, low: float, high: float, *, closed=(True, T
     """Raise ``ValueError`` unless every element of ``value`` lies in the interval."""
     if not is_concrete(value):
         return
-    a = np.asarray(value, dtype=float)
-    lo_ok = a >= low if closed[0] else a > low
-    hi_ok = a <= high if closed[1] else a < high
-    bad = ~(lo_ok & hi_ok) | ~np.isfinite(a)
+    array = np.asarray(value, dtype=float)
+    above_low = array >= low if closed[0] else array > low
+    below_high = array <= high if closed[1] else array < high
+    bad = ~(above_low & below_high) | ~np.isfinite(array)
     if np.any(bad):
         left = "[" if closed[0] else "("
         right = "]" if closed[1] else ")"
-        first = a[bad].ravel()[0] if a.ndim else a
-        u = f" {unit}" if unit else ""
+        first = array[bad].ravel()[0] if array.ndim else array
+        unit_text = f" {unit}" if unit else ""
         raise ValueError(
-            f"{name} = {_fmt(first)}{u} is outside the allowed range "
-            f"{left}{low:g}, {high:g}{right}{u}"
+            f"{name} = {_format(first)}{unit_text} is outside the allowed range "
+            f"{left}{low:g}, {high:g}{right}{unit_text}"
         )
 
 
 def check_positive(name: str, value, unit: str = "") -> None:
+    """Raise ``ValueError`` unless every element of ``value`` is finite and > 0."""
     check_interval(name, value, 0.0, np.inf, closed=(False, False), unit=unit)

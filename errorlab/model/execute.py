@@ -29,7 +29,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from ..types import SinCos
-from . import fastmath as fm
+from . import fastmath
 from .fastmath import sincos
 from .plan import (
     Plan,
@@ -65,15 +65,15 @@ class Instrument:
 
 def bend_angle_rad(offset_mm, instrument: Instrument):
     """theta_error = arctan(x_error / (l_instrument - l_insert)), seed Eq. (error2)."""
-    return fm.atan(offset_mm / (instrument.length_mm - instrument.insert_mm))
+    return fastmath.atan(offset_mm / (instrument.length_mm - instrument.insert_mm))
 
 
 def bend_sincos(offset_mm, instrument: Instrument) -> SinCos:
     """(sin, cos) of ``bend_angle_rad``: (t, 1) / sqrt(1 + t^2), t = x_error / (l - l_ins).
     The execution only rotates by the bend, so it needs no arctan."""
-    t = offset_mm / (instrument.length_mm - instrument.insert_mm)
-    c = 1.0 / jnp.sqrt(1.0 + t * t)
-    return SinCos(t * c, c)
+    tan_bend = offset_mm / (instrument.length_mm - instrument.insert_mm)
+    cos_bend = 1.0 / jnp.sqrt(1.0 + tan_bend * tan_bend)
+    return SinCos(tan_bend * cos_bend, cos_bend)
 
 
 @pytree_dataclass
@@ -81,21 +81,21 @@ class World:
     """The true state of one trial (radians and mm)."""
 
     radius_mm: jnp.ndarray
-    alpha: jnp.ndarray  # true eye tilt about X
-    beta: jnp.ndarray  # true eye tilt about Y
-    trocars_body: jnp.ndarray  # (N, 3)
-    targets_body: jnp.ndarray  # (T, 3)
-    centre_body: jnp.ndarray  # (3,)
-    robot_alignment_z: jnp.ndarray
-    trocar_roll: jnp.ndarray
-    trocar_yaw: jnp.ndarray
-    bend_x: SinCos  # of the instrument bend added to theta2
-    bend_y: SinCos  # ... added to theta4
-    joint_offset_theta2: jnp.ndarray
-    joint_offset_theta4: jnp.ndarray
+    alpha_rad: jnp.ndarray  # true eye tilt about X
+    beta_rad: jnp.ndarray  # true eye tilt about Y
+    trocars_body: jnp.ndarray  # (N, 3) [mm]
+    targets_body: jnp.ndarray  # (T, 3) [mm]
+    centre_body: jnp.ndarray  # (3,) [mm]
+    robot_alignment_z_rad: jnp.ndarray
+    trocar_roll_rad: jnp.ndarray
+    trocar_yaw_rad: jnp.ndarray
+    bend_x_sincos: SinCos  # of the instrument bend added to theta2
+    bend_y_sincos: SinCos  # ... added to theta4
+    joint_offset_theta2_rad: jnp.ndarray
+    joint_offset_theta4_rad: jnp.ndarray
     joint_offset_depth_mm: jnp.ndarray
-    microscope_level_x: jnp.ndarray
-    microscope_level_y: jnp.ndarray
+    microscope_level_x_rad: jnp.ndarray
+    microscope_level_y_rad: jnp.ndarray
 
 
 class Outcome(NamedTuple):
@@ -113,7 +113,7 @@ class Outcome(NamedTuple):
 
 def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> Outcome:
     """Run the plan in the true world (see the module docstring)."""
-    a, b = world.alpha, world.beta
+    a, b = world.alpha_rad, world.beta_rad
     # The chosen trocar is a (one-hot or soft) blend of the trocars; tilting is linear.
     rcm = tilt_apply(a, b, blend(plan.trocar_weights, world.trocars_body))
     targets_w = tilt_apply(a, b, world.targets_body)
@@ -122,8 +122,8 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     t_ax, _, n_ax = trocar_frame(rcm)
     # Each angle's (sin, cos) once: the inverse frame rotates by the negated angles.
     ini = plan.theta_ini_sincos
-    roll, yaw = sincos(world.trocar_roll), sincos(world.trocar_yaw)
-    dpsi = sincos(world.robot_alignment_z)
+    roll, yaw = sincos(world.trocar_roll_rad), sincos(world.trocar_yaw_rad)
+    dpsi = sincos(world.robot_alignment_z_rad)
 
     def frame_apply(w):
         v = from_robot(ini, side, w)
@@ -140,8 +140,10 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     # Commanded joints = planned + kinematic offset + bend, by their (sin, cos): the
     # planned angles are known that way (plan.joint_sincos_local), so only the two
     # offsets need a sincos per sample.
-    cmd2 = angle_sum(plan.theta2_sincos, sincos(world.joint_offset_theta2), world.bend_x)
-    cmd4 = angle_sum(plan.theta4_sincos, sincos(world.joint_offset_theta4), world.bend_y)
+    cmd2 = angle_sum(plan.theta2_sincos, sincos(world.joint_offset_theta2_rad),
+                     world.bend_x_sincos)
+    cmd4 = angle_sum(plan.theta4_sincos, sincos(world.joint_offset_theta4_rad),
+                     world.bend_y_sincos)
     depth = plan.depth_mm + world.joint_offset_depth_mm
     u = frame_apply(instrument_local(cmd2, cmd4))
     # Where the line rcm + s u leaves the sphere |p| = r: the larger root of
@@ -160,14 +162,14 @@ def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> 
     # The joint-space error, planned minus required = (planned + offsets) - true joint
     # angle = commanded - true: the angle of the pair cmd (-) true, in (-180, 180] deg.
     true2, true4, true_depth = joint_sincos_local(frame_apply_t(targets_w - rcm))
-    err2 = fm.atan2(*angle_sum(cmd2, negated(true2)))
-    err4 = fm.atan2(*angle_sum(cmd4, negated(true4)))
+    err2 = fastmath.atan2(*angle_sum(cmd2, negated(true2)))
+    err4 = fastmath.atan2(*angle_sum(cmd4, negated(true4)))
     needz = true_depth - world.joint_offset_depth_mm
 
-    vis_body = visible_centre_body(world.alpha, world.beta, world.radius_mm)
+    vis_body = visible_centre_body(world.alpha_rad, world.beta_rad, world.radius_mm)
     vis_tilted = tilt_apply(a, b, vis_body)
-    vis_levelled_y = rotate_y(sincos(world.microscope_level_y), vis_tilted)
-    vis_w = rotate_x(sincos(world.microscope_level_x), vis_levelled_y)
+    vis_levelled_y = rotate_y(sincos(world.microscope_level_y_rad), vis_tilted)
+    vis_w = rotate_x(sincos(world.microscope_level_x_rad), vis_levelled_y)
     centre_w = tilt_apply(a, b, world.centre_body)
     outside = wider_than(targets_w, vis_w[None, :], visible_half_angle_rad)
     return Outcome(

@@ -29,7 +29,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from . import fastmath as fm
+from . import fastmath
 from .checks import check_interval, check_positive, is_concrete
 from .fastmath import sincos
 from .pytree import pytree_dataclass
@@ -84,7 +84,7 @@ def fovea_angle_rad(kappa_rad, nodal_mm, radius_mm):
     d = nodal_mm - radius_mm
     x = (-(t**2) * d + jnp.sqrt(radius_mm**2 * (1.0 + t**2) - t**2 * d**2)) / (1.0 + t**2)
     y = t * (x + d)
-    return fm.asin(y / radius_mm)
+    return fastmath.asin(y / radius_mm)
 
 
 def fovea_angle_deg(kappa_deg=KAPPA_DEG, nodal_mm=NODAL_MM, radius_mm=RADIUS_MM):
@@ -102,21 +102,21 @@ def pixel_scale_mm(image: FundusImage, radius_mm):
 
 def polar_to_point(theta_rad, phi_rad, radius_mm):
     """Retinal point of polar (theta, phi) [rad], theta from the anterior pole."""
-    st, ct = sincos(theta_rad)
-    sp, cp = sincos(phi_rad)
-    return radius_mm * jnp.stack([-st * cp, st * sp, ct], axis=-1)
+    theta = sincos(theta_rad)
+    phi = sincos(phi_rad)
+    return radius_mm * jnp.stack([-theta.sin * phi.cos, theta.sin * phi.sin, theta.cos], axis=-1)
 
 
 def point_to_polar(point):
     """(theta, phi) [rad] of a point; phi = atan2(Y, -X), the quadrant-safe seed phi."""
     x, y, z = point[..., 0], point[..., 1], point[..., 2]
     rho = jnp.hypot(x, y)
-    theta = fm.atan2(rho, z)
-    phi = jnp.mod(fm.atan2(y, -x), 2.0 * jnp.pi)
-    return theta, phi
+    theta_rad = fastmath.atan2(rho, z)
+    phi_rad = jnp.mod(fastmath.atan2(y, -x), 2.0 * jnp.pi)
+    return theta_rad, phi_rad
 
 
-def _kappa2(eye: EyeGeometry, compensate: bool):
+def _kappa2_rad(eye: EyeGeometry, compensate: bool):
     if not compensate:
         return jnp.zeros_like(jnp.asarray(eye.kappa_deg, dtype=float))
     return fovea_angle_rad(jnp.radians(eye.kappa_deg), eye.nodal_mm, eye.radius_mm)
@@ -137,18 +137,18 @@ def pixel_to_point(pixel_xy, image: FundusImage, eye: EyeGeometry, compensate_ka
     big_x = k * (pixel_xy[..., 1] - image.centre_y_px)
     big_y = k * (pixel_xy[..., 0] - image.centre_x_px)
     z = -jnp.sqrt(jnp.maximum(eye.radius_mm**2 - big_x**2 - big_y**2, 0.0))
-    p = jnp.stack([big_x, big_y, z], axis=-1)
-    r = rotx(_kappa2(eye, compensate_kappa))
-    return jnp.einsum("...ij,...j->...i", r, p)
+    point_fovea_frame = jnp.stack([big_x, big_y, z], axis=-1)
+    rotation = rotx(_kappa2_rad(eye, compensate_kappa))
+    return jnp.einsum("...ij,...j->...i", rotation, point_fovea_frame)
 
 
 def point_to_pixel(point, image: FundusImage, eye: EyeGeometry, compensate_kappa=True):
     """Inverse of ``pixel_to_point`` for a point on the posterior retina."""
-    r = rotx(-_kappa2(eye, compensate_kappa))
-    p = jnp.einsum("...ij,...j->...i", r, jnp.asarray(point))
+    rotation = rotx(-_kappa2_rad(eye, compensate_kappa))
+    point_fovea_frame = jnp.einsum("...ij,...j->...i", rotation, jnp.asarray(point))
     k = pixel_scale_mm(image, eye.radius_mm)
-    x = image.centre_x_px + p[..., 1] / k
-    y = image.centre_y_px + p[..., 0] / k
+    x = image.centre_x_px + point_fovea_frame[..., 1] / k
+    y = image.centre_y_px + point_fovea_frame[..., 0] / k
     return jnp.stack([x, y], axis=-1)
 
 
@@ -167,14 +167,15 @@ def check_polar(theta_deg, phi_deg=None) -> None:
 def check_pixel_in_disc(pixel_xy, image: FundusImage) -> None:
     if not is_concrete(pixel_xy, image):
         return
-    p = np.atleast_2d(np.asarray(pixel_xy, dtype=float))
-    dist = np.hypot(p[:, 0] - image.centre_x_px, p[:, 1] - image.centre_y_px)
+    pixels = np.atleast_2d(np.asarray(pixel_xy, dtype=float))
+    dist = np.hypot(pixels[:, 0] - image.centre_x_px, pixels[:, 1] - image.centre_y_px)
     bad = dist > image.d_pixel / 2.0 * (1 + 1e-12)
     if np.any(bad):
         i = int(np.argmax(bad))
         raise ValueError(
-            f"pixel ({p[i, 0]:g}, {p[i, 1]:g}) lies {dist[i]:.4g} px from the image centre, "
-            f"outside the image disc (allowed: distance <= D_pixel/2 = {image.d_pixel / 2:g} px)"
+            f"pixel ({pixels[i, 0]:g}, {pixels[i, 1]:g}) lies {dist[i]:.4g} px from the image "
+            f"centre, outside the image disc (allowed: distance <= D_pixel/2 = "
+            f"{image.d_pixel / 2:g} px)"
         )
 
 
@@ -188,6 +189,6 @@ def locate_target(pixel_xy, image: FundusImage, eye: EyeGeometry = EyeGeometry()
     check_image(image)
     check_positive("radius_mm", eye.radius_mm, unit="mm")
     check_pixel_in_disc(pixel_xy, image)
-    p = pixel_to_point(pixel_xy, image, eye, compensate_kappa)
-    theta, phi = point_to_polar(p)
-    return jnp.degrees(theta), jnp.degrees(phi), p
+    point = pixel_to_point(pixel_xy, image, eye, compensate_kappa)
+    theta_rad, phi_rad = point_to_polar(point)
+    return jnp.degrees(theta_rad), jnp.degrees(phi_rad), point

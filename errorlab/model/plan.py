@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from ..types import SinCos
-from . import fastmath as fm
+from . import fastmath
 from .checks import check_interval, check_positive
 from .fastmath import sincos
 from .pytree import pytree_dataclass, static_field
@@ -83,15 +83,15 @@ class PlannerConfig:
 class EyeTilt(NamedTuple):
     """Function 3 result (radians inside; see ``Plan`` for degrees)."""
 
-    alpha_required: jnp.ndarray  # Eq. (insertionvector), before the limit
-    beta_required: jnp.ndarray
-    alpha: jnp.ndarray  # commanded, within +-tilt_limit
-    beta: jnp.ndarray
+    alpha_required_rad: jnp.ndarray  # Eq. (insertionvector), before the limit
+    beta_required_rad: jnp.ndarray
+    alpha_rad: jnp.ndarray  # commanded, within +-tilt_limit
+    beta_rad: jnp.ndarray
     limited: jnp.ndarray  # bool: the limit binds
     visible_centre_body: jnp.ndarray  # Eq. (RCMshift) at the commanded tilt, (3,)
 
 
-def visible_centre_body(alpha, beta, radius_mm):
+def visible_centre_body(alpha_rad, beta_rad, radius_mm):
     """p_fov2 = roty(-2 beta) rotx(-2 alpha) (0, 0, -r), seed Eq. (RCMshift).
 
     Lives in the eye's body frame: it is the retinal point that appears at the centre
@@ -99,11 +99,15 @@ def visible_centre_body(alpha, beta, radius_mm):
     """
     r = jnp.asarray(radius_mm)
     # Double angles from sincos(alpha), sincos(beta), which tilt_apply needs anyway.
-    s1, c1 = sincos(alpha)
-    sa, ca = 2.0 * s1 * c1, (c1 - s1) * (c1 + s1)
-    s1, c1 = sincos(beta)
-    sb, cb = 2.0 * s1 * c1, (c1 - s1) * (c1 + s1)
-    return r * jnp.stack([sb * ca, -sa, -ca * cb], axis=-1)
+    alpha2 = _double_angle(sincos(alpha_rad))
+    beta2 = _double_angle(sincos(beta_rad))
+    return r * jnp.stack([beta2.sin * alpha2.cos, -alpha2.sin, -alpha2.cos * beta2.cos], axis=-1)
+
+
+def _double_angle(angle: SinCos) -> SinCos:
+    """(sin, cos) of 2a from those of a: (2 s c, (c - s)(c + s))."""
+    s, c = angle
+    return SinCos(2.0 * s * c, (c - s) * (c + s))
 
 
 def eye_tilt(centre_body, radius_mm, config: PlannerConfig) -> EyeTilt:
@@ -114,23 +118,25 @@ def eye_tilt(centre_body, radius_mm, config: PlannerConfig) -> EyeTilt:
     visible centre actually reached is returned for the limited tilt.
     """
     x, y = centre_body[..., 0], centre_body[..., 1]
-    a_req = 0.5 * fm.asin(jnp.clip(-y / radius_mm, -1.0, 1.0))
-    b_req = 0.5 * fm.asin(jnp.clip(x / (radius_mm * fm.cos(2 * a_req)), -1.0, 1.0))
-    lim = jnp.radians(config.tilt_limit_deg)
-    a = jnp.clip(a_req, -lim, lim)
-    b = jnp.clip(b_req, -lim, lim)
-    limited = (jnp.abs(a_req) > lim) | (jnp.abs(b_req) > lim)
-    return EyeTilt(a_req, b_req, a, b, limited, visible_centre_body(a, b, radius_mm))
+    alpha_required_rad = 0.5 * fastmath.asin(jnp.clip(-y / radius_mm, -1.0, 1.0))
+    beta_required_rad = 0.5 * fastmath.asin(
+        jnp.clip(x / (radius_mm * fastmath.cos(2 * alpha_required_rad)), -1.0, 1.0))
+    limit_rad = jnp.radians(config.tilt_limit_deg)
+    alpha_rad = jnp.clip(alpha_required_rad, -limit_rad, limit_rad)
+    beta_rad = jnp.clip(beta_required_rad, -limit_rad, limit_rad)
+    limited = (jnp.abs(alpha_required_rad) > limit_rad) | (jnp.abs(beta_required_rad) > limit_rad)
+    return EyeTilt(alpha_required_rad, beta_required_rad, alpha_rad, beta_rad, limited,
+                   visible_centre_body(alpha_rad, beta_rad, radius_mm))
 
 
-def robot_frame(theta_ini, side: int):
+def robot_frame(theta_ini_rad, side: int):
     """Columns are the robot's x, y, z axes in the world: rotz(psi_side) rotx(-theta_ini).
 
     The robot's z axis points back up the instrument, so the initial instrument
     direction is -z = rotz(psi) (0, -sin theta_ini, -cos theta_ini); the seed's
     Eq. (reverserotate) rotx(theta_ini) v is the transpose of this for the 3 o'clock side.
     """
-    return rotz(jnp.asarray(side_rotation_rad(side))) @ rotx(-theta_ini)
+    return rotz(jnp.asarray(side_rotation_rad(side))) @ rotx(-theta_ini_rad)
 
 
 def turn_to_side(side: int, v):
@@ -171,10 +177,10 @@ def joint_sincos_local(w) -> JointSinCos:
     through monotone comparisons), so the hot path never evaluates the angles.
     """
     x, y, z = w[..., 0], w[..., 1], w[..., 2]
-    rho2 = y * y + z * z
-    k = jnp.sqrt(x * x + rho2)
-    t4 = atan2_sincos(y, -z)
-    return JointSinCos(SinCos(-x / k, jnp.sqrt(rho2) / k), t4, k)
+    rho_squared = y * y + z * z
+    k = jnp.sqrt(x * x + rho_squared)
+    theta4 = atan2_sincos(y, -z)
+    return JointSinCos(SinCos(-x / k, jnp.sqrt(rho_squared) / k), theta4, k)
 
 
 def instrument_local(theta2: SinCos, theta4: SinCos):
@@ -195,15 +201,15 @@ def joint_angles(v_world, frame):
     """
     v = jnp.einsum("...ji,...j->...i", frame, v_world)
     k = jnp.linalg.norm(v, axis=-1)
-    theta2 = fm.asin(jnp.clip(-v[..., 0] / k, -1.0, 1.0))
-    theta4 = fm.atan2(v[..., 1], -v[..., 2])
-    return theta2, theta4, k
+    theta2_rad = fastmath.asin(jnp.clip(-v[..., 0] / k, -1.0, 1.0))
+    theta4_rad = fastmath.atan2(v[..., 1], -v[..., 2])
+    return theta2_rad, theta4_rad, k
 
 
-def instrument_direction(frame, theta2, theta4):
+def instrument_direction(frame, theta2_rad, theta4_rad):
     """World direction of the instrument for joint angles (theta2, theta4) [rad]."""
-    e = jnp.asarray(E_INSTRUMENT)
-    local = jnp.einsum("...ij,j->...i", rotx(theta4) @ roty(theta2), e)
+    axis = jnp.asarray(E_INSTRUMENT)
+    local = jnp.einsum("...ij,j->...i", rotx(theta4_rad) @ roty(theta2_rad), axis)
     return jnp.einsum("...ij,...j->...i", frame, local)
 
 
@@ -286,7 +292,7 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
     on gamma (robot.initial_position). Function 5: theta2, theta4, Z for each target
     (Eqs. (reverserotate), (targetangle), (finalangle), (accessibility)).
     """
-    a, b = (tilt.alpha, tilt.beta) if tilt_for_robot is None else tilt_for_robot
+    a, b = (tilt.alpha_rad, tilt.beta_rad) if tilt_for_robot is None else tilt_for_robot
     trocars_w = tilt_apply(a, b, trocars_body)
     centre_w = tilt_apply(a, b, centre_body)
     targets_w = tilt_apply(a, b, targets_body)
@@ -294,7 +300,7 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
 
     v_c = centre_w - choice.rcm_world
     v_side = turn_to_side(side, v_c)
-    ini_req = fm.atan2(-v_side[1], -v_side[2])
+    ini_req = fastmath.atan2(-v_side[1], -v_side[2])
     lo = jnp.radians(config.theta_ini_deg - config.theta_ini_range_deg)
     hi = jnp.radians(config.theta_ini_deg + config.theta_ini_range_deg)
     ini = jnp.clip(ini_req, lo, hi)
@@ -317,22 +323,23 @@ def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm
     # as cos theta4 < cos t4_lim (t4_lim in [0, 90) deg): the same flags, no arcsin.
     sin_lo, sin_hi = working_angle_sin(robot, init.position_mm)
     outside = ((theta2_sc[0] < sin_lo) | (theta2_sc[0] > sin_hi)
-               | (theta4_sc[1] < fm.cos(t4_lim)))
+               | (theta4_sc[1] < fastmath.cos(t4_lim)))
     half = jnp.radians(config.visible_half_angle_deg)
     outside_visible = wider_than(targets_body, tilt.visible_centre_body, half)
     deep = (depth > config.max_depth_mm) | (depth <= 0.0)
     deg = jnp.degrees
     return Plan(
-        alpha_deg=deg(tilt.alpha), beta_deg=deg(tilt.beta),
-        alpha_required_deg=deg(tilt.alpha_required), beta_required_deg=deg(tilt.beta_required),
+        alpha_deg=deg(tilt.alpha_rad), beta_deg=deg(tilt.beta_rad),
+        alpha_required_deg=deg(tilt.alpha_required_rad),
+        beta_required_deg=deg(tilt.beta_required_rad),
         tilt_limited=tilt.limited, visible_centre_body=tilt.visible_centre_body,
         trocar_index=choice.index, trocar_weights=choice.weights, rcm_world=choice.rcm_world,
         robot_frame=frame, theta_ini_required_deg=deg(ini_req), theta_ini_deg=deg(ini),
         theta_ini_sincos=ini_sc,
-        theta_ini_limited=below | above, gamma_deg=deg(fm.atan2(*gamma_sc)),
+        theta_ini_limited=below | above, gamma_deg=deg(fastmath.atan2(*gamma_sc)),
         initial_position_mm=init.position_mm, initial_position_at_limit=init.at_stroke_limit,
         theta2_min_deg=deg(t2_lo), theta2_max_deg=deg(t2_hi), theta4_limit_deg=deg(t4_lim),
-        theta2_deg=deg(fm.atan2(*theta2_sc)), theta4_deg=deg(fm.atan2(*theta4_sc)),
+        theta2_deg=deg(fastmath.atan2(*theta2_sc)), theta4_deg=deg(fastmath.atan2(*theta4_sc)),
         theta2_sincos=theta2_sc, theta4_sincos=theta4_sc,
         depth_mm=depth,
         outside_working_angle=outside, outside_visible=outside_visible,

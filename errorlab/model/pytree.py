@@ -24,8 +24,8 @@ def pytree_dataclass(cls: type) -> type:
     """Make ``cls`` a frozen dataclass and register it with JAX."""
     cls = dataclasses.dataclass(frozen=True)(cls)
     fields = dataclasses.fields(cls)
-    data = [f.name for f in fields if not f.metadata.get("static", False)]
-    meta = [f.name for f in fields if f.metadata.get("static", False)]
+    data = [field.name for field in fields if not field.metadata.get("static", False)]
+    meta = [field.name for field in fields if field.metadata.get("static", False)]
     jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
     return cls
 

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..types import SinCos
-from . import fastmath as fm
+from . import fastmath
 from .checks import check_positive
 from .fastmath import sincos
 from .pytree import pytree_dataclass, static_field
@@ -77,28 +77,29 @@ class RobotModel:
 def working_angle_rad(robot: RobotModel, s0_mm):
     """(theta2_min, theta2_max) [rad] reachable from the initial position s0 [mm]."""
     u = s0_mm + robot.stroke_offset_mm
-    lo = fm.atan((-robot.stroke_mm - u) / robot.lever_mm)
-    hi = fm.atan((robot.stroke_mm - u) / robot.lever_mm)
-    return lo, hi
+    theta2_min_rad = fastmath.atan((-robot.stroke_mm - u) / robot.lever_mm)
+    theta2_max_rad = fastmath.atan((robot.stroke_mm - u) / robot.lever_mm)
+    return theta2_min_rad, theta2_max_rad
 
 
 def working_angle_sin(robot: RobotModel, s0_mm):
     """sin of (theta2_min, theta2_max), as sin(arctan t) = t / sqrt(1 + t^2): the
     planner's reachability flag compares sines (no inverse trigonometry per sample)."""
     u = s0_mm + robot.stroke_offset_mm
-    t_lo = (-robot.stroke_mm - u) / robot.lever_mm
-    t_hi = (robot.stroke_mm - u) / robot.lever_mm
-    return t_lo / jnp.sqrt(1.0 + t_lo * t_lo), t_hi / jnp.sqrt(1.0 + t_hi * t_hi)
+    tan_min = (-robot.stroke_mm - u) / robot.lever_mm
+    tan_max = (robot.stroke_mm - u) / robot.lever_mm
+    return tan_min / jnp.sqrt(1.0 + tan_min * tan_min), tan_max / jnp.sqrt(1.0 + tan_max * tan_max)
 
 
 def working_centre_rad(robot: RobotModel, s0_mm):
-    lo, hi = working_angle_rad(robot, s0_mm)
-    return 0.5 * (lo + hi)
+    """Centre of the working angle, (theta2_min + theta2_max) / 2 [rad], at s0 [mm]."""
+    theta2_min_rad, theta2_max_rad = working_angle_rad(robot, s0_mm)
+    return 0.5 * (theta2_min_rad + theta2_max_rad)
 
 
 def theta4_limit_rad(robot: RobotModel):
     """Half-range of theta4 (same lever and stroke, centred initial position)."""
-    return fm.atan(robot.stroke_mm / robot.lever_mm)
+    return fastmath.atan(robot.stroke_mm / robot.lever_mm)
 
 
 def _unclipped_position_mm(robot: RobotModel, gamma: SinCos):
@@ -108,26 +109,26 @@ def _unclipped_position_mm(robot: RobotModel, gamma: SinCos):
     = tan(2 gamma) gives t u^2 - 2 L u - t (L^2 + S^2) = 0 (t = tan 2 gamma), whose root
     continuous through gamma = 0 is u = -t (L^2 + S^2) / (L + sqrt(L^2 + t^2 (L^2 + S^2))).
     """
-    lev, s = robot.lever_mm, robot.stroke_mm
+    lever, stroke = robot.lever_mm, robot.stroke_mm
     # tan 2 gamma from (sin, cos) gamma: XLA's float64 tan runs one element at a time.
-    sg, cg = gamma
-    t = 2.0 * sg * cg / ((cg - sg) * (cg + sg))
-    q = lev**2 + s**2
-    u = -t * q / (lev + jnp.sqrt(lev**2 + t**2 * q))
+    sin, cos = gamma
+    t = 2.0 * sin * cos / ((cos - sin) * (cos + sin))
+    lever_stroke_squared = lever**2 + stroke**2
+    u = -t * lever_stroke_squared / (lever + jnp.sqrt(lever**2 + t**2 * lever_stroke_squared))
     return u - robot.stroke_offset_mm
 
 
 def grid_positions(robot: RobotModel):
     """The seed's search grid -S, -S + step, ..., +S (271 points for 13.5 mm / 0.1 mm)."""
-    n = int(np.floor(float(robot.stroke_mm) / float(robot.grid_step_mm) + 1e-9))
-    return jnp.arange(-n, n + 1) * robot.grid_step_mm
+    half_count = int(np.floor(float(robot.stroke_mm) / float(robot.grid_step_mm) + 1e-9))
+    return jnp.arange(-half_count, half_count + 1) * robot.grid_step_mm
 
 
 def initial_position_bruteforce(robot: RobotModel, gamma_rad):
     """The seed's grid search evaluated on every grid point (reference, O(grid) cost)."""
     grid = grid_positions(robot)
-    err = jnp.abs(working_centre_rad(robot, grid) - gamma_rad[..., None])
-    return grid[jnp.argmin(err, axis=-1)]
+    centre_error_rad = jnp.abs(working_centre_rad(robot, grid) - gamma_rad[..., None])
+    return grid[jnp.argmin(centre_error_rad, axis=-1)]
 
 
 class InitialPosition(NamedTuple):
@@ -137,25 +138,24 @@ class InitialPosition(NamedTuple):
 
 def _exact_position_mm(robot: RobotModel, gamma: SinCos):
     """The continuous solution within the stroke, and whether the stroke clipped it."""
-    s = robot.stroke_mm
+    stroke = robot.stroke_mm
     exact = _unclipped_position_mm(robot, gamma)
-    at_limit = jnp.abs(exact) > s
-    return jnp.clip(exact, -s, s), at_limit
+    at_limit = jnp.abs(exact) > stroke
+    return jnp.clip(exact, -stroke, stroke), at_limit
 
 
 def _nearest_grid_position_mm(robot: RobotModel, clipped_mm, gamma_rad):
     """The seed's grid argmin: the one of the two grid points bracketing the continuous
     solution ``clipped_mm`` whose working-angle centre is closer to gamma."""
-    s = robot.stroke_mm
     step = robot.grid_step_mm
-    n = jnp.floor(s / step + 1e-9)
-    lo_i = jnp.clip(jnp.floor(clipped_mm / step), -n, n)
-    hi_i = jnp.clip(lo_i + 1.0, -n, n)
-    lo, hi = lo_i * step, hi_i * step
-    e_lo = jnp.abs(working_centre_rad(robot, lo) - gamma_rad)
-    e_hi = jnp.abs(working_centre_rad(robot, hi) - gamma_rad)
+    half_count = jnp.floor(robot.stroke_mm / step + 1e-9)
+    lower_index = jnp.clip(jnp.floor(clipped_mm / step), -half_count, half_count)
+    upper_index = jnp.clip(lower_index + 1.0, -half_count, half_count)
+    lower_mm, upper_mm = lower_index * step, upper_index * step
+    lower_error_rad = jnp.abs(working_centre_rad(robot, lower_mm) - gamma_rad)
+    upper_error_rad = jnp.abs(working_centre_rad(robot, upper_mm) - gamma_rad)
     # Ties go to the lower grid point, as argmin over an increasing grid does.
-    return jnp.where(e_hi < e_lo, hi, lo)
+    return jnp.where(upper_error_rad < lower_error_rad, upper_mm, lower_mm)
 
 
 def initial_position(robot: RobotModel, gamma_rad) -> InitialPosition:
@@ -181,7 +181,7 @@ def initial_position_sincos(robot: RobotModel, gamma: SinCos) -> InitialPosition
     clipped, at_limit = _exact_position_mm(robot, gamma)
     if robot.initial_position == "exact":
         return InitialPosition(clipped, at_limit)
-    gamma_rad = fm.atan2(gamma.sin, gamma.cos)
+    gamma_rad = fastmath.atan2(gamma.sin, gamma.cos)
     return InitialPosition(_nearest_grid_position_mm(robot, clipped, gamma_rad), at_limit)
 
 
@@ -206,24 +206,25 @@ def calibrate_robot(measured=MEASURED_WORKING_ANGLES, planned_centre=PLANNED_CEN
 
     data = np.asarray(measured, dtype=float)
 
-    def limits(p, s0):
-        lev, b = p
+    def limits_deg(params, s0):
+        lever, b = params
         u = s0 + b
-        lo = np.degrees(np.arctan((-stroke_mm - u) / lev))
-        hi = np.degrees(np.arctan((stroke_mm - u) / lev))
-        return lo, hi
+        theta2_min_deg = np.degrees(np.arctan((-stroke_mm - u) / lever))
+        theta2_max_deg = np.degrees(np.arctan((stroke_mm - u) / lever))
+        return theta2_min_deg, theta2_max_deg
 
-    def model(p):
-        lo, hi = limits(p, data[:, 0])
-        out = [np.stack([lo, hi], axis=1).ravel()]
+    def model(params):
+        theta2_min_deg, theta2_max_deg = limits_deg(params, data[:, 0])
+        rows = [np.stack([theta2_min_deg, theta2_max_deg], axis=1).ravel()]
         if planned_centre is not None:
-            clo, chi = limits(p, np.asarray([planned_centre[0]]))
-            out.append(0.5 * (clo + chi))
-        return np.concatenate(out)
+            centre_min, centre_max = limits_deg(params, np.asarray([planned_centre[0]]))
+            rows.append(0.5 * (centre_min + centre_max))
+        return np.concatenate(rows)
 
     target = data[:, 1:].ravel()
     if planned_centre is not None:
         target = np.append(target, planned_centre[1])
-    sol = least_squares(lambda p: model(p) - target, x0=[80.0, 0.0])
-    res = model(sol.x) - target
-    return RobotFit(float(sol.x[0]), float(sol.x[1]), res, float(np.sqrt(np.mean(res**2))))
+    fit = least_squares(lambda params: model(params) - target, x0=[80.0, 0.0])
+    residuals = model(fit.x) - target
+    return RobotFit(float(fit.x[0]), float(fit.x[1]), residuals,
+                    float(np.sqrt(np.mean(residuals**2))))

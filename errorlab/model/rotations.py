@@ -19,25 +19,25 @@ def _stack(rows):
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def rotx(a):
-    """Rotation by ``a`` [rad] about +X: [[1,0,0],[0,c,-s],[0,s,c]]."""
-    s, c = sincos(a)
-    o, z = jnp.ones_like(a), jnp.zeros_like(a)
-    return _stack([[o, z, z], [z, c, -s], [z, s, c]])
+def rotx(angle_rad):
+    """Rotation by ``angle_rad`` about +X: [[1,0,0],[0,c,-s],[0,s,c]]."""
+    s, c = sincos(angle_rad)
+    ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
+    return _stack([[ones, zeros, zeros], [zeros, c, -s], [zeros, s, c]])
 
 
-def roty(a):
-    """Rotation by ``a`` [rad] about +Y: [[c,0,s],[0,1,0],[-s,0,c]]."""
-    s, c = sincos(a)
-    o, z = jnp.ones_like(a), jnp.zeros_like(a)
-    return _stack([[c, z, s], [z, o, z], [-s, z, c]])
+def roty(angle_rad):
+    """Rotation by ``angle_rad`` about +Y: [[c,0,s],[0,1,0],[-s,0,c]]."""
+    s, c = sincos(angle_rad)
+    ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
+    return _stack([[c, zeros, s], [zeros, ones, zeros], [-s, zeros, c]])
 
 
-def rotz(a):
-    """Rotation by ``a`` [rad] about +Z: [[c,-s,0],[s,c,0],[0,0,1]]."""
-    s, c = sincos(a)
-    o, z = jnp.ones_like(a), jnp.zeros_like(a)
-    return _stack([[c, -s, z], [s, c, z], [z, z, o]])
+def rotz(angle_rad):
+    """Rotation by ``angle_rad`` about +Z: [[c,-s,0],[s,c,0],[0,0,1]]."""
+    s, c = sincos(angle_rad)
+    ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
+    return _stack([[c, -s, zeros], [s, c, zeros], [zeros, zeros, ones]])
 
 
 # Rotations applied to vectors without forming matrices. Under vmap a 3x3 product is
@@ -47,7 +47,7 @@ def _parts(v):
     return v[..., 0], v[..., 1], v[..., 2]
 
 
-def _out(parts):
+def _materialised(parts):
     # Materialise each rotated vector: left to itself XLA's CPU fusion recomputes a
     # component in every consumer, and nested rotations multiply that (each component
     # feeds three at the next level) - 100x slower in errorlab bench without this.
@@ -90,9 +90,9 @@ def angle_sum(*angles: SinCos) -> SinCos:
 def atan2_sincos(y, x) -> SinCos:
     """(sin, cos) of atan2(y, x) without inverse trigonometry: (y, x) / |(y, x)|, and
     (0, 1) at the origin (atan2(0, 0) = 0)."""
-    r = jnp.sqrt(x * x + y * y)
-    zero = r == 0.0
-    safe = jnp.where(zero, 1.0, r)
+    norm = jnp.sqrt(x * x + y * y)
+    zero = norm == 0.0
+    safe = jnp.where(zero, 1.0, norm)
     return SinCos(jnp.where(zero, 0.0, y / safe), jnp.where(zero, 1.0, x / safe))
 
 
@@ -100,21 +100,21 @@ def rotate_x(angle: SinCos, v):
     """rotx(a) @ v for a given by its (sin, cos), broadcasting a (...) over v (..., 3)."""
     s, c = angle
     x, y, z = _parts(v)
-    return _out([x, c * y - s * z, s * y + c * z])
+    return _materialised([x, c * y - s * z, s * y + c * z])
 
 
 def rotate_y(angle: SinCos, v):
     """roty(a) @ v for a given by its (sin, cos)."""
     s, c = angle
     x, y, z = _parts(v)
-    return _out([c * x + s * z, y, -s * x + c * z])
+    return _materialised([c * x + s * z, y, -s * x + c * z])
 
 
 def rotate_z(angle: SinCos, v):
     """rotz(a) @ v for a given by its (sin, cos)."""
     s, c = angle
     x, y, z = _parts(v)
-    return _out([c * x - s * y, s * x + c * y, z])
+    return _materialised([c * x - s * y, s * x + c * y, z])
 
 
 def rotate(axis, angle: SinCos, v):
@@ -123,7 +123,7 @@ def rotate(axis, angle: SinCos, v):
     s, c = angle
     kx, ky, kz = _parts(axis)
     x, y, z = _parts(v)
-    d = (kx * x + ky * y + kz * z) * (1 - c)
-    return _out([x * c + (ky * z - kz * y) * s + kx * d,
-                 y * c + (kz * x - kx * z) * s + ky * d,
-                 z * c + (kx * y - ky * x) * s + kz * d])
+    along = (kx * x + ky * y + kz * z) * (1 - c)
+    return _materialised([x * c + (ky * z - kz * y) * s + kx * along,
+                          y * c + (kz * x - kx * z) * s + ky * along,
+                          z * c + (kx * y - ky * x) * s + kz * along])

@@ -70,14 +70,15 @@ class TrocarLayout:
                       for v in (offsets if isinstance(offsets, tuple | list) else [offsets]))
         # JAX rebuilds pytrees with placeholder leaves (jit lowering, tree_map): skip then
         if numeric and is_concrete(offsets):
-            off = np.atleast_1d(np.asarray(offsets, dtype=float))
-            if off.size < 1:
+            values = np.atleast_1d(np.asarray(offsets, dtype=float))
+            if values.size < 1:
                 raise ValueError("offsets_deg is empty (allowed: at least one trocar)")
-            d = np.abs(np.subtract.outer(off, off)) + np.eye(off.size) * 1e9
-            if np.any(d < 1e-6):
-                i, j = np.unravel_index(np.argmin(d), d.shape)
+            apart = np.abs(np.subtract.outer(values, values)) + np.eye(values.size) * 1e9
+            if np.any(apart < 1e-6):
+                i, j = np.unravel_index(np.argmin(apart), apart.shape)
                 raise ValueError(
-                    f"trocars {i} and {j} coincide (offsets_deg = {off[i]:g} and {off[j]:g}); "
+                    f"trocars {i} and {j} coincide (offsets_deg = {values[i]:g} and "
+                    f"{values[j]:g}); "
                     "allowed: distinct azimuths"
                 )
 
@@ -86,11 +87,11 @@ def trocar_positions(layout: TrocarLayout, radius_mm):
     """Trocar points in the eye (body) frame, shape (N, 3) [mm]."""
     # Offsets add to the clock angle: clockwise on the image, toward +X (6 o'clock) from
     # the 3 o'clock trocar and toward -X (12 o'clock) from the 9 o'clock one.
-    phi = side_azimuth_rad(layout.side) + jnp.radians(jnp.asarray(layout.offsets_deg))
+    phi_rad = side_azimuth_rad(layout.side) + jnp.radians(jnp.asarray(layout.offsets_deg))
     rho = layout.ring_radius_mm
     z = jnp.sqrt(jnp.maximum(radius_mm**2 - rho**2, 0.0))
-    sp, cp = sincos(phi)
-    return jnp.stack([-rho * cp, rho * sp, jnp.broadcast_to(z, phi.shape)],
+    phi = sincos(phi_rad)
+    return jnp.stack([-rho * phi.cos, rho * phi.sin, jnp.broadcast_to(z, phi_rad.shape)],
                      axis=-1)
 
 
@@ -120,22 +121,26 @@ def displaced_trocars(layout: TrocarLayout, radius_mm, ring_mm, meridian_mm):
     with the trigonometry evaluated once: every trocar of a layout lies at the same
     distance rho from the Z axis and |p| from the centre, so both arcs are the same
     angle for all of them."""
-    p = trocar_positions(layout, radius_mm)
-    rho = jnp.asarray(layout.ring_radius_mm, dtype=p.dtype)
-    q2 = rho * rho + p[0, 2] * p[0, 2]
-    return _displace(p[..., 0], p[..., 1], p[..., 2], rho, q2, ring_mm, meridian_mm)
+    points = trocar_positions(layout, radius_mm)
+    rho = jnp.asarray(layout.ring_radius_mm, dtype=points.dtype)
+    q2 = rho * rho + points[0, 2] * points[0, 2]
+    return _displace(points[..., 0], points[..., 1], points[..., 2], rho, q2, ring_mm,
+                     meridian_mm)
 
 
 def _displace(x, y, z, rho, q2, ring_mm, meridian_mm):
-    s1, c1 = sincos(ring_mm / rho)
+    """The two rotations of ``displace_on_sphere`` for points at distance rho from the Z
+    axis and q2 = |p|^2 from the centre."""
+    ring = sincos(ring_mm / rho)
     # rotz(-b) (x, y) = (x cos b + y sin b, -x sin b + y cos b) moves toward +t = p x ez
-    qx, qy = x * c1 + y * s1, -x * s1 + y * c1
+    qx, qy = x * ring.cos + y * ring.sin, -x * ring.sin + y * ring.cos
     # d/da of a rotation about t is t x q, which points to +Z (anterior); the posterior
     # direction (away from the limbus) is the negative angle.
-    s2, c2 = sincos(-meridian_mm / jnp.sqrt(q2))
-    k = s2 / rho
-    return jnp.stack([qx * c2 - k * qx * z, qy * c2 - k * qy * z, z * c2 + k * (q2 - z * z)],
-                     axis=-1)
+    meridian = sincos(-meridian_mm / jnp.sqrt(q2))
+    sin_over_rho = meridian.sin / rho
+    return jnp.stack([qx * meridian.cos - sin_over_rho * qx * z,
+                      qy * meridian.cos - sin_over_rho * qy * z,
+                      z * meridian.cos + sin_over_rho * (q2 - z * z)], axis=-1)
 
 
 def tilt_apply(alpha_rad, beta_rad, v):

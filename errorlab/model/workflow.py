@@ -76,48 +76,57 @@ class Scenario:
 def make_scenario(targets_deg, centre_deg=None, **kwargs) -> Scenario:
     """Checked constructor: targets on the posterior retina; centre defaults to the
     normalised mean direction of the targets."""
-    t = np.atleast_2d(np.asarray(targets_deg, dtype=float))
-    if t.shape[-1] != 2:
-        raise ValueError(f"targets_deg has shape {t.shape}; allowed: (T, 2) of (theta, phi)")
-    check_polar(t[:, 0], t[:, 1])
+    targets = np.atleast_2d(np.asarray(targets_deg, dtype=float))
+    if targets.shape[-1] != 2:
+        raise ValueError(f"targets_deg has shape {targets.shape}; allowed: (T, 2) of (theta, phi)")
+    check_polar(targets[:, 0], targets[:, 1])
     if centre_deg is None:
-        p = np.asarray(polar_to_point(np.radians(t[:, 0]), np.radians(t[:, 1]), 1.0)).mean(0)
-        centre_deg = np.degrees([np.arctan2(np.hypot(p[0], p[1]), p[2]),
-                                 np.mod(np.arctan2(p[1], -p[0]), 2 * np.pi)])
-    c = np.asarray(centre_deg, dtype=float)
-    check_polar(c[0], c[1])
-    sc = Scenario(targets_deg=jnp.asarray(t), centre_deg=jnp.asarray(c), **kwargs)
-    check_image(sc.image)
-    if sc.through_image and is_concrete(sc.image):
-        # The clicks must fall inside the image disc (Function 1 is undefined outside).
-        px = np.asarray(_clicks(sc))
-        d = np.hypot(px[:, 0] - sc.image.centre_x_px, px[:, 1] - sc.image.centre_y_px)
-        if np.any(d > sc.image.d_pixel / 2):
-            i = int(np.argmax(d))
-            what = "the centre" if i == len(t) else f"target {i}"
-            tp = c if i == len(t) else t[i]
-            raise ValueError(
-                f"{what} (theta, phi) = ({tp[0]:g}, {tp[1]:g}) deg images {d[i]:.4g} px "
-                f"from the image centre, outside the fundus image (allowed: <= D_pixel/2 "
-                f"= {float(sc.image.d_pixel) / 2:g} px; a wider fov_deg than "
-                f"{float(sc.image.fov_deg):g} deg shows more of the retina)"
-            )
-    return sc
+        mean = np.asarray(polar_to_point(np.radians(targets[:, 0]), np.radians(targets[:, 1]),
+                                         1.0)).mean(0)
+        centre_deg = np.degrees([np.arctan2(np.hypot(mean[0], mean[1]), mean[2]),
+                                 np.mod(np.arctan2(mean[1], -mean[0]), 2 * np.pi)])
+    centre = np.asarray(centre_deg, dtype=float)
+    check_polar(centre[0], centre[1])
+    scenario = Scenario(targets_deg=jnp.asarray(targets), centre_deg=jnp.asarray(centre),
+                        **kwargs)
+    check_image(scenario.image)
+    if scenario.through_image and is_concrete(scenario.image):
+        _check_clicks_in_image(scenario)
+    return scenario
 
 
-def _polar_points(deg, radius_mm):
-    deg = jnp.asarray(deg)
-    return polar_to_point(jnp.radians(deg[..., 0]), jnp.radians(deg[..., 1]), radius_mm)
+def _check_clicks_in_image(scenario: Scenario) -> None:
+    """The clicks must fall inside the image disc (Function 1 is undefined outside)."""
+    image = scenario.image
+    pixels = np.asarray(_clicks(scenario))
+    dist = np.hypot(pixels[:, 0] - image.centre_x_px, pixels[:, 1] - image.centre_y_px)
+    if np.any(dist > image.d_pixel / 2):
+        i = int(np.argmax(dist))
+        count = scenario.targets_deg.shape[0]
+        what = "the centre" if i == count else f"target {i}"
+        polar = np.asarray(scenario.centre_deg if i == count else scenario.targets_deg[i])
+        raise ValueError(
+            f"{what} (theta, phi) = ({polar[0]:g}, {polar[1]:g}) deg images {dist[i]:.4g} px "
+            f"from the image centre, outside the fundus image (allowed: <= D_pixel/2 "
+            f"= {float(image.d_pixel) / 2:g} px; a wider fov_deg than "
+            f"{float(image.fov_deg):g} deg shows more of the retina)"
+        )
 
 
-def _all_points(sc: Scenario):
-    return jnp.concatenate([sc.targets_deg, sc.centre_deg[None, :]], axis=0)
+def _polar_points(polar_deg, radius_mm):
+    polar_deg = jnp.asarray(polar_deg)
+    return polar_to_point(jnp.radians(polar_deg[..., 0]), jnp.radians(polar_deg[..., 1]),
+                          radius_mm)
 
 
-def _clicks(sc: Scenario):
+def _targets_and_centre_deg(scenario: Scenario):
+    return jnp.concatenate([scenario.targets_deg, scenario.centre_deg[None, :]], axis=0)
+
+
+def _clicks(scenario: Scenario):
     """Pixels of the targets and the centre (last row), imaged by the nominal eye."""
-    pts = _polar_points(_all_points(sc), sc.eye.radius_mm)
-    return point_to_pixel(pts, sc.image, sc.eye, compensate_kappa=True)
+    points = _polar_points(_targets_and_centre_deg(scenario), scenario.eye.radius_mm)
+    return point_to_pixel(points, scenario.image, scenario.eye, compensate_kappa=True)
 
 
 class Trial(NamedTuple):
@@ -125,75 +134,82 @@ class Trial(NamedTuple):
     outcome: Outcome
 
 
-def belief_targets(sc: Scenario, p: Perturbation):
+def belief_targets(scenario: Scenario, perturbation: Perturbation):
     """Function 1 on the belief: (T+1, 3) body points, the centre last."""
-    if not sc.through_image:
-        return _polar_points(_all_points(sc), sc.eye.radius_mm)
-    image = replace(sc.image, d_pixel=sc.image.d_pixel * (1.0 + p.d_pixel_percent / 100.0))
-    return pixel_to_point(_clicks(sc), image, sc.eye, sc.planner.compensate_kappa)
+    if not scenario.through_image:
+        return _polar_points(_targets_and_centre_deg(scenario), scenario.eye.radius_mm)
+    d_pixel = scenario.image.d_pixel * (1.0 + perturbation.d_pixel_percent / 100.0)
+    image = replace(scenario.image, d_pixel=d_pixel)
+    return pixel_to_point(_clicks(scenario), image, scenario.eye,
+                          scenario.planner.compensate_kappa)
 
 
-def true_targets(sc: Scenario, p: Perturbation):
-    radius = sc.eye.radius_mm + p.eye_radius_mm
-    if not sc.through_image:
-        return _polar_points(_all_points(sc), radius)
-    eye = EyeGeometry(radius_mm=radius, kappa_deg=sc.eye.kappa_deg + p.kappa_deg,
-                      nodal_mm=sc.eye.nodal_mm)
-    return pixel_to_point(_clicks(sc), sc.image, eye, compensate_kappa=True)
+def true_targets(scenario: Scenario, perturbation: Perturbation):
+    """Function 1 in the world: (T+1, 3) body points of the true eye, the centre last."""
+    radius = scenario.eye.radius_mm + perturbation.eye_radius_mm
+    if not scenario.through_image:
+        return _polar_points(_targets_and_centre_deg(scenario), radius)
+    eye = EyeGeometry(radius_mm=radius, kappa_deg=scenario.eye.kappa_deg + perturbation.kappa_deg,
+                      nodal_mm=scenario.eye.nodal_mm)
+    return pixel_to_point(_clicks(scenario), scenario.image, eye, compensate_kappa=True)
 
 
-def simulate(sc: Scenario, p: Perturbation = Perturbation()) -> Trial:
-    """One trial of the workflow under perturbation ``p`` (pure; vmap over ``p``)."""
-    r_nom = sc.eye.radius_mm
-    r_true = r_nom + p.eye_radius_mm
+def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) -> Trial:
+    """One trial of the workflow under ``perturbation`` (pure; vmap over it)."""
+    radius_nominal_mm = scenario.eye.radius_mm
+    radius_true_mm = radius_nominal_mm + perturbation.eye_radius_mm
     rad = jnp.radians
 
-    bel_pts = belief_targets(sc, p)
-    tru_pts = true_targets(sc, p)
+    belief_points = belief_targets(scenario, perturbation)
+    true_points = true_targets(scenario, perturbation)
 
     # Function 3 on the belief, then the eye is tilted (with error) and detected.
-    tilt = eye_tilt(bel_pts[-1], r_nom, sc.planner)
-    a_true = tilt.alpha + rad(p.eye_tilt_x_deg)
-    b_true = tilt.beta + rad(p.eye_tilt_y_deg)
-    a_bel = a_true + rad(p.eye_detection_x_deg)
-    b_bel = b_true + rad(p.eye_detection_y_deg)
+    tilt = eye_tilt(belief_points[-1], radius_nominal_mm, scenario.planner)
+    alpha_true_rad = tilt.alpha_rad + rad(perturbation.eye_tilt_x_deg)
+    beta_true_rad = tilt.beta_rad + rad(perturbation.eye_tilt_y_deg)
+    alpha_believed_rad = alpha_true_rad + rad(perturbation.eye_detection_x_deg)
+    beta_believed_rad = beta_true_rad + rad(perturbation.eye_detection_y_deg)
 
     # Function 2: trocar poses, planted (world and belief) and detected (belief).
-    tro_true = displaced_trocars(sc.layout, r_true, p.trocar_placement_ring_mm,
-                                 p.trocar_placement_meridian_mm)
-    tro_bel = displaced_trocars(
-        sc.layout, r_nom,
-        p.trocar_placement_ring_mm + p.trocar_detection_ring_mm,
-        p.trocar_placement_meridian_mm + p.trocar_detection_meridian_mm,
+    trocars_true = displaced_trocars(scenario.layout, radius_true_mm,
+                                     perturbation.trocar_placement_ring_mm,
+                                     perturbation.trocar_placement_meridian_mm)
+    trocars_believed = displaced_trocars(
+        scenario.layout, radius_nominal_mm,
+        perturbation.trocar_placement_ring_mm + perturbation.trocar_detection_ring_mm,
+        perturbation.trocar_placement_meridian_mm + perturbation.trocar_detection_meridian_mm,
     )
 
-    plan = plan_robot(bel_pts[:-1], bel_pts[-1], tro_bel, tilt, r_nom, sc.planner, sc.robot,
-                      sc.layout.side, tilt_for_robot=(a_bel, b_bel))
+    plan = plan_robot(belief_points[:-1], belief_points[-1], trocars_believed, tilt,
+                      radius_nominal_mm, scenario.planner, scenario.robot, scenario.layout.side,
+                      tilt_for_robot=(alpha_believed_rad, beta_believed_rad))
     world = World(
-        radius_mm=r_true, alpha=a_true, beta=b_true, trocars_body=tro_true,
-        targets_body=tru_pts[:-1], centre_body=tru_pts[-1],
-        robot_alignment_z=rad(p.robot_alignment_z_deg),
-        trocar_roll=rad(p.trocar_roll_deg), trocar_yaw=rad(p.trocar_yaw_deg),
-        bend_x=bend_sincos(p.instrument_offset_x_mm, sc.instrument),
-        bend_y=bend_sincos(p.instrument_offset_y_mm, sc.instrument),
-        joint_offset_theta2=rad(p.joint_offset_theta2_deg),
-        joint_offset_theta4=rad(p.joint_offset_theta4_deg),
-        joint_offset_depth_mm=p.joint_offset_depth_mm,
-        microscope_level_x=rad(p.microscope_level_x_deg),
-        microscope_level_y=rad(p.microscope_level_y_deg),
+        radius_mm=radius_true_mm, alpha_rad=alpha_true_rad, beta_rad=beta_true_rad,
+        trocars_body=trocars_true, targets_body=true_points[:-1], centre_body=true_points[-1],
+        robot_alignment_z_rad=rad(perturbation.robot_alignment_z_deg),
+        trocar_roll_rad=rad(perturbation.trocar_roll_deg),
+        trocar_yaw_rad=rad(perturbation.trocar_yaw_deg),
+        bend_x_sincos=bend_sincos(perturbation.instrument_offset_x_mm, scenario.instrument),
+        bend_y_sincos=bend_sincos(perturbation.instrument_offset_y_mm, scenario.instrument),
+        joint_offset_theta2_rad=rad(perturbation.joint_offset_theta2_deg),
+        joint_offset_theta4_rad=rad(perturbation.joint_offset_theta4_deg),
+        joint_offset_depth_mm=perturbation.joint_offset_depth_mm,
+        microscope_level_x_rad=rad(perturbation.microscope_level_x_deg),
+        microscope_level_y_rad=rad(perturbation.microscope_level_y_deg),
     )
-    out = execute(plan, world, rad(sc.planner.visible_half_angle_deg), sc.layout.side)
-    return Trial(plan, out)
+    outcome = execute(plan, world, rad(scenario.planner.visible_half_angle_deg),
+                      scenario.layout.side)
+    return Trial(plan, outcome)
 
 
 _simulate_jit = jax.jit(simulate)
 
 
-def simulate_jit(sc: Scenario, p: Perturbation = Perturbation()) -> Trial:
+def simulate_jit(scenario: Scenario, perturbation: Perturbation = Perturbation()) -> Trial:
     """``simulate`` compiled (cached by the scenario's structure and static fields)."""
-    return _simulate_jit(sc, p)
+    return _simulate_jit(scenario, perturbation)
 
 
-def nominal_plan(sc: Scenario) -> Plan:
+def nominal_plan(scenario: Scenario) -> Plan:
     """The plan with no error (the world equals the belief)."""
-    return simulate_jit(sc).plan
+    return simulate_jit(scenario).plan
