@@ -7,11 +7,15 @@ stay transformable while a direct call with bad input fails loudly.
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import numpy as np
 
+from ..types import ArrayLike
 
-def is_concrete(*values) -> bool:
+
+def is_concrete(*values: Any) -> bool:
     """True when every leaf is a number or a concrete array (not a tracer, and not one
     of the placeholder objects JAX passes when it rebuilds a pytree)."""
     import numbers
@@ -24,14 +28,15 @@ def is_concrete(*values) -> bool:
     return True
 
 
-def _format(value) -> str:
+def _format(value: ArrayLike) -> str:
     array = np.asarray(value, dtype=float)
     if array.ndim == 0:
         return f"{float(array):g}"
     return np.array2string(array, precision=4, threshold=6)
 
 
-def check_interval(name: str, value, low: float, high: float, *, closed=(True, True),
+def check_interval(name: str, value: ArrayLike, low: float, high: float, *,
+                   closed: tuple[bool, bool] = (True, True),
                    unit: str = "") -> None:
     """Raise ``ValueError`` unless every element of ``value`` lies in the interval."""
     if not is_concrete(value):
@@ -51,6 +56,6 @@ def check_interval(name: str, value, low: float, high: float, *, closed=(True, T
         )
 
 
-def check_positive(name: str, value, unit: str = "") -> None:
+def check_positive(name: str, value: ArrayLike, unit: str = "") -> None:
     """Raise ``ValueError`` unless every element of ``value`` is finite and > 0."""
     check_interval(name, value, 0.0, np.inf, closed=(False, False), unit=unit)

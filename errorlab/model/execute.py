@@ -28,10 +28,11 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..types import SinCos
+from ..types import ArrayLike, PerTarget, Scalar, SinCos, TargetPoints, TrocarPoints, Vec3
 from . import fastmath
 from .fastmath import sincos
 from .plan import (
+    JointSinCos,
     Plan,
     from_robot,
     instrument_local,
@@ -63,12 +64,12 @@ class Instrument:
     insert_mm: float = 20.0
 
 
-def bend_angle_rad(offset_mm, instrument: Instrument):
+def bend_angle_rad(offset_mm: ArrayLike, instrument: Instrument) -> Scalar:
     """theta_error = arctan(x_error / (l_instrument - l_insert)), seed Eq. (error2)."""
     return fastmath.atan(offset_mm / (instrument.length_mm - instrument.insert_mm))
 
 
-def bend_sincos(offset_mm, instrument: Instrument) -> SinCos:
+def bend_sincos(offset_mm: ArrayLike, instrument: Instrument) -> SinCos:
     """(sin, cos) of ``bend_angle_rad``: (t, 1) / sqrt(1 + t^2), t = x_error / (l - l_ins).
     The execution only rotates by the bend, so it needs no arctan."""
     tan_bend = offset_mm / (instrument.length_mm - instrument.insert_mm)
@@ -80,107 +81,156 @@ def bend_sincos(offset_mm, instrument: Instrument) -> SinCos:
 class World:
     """The true state of one trial (radians and mm)."""
 
-    radius_mm: jnp.ndarray
-    alpha_rad: jnp.ndarray  # true eye tilt about X
-    beta_rad: jnp.ndarray  # true eye tilt about Y
-    trocars_body: jnp.ndarray  # (N, 3) [mm]
-    targets_body: jnp.ndarray  # (T, 3) [mm]
-    centre_body: jnp.ndarray  # (3,) [mm]
-    robot_alignment_z_rad: jnp.ndarray
-    trocar_roll_rad: jnp.ndarray
-    trocar_yaw_rad: jnp.ndarray
+    radius_mm: Scalar
+    alpha_rad: Scalar  # true eye tilt about X
+    beta_rad: Scalar  # true eye tilt about Y
+    trocars_body: TrocarPoints  # [mm]
+    targets_body: TargetPoints  # [mm]
+    centre_body: Vec3  # [mm]
+    robot_alignment_z_rad: Scalar
+    trocar_roll_rad: Scalar
+    trocar_yaw_rad: Scalar
     bend_x_sincos: SinCos  # of the instrument bend added to theta2
     bend_y_sincos: SinCos  # ... added to theta4
-    joint_offset_theta2_rad: jnp.ndarray
-    joint_offset_theta4_rad: jnp.ndarray
-    joint_offset_depth_mm: jnp.ndarray
-    microscope_level_x_rad: jnp.ndarray
-    microscope_level_y_rad: jnp.ndarray
+    joint_offset_theta2_rad: Scalar
+    joint_offset_theta4_rad: Scalar
+    joint_offset_depth_mm: Scalar
+    microscope_level_x_rad: Scalar
+    microscope_level_y_rad: Scalar
 
 
 class Outcome(NamedTuple):
-    theta2_error_deg: jnp.ndarray  # (T,) planned - required
-    theta4_error_deg: jnp.ndarray
-    depth_error_mm: jnp.ndarray
-    tip_error_mm: jnp.ndarray  # (T,) on the retina
-    landing_offset_mm: jnp.ndarray  # (T, 3) landing point minus target (world frame)
-    tip_gap_mm: jnp.ndarray  # (T,)
-    misses_retina: jnp.ndarray  # (T,) bool: the instrument's line points out of the eye
-    visible_centre_error_mm: jnp.ndarray  # scalar: true visible centre to target centre
-    visible_offset_mm: jnp.ndarray  # (3,) true visible centre minus target centre (world)
-    outside_visible: jnp.ndarray  # (T,) bool, with the true tilt and microscope
+    """The errors of one trial (docs/model.md section 9)."""
+
+    theta2_error_deg: PerTarget  # planned - required
+    theta4_error_deg: PerTarget
+    depth_error_mm: PerTarget
+    tip_error_mm: PerTarget  # on the retina
+    landing_offset_mm: TargetPoints  # landing point minus target (world frame)
+    tip_gap_mm: PerTarget
+    misses_retina: PerTarget  # bool: the instrument's line points out of the eye
+    visible_centre_error_mm: Scalar  # true visible centre to target centre
+    visible_offset_mm: Vec3  # true visible centre minus target centre (world)
+    outside_visible: PerTarget  # bool, with the true tilt and microscope
 
 
-def execute(plan: Plan, world: World, visible_half_angle_rad, side: int = 3) -> Outcome:
-    """Run the plan in the true world (see the module docstring)."""
-    a, b = world.alpha_rad, world.beta_rad
-    # The chosen trocar is a (one-hot or soft) blend of the trocars; tilting is linear.
-    rcm = tilt_apply(a, b, blend(plan.trocar_weights, world.trocars_body))
-    targets_w = tilt_apply(a, b, world.targets_body)
-    # The true robot frame F_w = rotz(dpsi) rot(n, yaw) rot(t, roll) F (docs/model.md 9)
-    # applied to vectors one rotation at a time: elementwise, no 3x3 products.
-    t_ax, _, n_ax = trocar_frame(rcm)
-    # Each angle's (sin, cos) once: the inverse frame rotates by the negated angles.
-    ini = plan.theta_ini_sincos
+class TrueRobotFrame(NamedTuple):
+    """The true robot frame F_w = rotz(alignment) rot(n, yaw) rot(t, roll) F
+    (docs/model.md section 9) as its rotations, each angle by its (sin, cos): applied
+    to vectors one rotation at a time (elementwise, no 3x3 products), and inverted by
+    the negated angles without more trigonometry."""
+
+    theta_ini: SinCos  # the planned initial tilt of F
+    tangent: Vec3  # t of the trocar frame at the true RCM
+    normal: Vec3  # n of the trocar frame at the true RCM
+    roll: SinCos  # about t
+    yaw: SinCos  # about n
+    alignment: SinCos  # about the microscope axis
+
+
+def true_robot_frame(plan: Plan, world: World, rcm_world: Vec3) -> TrueRobotFrame:
+    """F_w of the robot docked on the true RCM with the planned initial tilt."""
+    tangent, _, normal = trocar_frame(rcm_world)
     roll, yaw = sincos(world.trocar_roll_rad), sincos(world.trocar_yaw_rad)
-    dpsi = sincos(world.robot_alignment_z_rad)
+    alignment = sincos(world.robot_alignment_z_rad)
+    return TrueRobotFrame(plan.theta_ini_sincos, tangent, normal, roll, yaw, alignment)
 
-    def frame_apply(w):
-        v = from_robot(ini, side, w)
-        v = rotate(t_ax, roll, v)
-        v = rotate(n_ax, yaw, v)
-        return rotate_z(dpsi, v)
 
-    def frame_apply_t(v):
-        v = rotate_z(negated(dpsi), v)
-        v = rotate(n_ax, negated(yaw), v)
-        v = rotate(t_ax, negated(roll), v)
-        return to_robot(ini, side, v)
+def from_true_robot(frame: TrueRobotFrame, side: int, w: Vec3) -> Vec3:
+    """F_w w: a robot-frame vector in the world."""
+    v = from_robot(frame.theta_ini, side, w)
+    v = rotate(frame.tangent, frame.roll, v)
+    v = rotate(frame.normal, frame.yaw, v)
+    return rotate_z(frame.alignment, v)
 
-    # Commanded joints = planned + kinematic offset + bend, by their (sin, cos): the
-    # planned angles are known that way (plan.joint_sincos_local), so only the two
-    # offsets need a sincos per sample.
-    cmd2 = angle_sum(plan.theta2_sincos, sincos(world.joint_offset_theta2_rad),
-                     world.bend_x_sincos)
-    cmd4 = angle_sum(plan.theta4_sincos, sincos(world.joint_offset_theta4_rad),
-                     world.bend_y_sincos)
-    depth = plan.depth_mm + world.joint_offset_depth_mm
-    u = frame_apply(instrument_local(cmd2, cmd4))
-    # Where the line rcm + s u leaves the sphere |p| = r: the larger root of
-    # s^2 + 2 (rcm.u) s + |rcm|^2 - r^2 = 0. For an RCM on the sphere this is -2 rcm.u;
-    # the general form also serves the soft trocar blend, which lies inside the eye.
-    pu = dot3(rcm, u)
-    disc = jnp.maximum(pu**2 + world.radius_mm**2 - dot3(rcm, rcm), 0.0)
-    s_hit = -pu + jnp.sqrt(disc)
+
+def to_true_robot(frame: TrueRobotFrame, side: int, v: Vec3) -> Vec3:
+    """F_w^T v: a world vector in the true robot frame."""
+    v = rotate_z(negated(frame.alignment), v)
+    v = rotate(frame.normal, negated(frame.yaw), v)
+    v = rotate(frame.tangent, negated(frame.roll), v)
+    return to_robot(frame.theta_ini, side, v)
+
+
+def commanded_joints(plan: Plan, world: World) -> JointSinCos:
+    """The executed joints: planned + kinematic offset + bend (theta2, theta4) and
+    planned + offset (depth).
+
+    By their (sin, cos): the planned angles are known that way
+    (``joint_sincos_local``) and the bend by ``bend_sincos``, so only the two
+    offsets need a sincos per sample.
+    """
+    theta2 = angle_sum(plan.theta2_sincos, sincos(world.joint_offset_theta2_rad),
+                       world.bend_x_sincos)
+    theta4 = angle_sum(plan.theta4_sincos, sincos(world.joint_offset_theta4_rad),
+                       world.bend_y_sincos)
+    return JointSinCos(theta2, theta4, plan.depth_mm + world.joint_offset_depth_mm)
+
+
+def line_leaves_sphere(rcm_world: Vec3, u: TargetPoints, radius_mm: ArrayLike,
+                       depth_mm: PerTarget) -> tuple[PerTarget, PerTarget]:
+    """(s_hit, misses_retina): where the line rcm + s u leaves the sphere |p| = r.
+
+    The larger root of s^2 + 2 (rcm.u) s + |rcm|^2 - r^2 = 0. For an RCM on the sphere
+    this is -2 rcm.u; the general form also serves the soft trocar blend, which lies
+    inside the eye. A line that does not enter the eye (s_hit <= 1e-9) misses the
+    retina, and its s_hit is the commanded depth.
+    """
+    rcm_dot_u = dot3(rcm_world, u)
+    discriminant = jnp.maximum(rcm_dot_u**2 + radius_mm**2 - dot3(rcm_world, rcm_world), 0.0)
+    s_hit = -rcm_dot_u + jnp.sqrt(discriminant)
     misses = s_hit <= 1e-9
-    s_hit = jnp.where(misses, depth, s_hit)
-    hit = rcm + s_hit[:, None] * u
-    offset = hit - targets_w
-    tip_error = norm3(offset)
-    gap = s_hit - depth
+    return jnp.where(misses, depth_mm, s_hit), misses
+
+
+def true_visible_centre(world: World) -> Vec3:
+    """The centre of the true visible area in the world: p_fov2 of the true tilt on the
+    true eye, tilted, and turned by the microscope's levelness errors."""
+    visible_body = visible_centre_body(world.alpha_rad, world.beta_rad, world.radius_mm)
+    tilted = tilt_apply(world.alpha_rad, world.beta_rad, visible_body)
+    levelled_y = rotate_y(sincos(world.microscope_level_y_rad), tilted)
+    return rotate_x(sincos(world.microscope_level_x_rad), levelled_y)
+
+
+def execute(plan: Plan, world: World, visible_half_angle_rad: ArrayLike,
+            side: int = 3) -> Outcome:
+    """Run the plan in the true world (see the module docstring)."""
+    alpha_rad, beta_rad = world.alpha_rad, world.beta_rad
+    # The chosen trocar is a (one-hot or soft) blend of the trocars; tilting is linear.
+    rcm_world = tilt_apply(alpha_rad, beta_rad, blend(plan.trocar_weights, world.trocars_body))
+    targets_world = tilt_apply(alpha_rad, beta_rad, world.targets_body)
+    frame = true_robot_frame(plan, world, rcm_world)
+
+    commanded = commanded_joints(plan, world)
+    u = from_true_robot(frame, side, instrument_local(commanded.theta2, commanded.theta4))
+    s_hit, misses_retina = line_leaves_sphere(rcm_world, u, world.radius_mm,
+                                              commanded.depth_mm)
+    hit = rcm_world + s_hit[:, None] * u
+    landing_offset = hit - targets_world
+    tip_error = norm3(landing_offset)
+    tip_gap = s_hit - commanded.depth_mm
 
     # The joint-space error, planned minus required = (planned + offsets) - true joint
-    # angle = commanded - true: the angle of the pair cmd (-) true, in (-180, 180] deg.
-    true2, true4, true_depth = joint_sincos_local(frame_apply_t(targets_w - rcm))
-    err2 = fastmath.atan2(*angle_sum(cmd2, negated(true2)))
-    err4 = fastmath.atan2(*angle_sum(cmd4, negated(true4)))
-    needz = true_depth - world.joint_offset_depth_mm
+    # angle = commanded - required: the angle of the pair commanded (-) required, in
+    # (-180, 180] deg.
+    required = joint_sincos_local(to_true_robot(frame, side, targets_world - rcm_world))
+    theta2_error_rad = fastmath.atan2(*angle_sum(commanded.theta2, negated(required.theta2)))
+    theta4_error_rad = fastmath.atan2(*angle_sum(commanded.theta4, negated(required.theta4)))
+    needz = required.depth_mm - world.joint_offset_depth_mm
 
-    vis_body = visible_centre_body(world.alpha_rad, world.beta_rad, world.radius_mm)
-    vis_tilted = tilt_apply(a, b, vis_body)
-    vis_levelled_y = rotate_y(sincos(world.microscope_level_y_rad), vis_tilted)
-    vis_w = rotate_x(sincos(world.microscope_level_x_rad), vis_levelled_y)
-    centre_w = tilt_apply(a, b, world.centre_body)
-    outside = wider_than(targets_w, vis_w[None, :], visible_half_angle_rad)
+    visible_centre_world = true_visible_centre(world)
+    centre_world = tilt_apply(alpha_rad, beta_rad, world.centre_body)
+    outside_visible = wider_than(targets_world, visible_centre_world[None, :],
+                                 visible_half_angle_rad)
     return Outcome(
-        theta2_error_deg=jnp.degrees(err2),
-        theta4_error_deg=jnp.degrees(err4),
+        theta2_error_deg=jnp.degrees(theta2_error_rad),
+        theta4_error_deg=jnp.degrees(theta4_error_rad),
         depth_error_mm=plan.depth_mm - needz,
         tip_error_mm=tip_error,
-        landing_offset_mm=offset,
-        tip_gap_mm=gap,
-        misses_retina=misses,
-        visible_centre_error_mm=norm3(vis_w - centre_w),
-        visible_offset_mm=vis_w - centre_w,
-        outside_visible=outside,
+        landing_offset_mm=landing_offset,
+        tip_gap_mm=tip_gap,
+        misses_retina=misses_retina,
+        visible_centre_error_mm=norm3(visible_centre_world - centre_world),
+        visible_offset_mm=visible_centre_world - centre_world,
+        outside_visible=outside_visible,
     )

@@ -29,6 +29,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..types import ArrayLike, Pixels, Scalar, Vec3
 from . import fastmath
 from .checks import check_interval, check_positive, is_concrete
 from .fastmath import sincos
@@ -71,7 +72,7 @@ class FundusImage:
     centre_y_px: float = 0.0
 
 
-def fovea_angle_rad(kappa_rad, nodal_mm, radius_mm):
+def fovea_angle_rad(kappa_rad: ArrayLike, nodal_mm: ArrayLike, radius_mm: ArrayLike) -> Scalar:
     """kappa2, the fovea's angle from the optical axis (seed Eqs. (foveaconpensate1-2)).
 
     In the meridian section with the posterior pole at x = +r and the nodal point at
@@ -87,27 +88,28 @@ def fovea_angle_rad(kappa_rad, nodal_mm, radius_mm):
     return fastmath.asin(y / radius_mm)
 
 
-def fovea_angle_deg(kappa_deg=KAPPA_DEG, nodal_mm=NODAL_MM, radius_mm=RADIUS_MM):
+def fovea_angle_deg(kappa_deg: ArrayLike = KAPPA_DEG, nodal_mm: ArrayLike = NODAL_MM,
+                    radius_mm: ArrayLike = RADIUS_MM) -> Scalar:
     """kappa2 in degrees; 6.77 deg for the seed's constants (Eq. (foveaconpensate2))."""
     check_interval("kappa_deg", kappa_deg, -45.0, 45.0, unit="deg")
     check_positive("radius_mm", radius_mm, unit="mm")
     return jnp.degrees(fovea_angle_rad(jnp.radians(kappa_deg), nodal_mm, radius_mm))
 
 
-def pixel_scale_mm(image: FundusImage, radius_mm):
+def pixel_scale_mm(image: FundusImage, radius_mm: ArrayLike) -> Scalar:
     """k_pixel2mm = D_FoV / D_pixel with D_FoV = 2 r sin(psi_view / 2), seed Eq. (conversion)."""
     d_fov = 2.0 * radius_mm * jnp.sin(jnp.radians(image.fov_deg) / 2.0)
     return d_fov / image.d_pixel
 
 
-def polar_to_point(theta_rad, phi_rad, radius_mm):
+def polar_to_point(theta_rad: ArrayLike, phi_rad: ArrayLike, radius_mm: ArrayLike) -> Vec3:
     """Retinal point of polar (theta, phi) [rad], theta from the anterior pole."""
     theta = sincos(theta_rad)
     phi = sincos(phi_rad)
     return radius_mm * jnp.stack([-theta.sin * phi.cos, theta.sin * phi.sin, theta.cos], axis=-1)
 
 
-def point_to_polar(point):
+def point_to_polar(point: Vec3) -> tuple[Scalar, Scalar]:
     """(theta, phi) [rad] of a point; phi = atan2(Y, -X), the quadrant-safe seed phi."""
     x, y, z = point[..., 0], point[..., 1], point[..., 2]
     rho = jnp.hypot(x, y)
@@ -116,13 +118,14 @@ def point_to_polar(point):
     return theta_rad, phi_rad
 
 
-def _kappa2_rad(eye: EyeGeometry, compensate: bool):
+def _kappa2_rad(eye: EyeGeometry, compensate: bool) -> Scalar:
     if not compensate:
         return jnp.zeros_like(jnp.asarray(eye.kappa_deg, dtype=float))
     return fovea_angle_rad(jnp.radians(eye.kappa_deg), eye.nodal_mm, eye.radius_mm)
 
 
-def pixel_to_point(pixel_xy, image: FundusImage, eye: EyeGeometry, compensate_kappa=True):
+def pixel_to_point(pixel_xy: Pixels, image: FundusImage, eye: EyeGeometry,
+                   compensate_kappa: bool = True) -> Vec3:
     """Function 1: image pixel (x, y) -> 3D retinal target in the eye frame [mm].
 
     Seed Eqs. (conversion), (polarcoordinate), (foveaconpensate1-3): the eye-frame
@@ -142,7 +145,8 @@ def pixel_to_point(pixel_xy, image: FundusImage, eye: EyeGeometry, compensate_ka
     return jnp.einsum("...ij,...j->...i", rotation, point_fovea_frame)
 
 
-def point_to_pixel(point, image: FundusImage, eye: EyeGeometry, compensate_kappa=True):
+def point_to_pixel(point: Vec3, image: FundusImage, eye: EyeGeometry,
+                   compensate_kappa: bool = True) -> Pixels:
     """Inverse of ``pixel_to_point`` for a point on the posterior retina."""
     rotation = rotx(-_kappa2_rad(eye, compensate_kappa))
     point_fovea_frame = jnp.einsum("...ij,...j->...i", rotation, jnp.asarray(point))
@@ -153,18 +157,20 @@ def point_to_pixel(point, image: FundusImage, eye: EyeGeometry, compensate_kappa
 
 
 def check_image(image: FundusImage) -> None:
+    """Raise ``ValueError`` unless D_pixel > 0 and the angle of view is in (0, 180) deg."""
     check_positive("d_pixel", image.d_pixel, unit="px")
     check_interval("fov_deg", image.fov_deg, 0.0, 180.0, closed=(False, False), unit="deg")
 
 
-def check_polar(theta_deg, phi_deg=None) -> None:
+def check_polar(theta_deg: ArrayLike, phi_deg: ArrayLike | None = None) -> None:
     """Targets must lie on the posterior retina: theta in [90, 180] deg."""
     check_interval("theta_deg", theta_deg, 90.0, 180.0, unit="deg")
     if phi_deg is not None:
         check_interval("phi_deg", phi_deg, -360.0, 360.0, unit="deg")
 
 
-def check_pixel_in_disc(pixel_xy, image: FundusImage) -> None:
+def check_pixel_in_disc(pixel_xy: ArrayLike, image: FundusImage) -> None:
+    """Raise ``ValueError`` for a pixel farther than D_pixel / 2 from the image centre."""
     if not is_concrete(pixel_xy, image):
         return
     pixels = np.atleast_2d(np.asarray(pixel_xy, dtype=float))
@@ -179,8 +185,8 @@ def check_pixel_in_disc(pixel_xy, image: FundusImage) -> None:
         )
 
 
-def locate_target(pixel_xy, image: FundusImage, eye: EyeGeometry = EyeGeometry(),
-                  compensate_kappa: bool = True):
+def locate_target(pixel_xy: ArrayLike, image: FundusImage, eye: EyeGeometry = EyeGeometry(),
+                  compensate_kappa: bool = True) -> tuple[Scalar, Scalar, Vec3]:
     """Checked Function 1: returns (theta_deg, phi_deg, point_mm) for pixel(s) (x, y).
 
     Raises ``ValueError`` for a pixel outside the image disc, a non-positive D_pixel

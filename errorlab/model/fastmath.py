@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import erfc
 
-from ..types import SinCos
+from ..types import ArrayLike, SinCos
 
 _PIO2_1 = 1.57079632673412561417e00  # first 33 bits of pi/2
 _PIO2_2 = 6.07710050630396597660e-11  # second 33 bits
@@ -35,7 +35,7 @@ def _poly(z, coef):
     return acc
 
 
-def sincos_reduced(r) -> SinCos:
+def sincos_reduced(r: ArrayLike) -> SinCos:
     """(sin r, cos r) for |r| <= pi/4 (the polynomials alone, no reduction)."""
     z = r * r
     return SinCos(r + r * z * _poly(z, _SIN), 1.0 - 0.5 * z + z * z * _poly(z, _COS))
@@ -61,7 +61,7 @@ def _sincos64(x):
 
 
 @jax.custom_jvp
-def sincos(x) -> SinCos:
+def sincos(x: ArrayLike) -> SinCos:
     """(sin x, cos x) of x [rad]."""
     x = jnp.asarray(x)
     if x.dtype != jnp.float64:
@@ -76,11 +76,13 @@ def _sincos_jvp(primals, tangents):
     return SinCos(s, c), SinCos(c * dx, -s * dx)
 
 
-def sin(x):
+def sin(x: ArrayLike) -> jax.Array:
+    """sin x of x [rad] (``sincos``)."""
     return sincos(x)[0]
 
 
-def cos(x):
+def cos(x: ArrayLike) -> jax.Array:
+    """cos x of x [rad] (``sincos``)."""
     return sincos(x)[1]
 
 
@@ -113,7 +115,7 @@ def _atan64(x):
 
 
 @jax.custom_jvp
-def atan2(y, x):
+def atan2(y: ArrayLike, x: ArrayLike) -> jax.Array:
     """atan2(y, x) in (-pi, pi]; float32 inputs use jnp."""
     y, x = jnp.asarray(y), jnp.asarray(x)
     if jnp.result_type(y, x) != jnp.float64:
@@ -136,16 +138,17 @@ def _atan2_jvp(primals, tangents):
     return atan2(y, x), (x * dy - y * dx) / r2
 
 
-def atan(x):
+def atan(x: ArrayLike) -> jax.Array:
+    """arctan x in (-pi/2, pi/2) (``atan2(x, 1)``)."""
     return atan2(x, jnp.ones_like(x))
 
 
-def asin(x):
+def asin(x: ArrayLike) -> jax.Array:
     """arcsin via atan2(x, sqrt((1 - x)(1 + x))); |x| <= 1."""
     return atan2(x, jnp.sqrt((1.0 - x) * (1.0 + x)))
 
 
-def ndtr(x):
+def ndtr(x: ArrayLike) -> jax.Array:
     """Standard normal CDF from one erfc: 0.5 erfc(|w|) or 1 - 0.5 erfc(|w|), w = x/sqrt 2.
     jax.scipy.special.ndtr evaluates both erf and erfc (32 against 11 ns per element
     here) for the same accuracy (2e-16 absolute; tested against SciPy)."""

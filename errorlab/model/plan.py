@@ -13,7 +13,17 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..types import SinCos
+from ..types import (
+    ArrayLike,
+    Matrix3,
+    PerTarget,
+    Scalar,
+    SinCos,
+    TargetPoints,
+    TrocarPoints,
+    TrocarWeights,
+    Vec3,
+)
 from . import fastmath
 from .checks import check_interval, check_positive
 from .fastmath import sincos
@@ -83,15 +93,15 @@ class PlannerConfig:
 class EyeTilt(NamedTuple):
     """Function 3 result (radians inside; see ``Plan`` for degrees)."""
 
-    alpha_required_rad: jnp.ndarray  # Eq. (insertionvector), before the limit
-    beta_required_rad: jnp.ndarray
-    alpha_rad: jnp.ndarray  # commanded, within +-tilt_limit
-    beta_rad: jnp.ndarray
-    limited: jnp.ndarray  # bool: the limit binds
-    visible_centre_body: jnp.ndarray  # Eq. (RCMshift) at the commanded tilt, (3,)
+    alpha_required_rad: Scalar  # Eq. (insertionvector), before the limit
+    beta_required_rad: Scalar
+    alpha_rad: Scalar  # commanded, within +-tilt_limit
+    beta_rad: Scalar
+    limited: Scalar  # bool: the limit binds
+    visible_centre_body: Vec3  # Eq. (RCMshift) at the commanded tilt [mm]
 
 
-def visible_centre_body(alpha_rad, beta_rad, radius_mm):
+def visible_centre_body(alpha_rad: ArrayLike, beta_rad: ArrayLike, radius_mm: ArrayLike) -> Vec3:
     """p_fov2 = roty(-2 beta) rotx(-2 alpha) (0, 0, -r), seed Eq. (RCMshift).
 
     Lives in the eye's body frame: it is the retinal point that appears at the centre
@@ -110,7 +120,7 @@ def _double_angle(angle: SinCos) -> SinCos:
     return SinCos(2.0 * s * c, (c - s) * (c + s))
 
 
-def eye_tilt(centre_body, radius_mm, config: PlannerConfig) -> EyeTilt:
+def eye_tilt(centre_body: Vec3, radius_mm: ArrayLike, config: PlannerConfig) -> EyeTilt:
     """Function 3: tilt (alpha, beta) that brings the visible centre onto the target.
 
     Seed Eq. (insertionvector): alpha = 1/2 arcsin(-y / r),
@@ -129,7 +139,7 @@ def eye_tilt(centre_body, radius_mm, config: PlannerConfig) -> EyeTilt:
                    visible_centre_body(alpha_rad, beta_rad, radius_mm))
 
 
-def robot_frame(theta_ini_rad, side: int):
+def robot_frame(theta_ini_rad: ArrayLike, side: int) -> Matrix3:
     """Columns are the robot's x, y, z axes in the world: rotz(psi_side) rotx(-theta_ini).
 
     The robot's z axis points back up the instrument, so the initial instrument
@@ -139,7 +149,7 @@ def robot_frame(theta_ini_rad, side: int):
     return rotz(jnp.asarray(side_rotation_rad(side))) @ rotx(-theta_ini_rad)
 
 
-def turn_to_side(side: int, v):
+def turn_to_side(side: int, v: Vec3) -> Vec3:
     """rotz(psi_side) v, which equals rotz(-psi_side) v: psi_side is 0 or pi, so this is
     v or (-x, -y, z), exactly (in floating point sin(pi) is 1.2e-16, not 0)."""
     if side_rotation_rad(side) == 0.0:
@@ -147,13 +157,13 @@ def turn_to_side(side: int, v):
     return v * jnp.asarray([-1.0, -1.0, 1.0], dtype=v.dtype)
 
 
-def to_robot(theta_ini: SinCos, side: int, v_world):
+def to_robot(theta_ini: SinCos, side: int, v_world: Vec3) -> Vec3:
     """F^T v = rotx(theta_ini) rotz(-psi_side) v, without forming F (elementwise), for
     theta_ini given by its (sin, cos)."""
     return rotate_x(theta_ini, turn_to_side(side, v_world))
 
 
-def from_robot(theta_ini: SinCos, side: int, w):
+def from_robot(theta_ini: SinCos, side: int, w: Vec3) -> Vec3:
     """F w = rotz(psi_side) rotx(-theta_ini) w."""
     return turn_to_side(side, rotate_x(negated(theta_ini), w))
 
@@ -163,10 +173,10 @@ class JointSinCos(NamedTuple):
 
     theta2: SinCos
     theta4: SinCos
-    depth_mm: jnp.ndarray
+    depth_mm: Scalar
 
 
-def joint_sincos_local(w) -> JointSinCos:
+def joint_sincos_local(w: Vec3) -> JointSinCos:
     """((sin, cos) theta2, (sin, cos) theta4, Z) of a robot-frame vector w, without
     inverse trigonometry.
 
@@ -183,7 +193,7 @@ def joint_sincos_local(w) -> JointSinCos:
     return JointSinCos(SinCos(-x / k, jnp.sqrt(rho_squared) / k), theta4, k)
 
 
-def instrument_local(theta2: SinCos, theta4: SinCos):
+def instrument_local(theta2: SinCos, theta4: SinCos) -> Vec3:
     """rotx(theta4) roty(theta2) (0, 0, -1) = (-s2, c2 s4, -c2 c4), elementwise, for
     the angles given by their (sin, cos)."""
     s2, c2 = theta2
@@ -191,7 +201,7 @@ def instrument_local(theta2: SinCos, theta4: SinCos):
     return jnp.stack([-s2, c2 * s4, -c2 * c4], axis=-1)
 
 
-def joint_angles(v_world, frame):
+def joint_angles(v_world: Vec3, frame: Matrix3) -> tuple[Scalar, Scalar, Scalar]:
     """(theta2, theta4, Z) with frame^T v = Z rotx(theta4) roty(theta2) (0, 0, -1).
 
     rotx(theta4) roty(theta2) (0,0,-1) = (-sin t2, cos t2 sin t4, -cos t2 cos t4), so
@@ -206,7 +216,7 @@ def joint_angles(v_world, frame):
     return theta2_rad, theta4_rad, k
 
 
-def instrument_direction(frame, theta2_rad, theta4_rad):
+def instrument_direction(frame: Matrix3, theta2_rad: ArrayLike, theta4_rad: ArrayLike) -> Vec3:
     """World direction of the instrument for joint angles (theta2, theta4) [rad]."""
     axis = jnp.asarray(E_INSTRUMENT)
     local = jnp.einsum("...ij,j->...i", rotx(theta4_rad) @ roty(theta2_rad), axis)
@@ -214,12 +224,15 @@ def instrument_direction(frame, theta2_rad, theta4_rad):
 
 
 class TrocarChoice(NamedTuple):
-    index: jnp.ndarray  # int: argmin trocar (also reported for the soft choice)
-    weights: jnp.ndarray  # (N,) one-hot for "nearest", softmax weights for "soft"
-    rcm_world: jnp.ndarray  # (3,) the chosen trocar after tilting, the RCM
+    """Function 4's trocar: its index, its weights and the RCM."""
+
+    index: Scalar  # int: argmin trocar (also reported for the soft choice)
+    weights: TrocarWeights  # one-hot for "nearest", softmax weights for "soft"
+    rcm_world: Vec3  # the chosen trocar after tilting, the RCM [mm]
 
 
-def select_trocar(trocars_world, centre_world, config: PlannerConfig) -> TrocarChoice:
+def select_trocar(trocars_world: TrocarPoints, centre_world: Vec3,
+                  config: PlannerConfig) -> TrocarChoice:
     """Function 4, trocar selection: the trocar closest to the target centre along X
     after tilting (seed Eq. (trocarshift) and Sec. Trocar selection).
 
@@ -240,108 +253,138 @@ def select_trocar(trocars_world, centre_world, config: PlannerConfig) -> TrocarC
 class Plan(NamedTuple):
     """Everything the planner decides for one set of targets (angles in degrees)."""
 
-    alpha_deg: jnp.ndarray
-    beta_deg: jnp.ndarray
-    alpha_required_deg: jnp.ndarray
-    beta_required_deg: jnp.ndarray
-    tilt_limited: jnp.ndarray
-    visible_centre_body: jnp.ndarray
-    trocar_index: jnp.ndarray
-    trocar_weights: jnp.ndarray
-    rcm_world: jnp.ndarray
-    robot_frame: jnp.ndarray
-    theta_ini_required_deg: jnp.ndarray
-    theta_ini_deg: jnp.ndarray
+    alpha_deg: Scalar
+    beta_deg: Scalar
+    alpha_required_deg: Scalar
+    beta_required_deg: Scalar
+    tilt_limited: Scalar  # bool
+    visible_centre_body: Vec3  # [mm]
+    trocar_index: Scalar  # int
+    trocar_weights: TrocarWeights
+    rcm_world: Vec3  # [mm]
+    robot_frame: Matrix3
+    theta_ini_required_deg: Scalar
+    theta_ini_deg: Scalar
     theta_ini_sincos: SinCos  # of theta_ini, exact from the geometry
-    theta_ini_limited: jnp.ndarray
-    gamma_deg: jnp.ndarray
-    initial_position_mm: jnp.ndarray
-    initial_position_at_limit: jnp.ndarray
-    theta2_min_deg: jnp.ndarray
-    theta2_max_deg: jnp.ndarray
-    theta4_limit_deg: jnp.ndarray
-    theta2_deg: jnp.ndarray  # (T,)
-    theta4_deg: jnp.ndarray  # (T,)
-    theta2_sincos: SinCos  # (T,) each: of theta2 (what execute uses)
-    theta4_sincos: SinCos  # (T,) each
-    depth_mm: jnp.ndarray  # (T,)
-    outside_working_angle: jnp.ndarray  # (T,) bool
-    outside_visible: jnp.ndarray  # (T,) bool
-    depth_out_of_range: jnp.ndarray  # (T,) bool
+    theta_ini_limited: Scalar  # bool
+    gamma_deg: Scalar
+    initial_position_mm: Scalar
+    initial_position_at_limit: Scalar  # bool
+    theta2_min_deg: Scalar
+    theta2_max_deg: Scalar
+    theta4_limit_deg: Scalar
+    theta2_deg: PerTarget
+    theta4_deg: PerTarget
+    theta2_sincos: SinCos  # of theta2, per target (what execute uses)
+    theta4_sincos: SinCos  # of theta4, per target
+    depth_mm: PerTarget
+    outside_working_angle: PerTarget  # bool
+    outside_visible: PerTarget  # bool
+    depth_out_of_range: PerTarget  # bool
 
 
-def wider_than(a, b, half_angle_rad):
+def wider_than(a: Vec3, b: Vec3, half_angle_rad: ArrayLike) -> Scalar:
     """angle(a, b) > half_angle, as a.b < cos(half) |a| |b| (no inverse trig: this
     flag is evaluated for every sample and target)."""
     return dot3(a, b) < jnp.cos(half_angle_rad) * norm3(a) * norm3(b)
 
 
-def plan_robot(targets_body, centre_body, trocars_body, tilt: EyeTilt, radius_mm,
-               config: PlannerConfig, robot: RobotModel, side: int,
-               tilt_for_robot=None) -> Plan:
-    """Functions 4 and 5 for the eye tilted by ``tilt_for_robot`` (alpha, beta) [rad].
+class InitialTilt(NamedTuple):
+    """The robot's initial tilt theta_ini (Function 4, Eq. (RCMandFOV1), D2)."""
 
-    ``tilt_for_robot`` is the eye pose the planner believes after tilting (Function 2
-    detection); it defaults to the commanded tilt of ``tilt``.
+    required_rad: Scalar  # of v_trocar2target, before the limit
+    limited_rad: Scalar  # within theta_ini_deg +- theta_ini_range_deg
+    sincos: SinCos  # of the limited tilt, exact from the geometry
+    limited: Scalar  # bool: the limit binds
+
+
+def initial_tilt(centre_from_rcm: Vec3, side: int, config: PlannerConfig) -> InitialTilt:
+    """theta_ini = atan2(-v_y, -v_z) of v = rotz(-psi_side) (centre - rcm), measured from
+    the microscope axis (D2) and limited to theta_ini_deg +- theta_ini_range_deg.
+
+    Its (sin, cos) is that of v itself within the range and that of the limit outside
+    it: what the execution rotates by, with no sincos of the angle per sample.
+    """
+    v_side = turn_to_side(side, centre_from_rcm)
+    required_rad = fastmath.atan2(-v_side[1], -v_side[2])
+    low_rad = jnp.radians(config.theta_ini_deg - config.theta_ini_range_deg)
+    high_rad = jnp.radians(config.theta_ini_deg + config.theta_ini_range_deg)
+    limited_rad = jnp.clip(required_rad, low_rad, high_rad)
+    below, above = required_rad < low_rad, required_rad > high_rad
+    in_range = atan2_sincos(-v_side[1], -v_side[2])
+    pair = SinCos(*(jnp.where(below, at_low, jnp.where(above, at_high, free))
+                    for at_low, at_high, free
+                    in zip(sincos(low_rad), sincos(high_rad), in_range, strict=True)))
+    return InitialTilt(required_rad, limited_rad, pair, below | above)
+
+
+def outside_working_angle(robot: RobotModel, position_mm: ArrayLike, joints: JointSinCos,
+                          theta4_half_range_rad: ArrayLike) -> PerTarget:
+    """theta2 outside [theta2_min(s0), theta2_max(s0)] or |theta4| > the half-range
+    (``robot.theta4_limit_rad``), by sines.
+
+    theta2 < theta2_min as sin theta2 < sin theta2_min (both in [-90, 90] deg), and
+    |theta4| > limit as cos theta4 < cos limit (the limit in [0, 90) deg): the same
+    flags as the angles give, without arcsin.
+    """
+    sin_min, sin_max = working_angle_sin(robot, position_mm)
+    return ((joints.theta2.sin < sin_min) | (joints.theta2.sin > sin_max)
+            | (joints.theta4.cos < fastmath.cos(theta4_half_range_rad)))
+
+
+def plan_robot(targets_body: TargetPoints, centre_body: Vec3, trocars_body: TrocarPoints,
+               tilt: EyeTilt, believed_alpha_rad: ArrayLike, believed_beta_rad: ArrayLike,
+               config: PlannerConfig, robot: RobotModel, side: int) -> Plan:
+    """Functions 4 and 5 for the eye tilted by (believed_alpha, believed_beta) [rad].
+
+    The believed tilt is the eye pose the planner detects after the commanded ``tilt``
+    (Function 2); with no error the two are equal.
 
     Function 4: select the trocar (Eq. (trocarshift)); the robot's initial tilt
-    theta_ini from v_trocar2target projected on the robot's YZ plane, measured from the
-    microscope axis (Eq. (RCMandFOV1), D2) and limited to theta_ini_deg +-
-    theta_ini_range_deg; gamma, the signed theta2 of the target centre (Eq.
+    theta_ini (``initial_tilt``); gamma, the signed theta2 of the target centre (Eq.
     (RCMandFOV2), D5); the initial actuator position that centres the working angle
     on gamma (robot.initial_position). Function 5: theta2, theta4, Z for each target
     (Eqs. (reverserotate), (targetangle), (finalangle), (accessibility)).
     """
-    a, b = (tilt.alpha_rad, tilt.beta_rad) if tilt_for_robot is None else tilt_for_robot
-    trocars_w = tilt_apply(a, b, trocars_body)
-    centre_w = tilt_apply(a, b, centre_body)
-    targets_w = tilt_apply(a, b, targets_body)
-    choice = select_trocar(trocars_w, centre_w, config)
+    trocars_world = tilt_apply(believed_alpha_rad, believed_beta_rad, trocars_body)
+    centre_world = tilt_apply(believed_alpha_rad, believed_beta_rad, centre_body)
+    targets_world = tilt_apply(believed_alpha_rad, believed_beta_rad, targets_body)
+    choice = select_trocar(trocars_world, centre_world, config)
 
-    v_c = centre_w - choice.rcm_world
-    v_side = turn_to_side(side, v_c)
-    ini_req = fastmath.atan2(-v_side[1], -v_side[2])
-    lo = jnp.radians(config.theta_ini_deg - config.theta_ini_range_deg)
-    hi = jnp.radians(config.theta_ini_deg + config.theta_ini_range_deg)
-    ini = jnp.clip(ini_req, lo, hi)
-    below, above = ini_req < lo, ini_req > hi
-    # (sin, cos) of the limited tilt: of v_side itself within the range, of the limit
-    # outside it (what execute rotates by; no sincos of the angle per sample).
-    in_range = atan2_sincos(-v_side[1], -v_side[2])
-    ini_sc = SinCos(*(jnp.where(below, at_lo, jnp.where(above, at_hi, v))
-                      for at_lo, at_hi, v in zip(sincos(lo), sincos(hi), in_range, strict=True)))
-    frame = robot_frame(ini, side)
+    centre_from_rcm = centre_world - choice.rcm_world
+    theta_ini = initial_tilt(centre_from_rcm, side, config)
+    frame = robot_frame(theta_ini.limited_rad, side)
 
-    gamma_sc, _, _ = joint_sincos_local(to_robot(ini_sc, side, v_c))
-    init = initial_position_sincos(robot, gamma_sc)
-    t2_lo, t2_hi = working_angle_rad(robot, init.position_mm)
-    t4_lim = theta4_limit_rad(robot)
+    gamma = joint_sincos_local(to_robot(theta_ini.sincos, side, centre_from_rcm)).theta2
+    position = initial_position_sincos(robot, gamma)
+    theta2_min_rad, theta2_max_rad = working_angle_rad(robot, position.position_mm)
+    theta4_half_range_rad = theta4_limit_rad(robot)
 
-    v_t = targets_w - choice.rcm_world
-    theta2_sc, theta4_sc, depth = joint_sincos_local(to_robot(ini_sc, side, v_t))
-    # theta2 < t2_lo as sin theta2 < sin t2_lo (both in [-90, 90] deg), |theta4| > t4_lim
-    # as cos theta4 < cos t4_lim (t4_lim in [0, 90) deg): the same flags, no arcsin.
-    sin_lo, sin_hi = working_angle_sin(robot, init.position_mm)
-    outside = ((theta2_sc[0] < sin_lo) | (theta2_sc[0] > sin_hi)
-               | (theta4_sc[1] < fastmath.cos(t4_lim)))
-    half = jnp.radians(config.visible_half_angle_deg)
-    outside_visible = wider_than(targets_body, tilt.visible_centre_body, half)
-    deep = (depth > config.max_depth_mm) | (depth <= 0.0)
-    deg = jnp.degrees
+    targets_from_rcm = targets_world - choice.rcm_world
+    joints = joint_sincos_local(to_robot(theta_ini.sincos, side, targets_from_rcm))
+    outside_working = outside_working_angle(robot, position.position_mm, joints,
+                                            theta4_half_range_rad)
+    visible_half_angle_rad = jnp.radians(config.visible_half_angle_deg)
+    outside_visible = wider_than(targets_body, tilt.visible_centre_body, visible_half_angle_rad)
+    depth = joints.depth_mm
+    depth_out_of_range = (depth > config.max_depth_mm) | (depth <= 0.0)
+    degrees = jnp.degrees
     return Plan(
-        alpha_deg=deg(tilt.alpha_rad), beta_deg=deg(tilt.beta_rad),
-        alpha_required_deg=deg(tilt.alpha_required_rad),
-        beta_required_deg=deg(tilt.beta_required_rad),
+        alpha_deg=degrees(tilt.alpha_rad), beta_deg=degrees(tilt.beta_rad),
+        alpha_required_deg=degrees(tilt.alpha_required_rad),
+        beta_required_deg=degrees(tilt.beta_required_rad),
         tilt_limited=tilt.limited, visible_centre_body=tilt.visible_centre_body,
         trocar_index=choice.index, trocar_weights=choice.weights, rcm_world=choice.rcm_world,
-        robot_frame=frame, theta_ini_required_deg=deg(ini_req), theta_ini_deg=deg(ini),
-        theta_ini_sincos=ini_sc,
-        theta_ini_limited=below | above, gamma_deg=deg(fastmath.atan2(*gamma_sc)),
-        initial_position_mm=init.position_mm, initial_position_at_limit=init.at_stroke_limit,
-        theta2_min_deg=deg(t2_lo), theta2_max_deg=deg(t2_hi), theta4_limit_deg=deg(t4_lim),
-        theta2_deg=deg(fastmath.atan2(*theta2_sc)), theta4_deg=deg(fastmath.atan2(*theta4_sc)),
-        theta2_sincos=theta2_sc, theta4_sincos=theta4_sc,
-        depth_mm=depth,
-        outside_working_angle=outside, outside_visible=outside_visible,
-        depth_out_of_range=deep,
+        robot_frame=frame, theta_ini_required_deg=degrees(theta_ini.required_rad),
+        theta_ini_deg=degrees(theta_ini.limited_rad), theta_ini_sincos=theta_ini.sincos,
+        theta_ini_limited=theta_ini.limited, gamma_deg=degrees(fastmath.atan2(*gamma)),
+        initial_position_mm=position.position_mm,
+        initial_position_at_limit=position.at_stroke_limit,
+        theta2_min_deg=degrees(theta2_min_rad), theta2_max_deg=degrees(theta2_max_rad),
+        theta4_limit_deg=degrees(theta4_half_range_rad),
+        theta2_deg=degrees(fastmath.atan2(*joints.theta2)),
+        theta4_deg=degrees(fastmath.atan2(*joints.theta4)),
+        theta2_sincos=joints.theta2, theta4_sincos=joints.theta4, depth_mm=depth,
+        outside_working_angle=outside_working, outside_visible=outside_visible,
+        depth_out_of_range=depth_out_of_range,
     )

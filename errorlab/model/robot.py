@@ -17,12 +17,13 @@ centred (its initial position is not adjusted by the seed).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
-from ..types import SinCos
+from ..types import ArrayLike, Grid, Scalar, SinCos
 from . import fastmath
 from .checks import check_positive
 from .fastmath import sincos
@@ -63,7 +64,7 @@ class RobotModel:
     grid_step_mm: float = 0.1
     initial_position: str = static_field(default="grid")
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_positive("stroke_mm", self.stroke_mm, unit="mm")
         check_positive("lever_mm", self.lever_mm, unit="mm")
         check_positive("grid_step_mm", self.grid_step_mm, unit="mm")
@@ -74,7 +75,7 @@ class RobotModel:
             )
 
 
-def working_angle_rad(robot: RobotModel, s0_mm):
+def working_angle_rad(robot: RobotModel, s0_mm: ArrayLike) -> tuple[Scalar, Scalar]:
     """(theta2_min, theta2_max) [rad] reachable from the initial position s0 [mm]."""
     u = s0_mm + robot.stroke_offset_mm
     theta2_min_rad = fastmath.atan((-robot.stroke_mm - u) / robot.lever_mm)
@@ -82,7 +83,7 @@ def working_angle_rad(robot: RobotModel, s0_mm):
     return theta2_min_rad, theta2_max_rad
 
 
-def working_angle_sin(robot: RobotModel, s0_mm):
+def working_angle_sin(robot: RobotModel, s0_mm: ArrayLike) -> tuple[Scalar, Scalar]:
     """sin of (theta2_min, theta2_max), as sin(arctan t) = t / sqrt(1 + t^2): the
     planner's reachability flag compares sines (no inverse trigonometry per sample)."""
     u = s0_mm + robot.stroke_offset_mm
@@ -91,18 +92,18 @@ def working_angle_sin(robot: RobotModel, s0_mm):
     return tan_min / jnp.sqrt(1.0 + tan_min * tan_min), tan_max / jnp.sqrt(1.0 + tan_max * tan_max)
 
 
-def working_centre_rad(robot: RobotModel, s0_mm):
+def working_centre_rad(robot: RobotModel, s0_mm: ArrayLike) -> Scalar:
     """Centre of the working angle, (theta2_min + theta2_max) / 2 [rad], at s0 [mm]."""
     theta2_min_rad, theta2_max_rad = working_angle_rad(robot, s0_mm)
     return 0.5 * (theta2_min_rad + theta2_max_rad)
 
 
-def theta4_limit_rad(robot: RobotModel):
+def theta4_limit_rad(robot: RobotModel) -> Scalar:
     """Half-range of theta4 (same lever and stroke, centred initial position)."""
     return fastmath.atan(robot.stroke_mm / robot.lever_mm)
 
 
-def _unclipped_position_mm(robot: RobotModel, gamma: SinCos):
+def _unclipped_position_mm(robot: RobotModel, gamma: SinCos) -> Scalar:
     """s0 whose working-angle centre equals gamma (unclipped), from (sin, cos) gamma.
 
     With a = (S - u)/L and c = (-S - u)/L, tan(atan a + atan c) = (a + c)/(1 - a c)
@@ -118,13 +119,13 @@ def _unclipped_position_mm(robot: RobotModel, gamma: SinCos):
     return u - robot.stroke_offset_mm
 
 
-def grid_positions(robot: RobotModel):
+def grid_positions(robot: RobotModel) -> Grid:
     """The seed's search grid -S, -S + step, ..., +S (271 points for 13.5 mm / 0.1 mm)."""
     half_count = int(np.floor(float(robot.stroke_mm) / float(robot.grid_step_mm) + 1e-9))
     return jnp.arange(-half_count, half_count + 1) * robot.grid_step_mm
 
 
-def initial_position_bruteforce(robot: RobotModel, gamma_rad):
+def initial_position_bruteforce(robot: RobotModel, gamma_rad: ArrayLike) -> Scalar:
     """The seed's grid search evaluated on every grid point (reference, O(grid) cost)."""
     grid = grid_positions(robot)
     centre_error_rad = jnp.abs(working_centre_rad(robot, grid) - gamma_rad[..., None])
@@ -132,11 +133,13 @@ def initial_position_bruteforce(robot: RobotModel, gamma_rad):
 
 
 class InitialPosition(NamedTuple):
-    position_mm: jnp.ndarray
-    at_stroke_limit: jnp.ndarray  # bool: gamma is beyond what the stroke can centre
+    """The initial actuator position s0 and whether the stroke limits it."""
+
+    position_mm: Scalar
+    at_stroke_limit: Scalar  # bool: gamma is beyond what the stroke can centre
 
 
-def _exact_position_mm(robot: RobotModel, gamma: SinCos):
+def _exact_position_mm(robot: RobotModel, gamma: SinCos) -> tuple[Scalar, Scalar]:
     """The continuous solution within the stroke, and whether the stroke clipped it."""
     stroke = robot.stroke_mm
     exact = _unclipped_position_mm(robot, gamma)
@@ -144,7 +147,8 @@ def _exact_position_mm(robot: RobotModel, gamma: SinCos):
     return jnp.clip(exact, -stroke, stroke), at_limit
 
 
-def _nearest_grid_position_mm(robot: RobotModel, clipped_mm, gamma_rad):
+def _nearest_grid_position_mm(robot: RobotModel, clipped_mm: Scalar,
+                              gamma_rad: ArrayLike) -> Scalar:
     """The seed's grid argmin: the one of the two grid points bracketing the continuous
     solution ``clipped_mm`` whose working-angle centre is closer to gamma."""
     step = robot.grid_step_mm
@@ -158,7 +162,7 @@ def _nearest_grid_position_mm(robot: RobotModel, clipped_mm, gamma_rad):
     return jnp.where(upper_error_rad < lower_error_rad, upper_mm, lower_mm)
 
 
-def initial_position(robot: RobotModel, gamma_rad) -> InitialPosition:
+def initial_position(robot: RobotModel, gamma_rad: ArrayLike) -> InitialPosition:
     """Initial actuator position whose working-angle centre is closest to gamma [rad].
 
     "grid": the seed's search over -13.5 ... 13.5 mm in 0.1 mm steps. The centre is
@@ -186,13 +190,16 @@ def initial_position_sincos(robot: RobotModel, gamma: SinCos) -> InitialPosition
 
 
 class RobotFit(NamedTuple):
+    """Result of ``calibrate_robot``."""
+
     lever_mm: float
     stroke_offset_mm: float
     residuals_deg: np.ndarray  # model - measured for (min, max) at each position
     rms_deg: float
 
 
-def calibrate_robot(measured=MEASURED_WORKING_ANGLES, planned_centre=PLANNED_CENTRE,
+def calibrate_robot(measured: Sequence[tuple[float, float, float]] = MEASURED_WORKING_ANGLES,
+                    planned_centre: tuple[float, float] | None = PLANNED_CENTRE,
                     stroke_mm: float = 13.5) -> RobotFit:
     """Least-squares fit of (lever_mm, stroke_offset_mm), all residuals in degrees.
 

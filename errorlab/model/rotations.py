@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..types import SinCos
+from ..types import ArrayLike, Matrix3, Scalar, SinCos, Vec3
 from .fastmath import sincos
 
 
@@ -19,21 +19,21 @@ def _stack(rows):
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def rotx(angle_rad):
+def rotx(angle_rad: ArrayLike) -> Matrix3:
     """Rotation by ``angle_rad`` about +X: [[1,0,0],[0,c,-s],[0,s,c]]."""
     s, c = sincos(angle_rad)
     ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
     return _stack([[ones, zeros, zeros], [zeros, c, -s], [zeros, s, c]])
 
 
-def roty(angle_rad):
+def roty(angle_rad: ArrayLike) -> Matrix3:
     """Rotation by ``angle_rad`` about +Y: [[c,0,s],[0,1,0],[-s,0,c]]."""
     s, c = sincos(angle_rad)
     ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
     return _stack([[c, zeros, s], [zeros, ones, zeros], [-s, zeros, c]])
 
 
-def rotz(angle_rad):
+def rotz(angle_rad: ArrayLike) -> Matrix3:
     """Rotation by ``angle_rad`` about +Z: [[c,-s,0],[s,c,0],[0,0,1]]."""
     s, c = sincos(angle_rad)
     ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
@@ -57,17 +57,17 @@ def _materialised(parts):
 # Sums over a 3-axis written out: XLA's CPU backend hands small reductions to a
 # library kernel (YNNPACK) that cost a quarter of the Monte Carlo model in a profile;
 # written out they fuse with their producers.
-def dot3(a, b):
+def dot3(a: Vec3, b: Vec3) -> Scalar:
     """a . b over the last axis (size 3)."""
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
-def norm3(a):
+def norm3(a: Vec3) -> Scalar:
     """|a| over the last axis (size 3)."""
     return jnp.sqrt(dot3(a, a))
 
 
-def blend(weights, points):
+def blend(weights: jax.Array, points: jax.Array) -> Vec3:
     """sum_i weights[..., i] points[..., i, :] over a short, static axis of points."""
     return sum(weights[..., i, None] * points[..., i, :] for i in range(points.shape[-2]))
 
@@ -87,7 +87,7 @@ def angle_sum(*angles: SinCos) -> SinCos:
     return SinCos(s, c)
 
 
-def atan2_sincos(y, x) -> SinCos:
+def atan2_sincos(y: ArrayLike, x: ArrayLike) -> SinCos:
     """(sin, cos) of atan2(y, x) without inverse trigonometry: (y, x) / |(y, x)|, and
     (0, 1) at the origin (atan2(0, 0) = 0)."""
     norm = jnp.sqrt(x * x + y * y)
@@ -96,28 +96,28 @@ def atan2_sincos(y, x) -> SinCos:
     return SinCos(jnp.where(zero, 0.0, y / safe), jnp.where(zero, 1.0, x / safe))
 
 
-def rotate_x(angle: SinCos, v):
+def rotate_x(angle: SinCos, v: Vec3) -> Vec3:
     """rotx(a) @ v for a given by its (sin, cos), broadcasting a (...) over v (..., 3)."""
     s, c = angle
     x, y, z = _parts(v)
     return _materialised([x, c * y - s * z, s * y + c * z])
 
 
-def rotate_y(angle: SinCos, v):
+def rotate_y(angle: SinCos, v: Vec3) -> Vec3:
     """roty(a) @ v for a given by its (sin, cos)."""
     s, c = angle
     x, y, z = _parts(v)
     return _materialised([c * x + s * z, y, -s * x + c * z])
 
 
-def rotate_z(angle: SinCos, v):
+def rotate_z(angle: SinCos, v: Vec3) -> Vec3:
     """rotz(a) @ v for a given by its (sin, cos)."""
     s, c = angle
     x, y, z = _parts(v)
     return _materialised([c * x - s * y, s * x + c * y, z])
 
 
-def rotate(axis, angle: SinCos, v):
+def rotate(axis: Vec3, angle: SinCos, v: Vec3) -> Vec3:
     """rot(axis, a) @ v for a given by its (sin, cos), by Rodrigues (docs/model.md
     section 1): v c + (k x v) s + k (k . v)(1 - c) with k the unit ``axis``."""
     s, c = angle

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..types import ArrayLike, Matrix3, SourceVector, TrocarPoints, Vec3
 from .checks import check_positive, is_concrete
 from .fastmath import sincos
 from .pytree import pytree_dataclass, static_field
@@ -62,7 +63,7 @@ class TrocarLayout:
     offsets_deg: tuple = (-20.0, 0.0, 20.0)
     side: int = static_field(default=3)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         side_azimuth_rad(self.side)
         check_positive("ring_radius_mm", self.ring_radius_mm, unit="mm")
         offsets = self.offsets_deg
@@ -83,7 +84,7 @@ class TrocarLayout:
                 )
 
 
-def trocar_positions(layout: TrocarLayout, radius_mm):
+def trocar_positions(layout: TrocarLayout, radius_mm: ArrayLike) -> TrocarPoints:
     """Trocar points in the eye (body) frame, shape (N, 3) [mm]."""
     # Offsets add to the clock angle: clockwise on the image, toward +X (6 o'clock) from
     # the 3 o'clock trocar and toward -X (12 o'clock) from the 9 o'clock one.
@@ -95,7 +96,7 @@ def trocar_positions(layout: TrocarLayout, radius_mm):
                      axis=-1)
 
 
-def trocar_frame(p):
+def trocar_frame(p: Vec3) -> tuple[Vec3, Vec3, Vec3]:
     """(t, b, n) unit vectors of the trocar frame at sclera point(s) p (see module doc)."""
     n = p / norm3(p)[..., None]
     t = jnp.cross(p, jnp.array([0.0, 0.0, 1.0]))
@@ -104,7 +105,7 @@ def trocar_frame(p):
     return t, b, n
 
 
-def displace_on_sphere(p, ring_mm, meridian_mm):
+def displace_on_sphere(p: Vec3, ring_mm: ArrayLike, meridian_mm: ArrayLike) -> Vec3:
     """Move sclera point(s) p along the ring (about Z, arc ``ring_mm``, toward +t) and
     along the meridian (about t, arc ``meridian_mm``, positive = away from the limbus).
 
@@ -116,7 +117,8 @@ def displace_on_sphere(p, ring_mm, meridian_mm):
     return _displace(x, y, z, jnp.hypot(x, y), x * x + y * y + z * z, ring_mm, meridian_mm)
 
 
-def displaced_trocars(layout: TrocarLayout, radius_mm, ring_mm, meridian_mm):
+def displaced_trocars(layout: TrocarLayout, radius_mm: ArrayLike, ring_mm: ArrayLike,
+                      meridian_mm: ArrayLike) -> TrocarPoints:
     """``displace_on_sphere(trocar_positions(layout, radius_mm), ring_mm, meridian_mm)``
     with the trigonometry evaluated once: every trocar of a layout lies at the same
     distance rho from the Z axis and |p| from the centre, so both arcs are the same
@@ -128,7 +130,7 @@ def displaced_trocars(layout: TrocarLayout, radius_mm, ring_mm, meridian_mm):
                      meridian_mm)
 
 
-def _displace(x, y, z, rho, q2, ring_mm, meridian_mm):
+def _displace(x, y, z, rho, q2, ring_mm, meridian_mm) -> Vec3:
     """The two rotations of ``displace_on_sphere`` for points at distance rho from the Z
     axis and q2 = |p|^2 from the centre."""
     ring = sincos(ring_mm / rho)
@@ -143,13 +145,13 @@ def _displace(x, y, z, rho, q2, ring_mm, meridian_mm):
                       z * meridian.cos + sin_over_rho * (q2 - z * z)], axis=-1)
 
 
-def tilt_apply(alpha_rad, beta_rad, v):
+def tilt_apply(alpha_rad: ArrayLike, beta_rad: ArrayLike, v: Vec3) -> Vec3:
     """roty(beta) rotx(alpha) v, elementwise (the hot-path form of ``tilt_matrix``)."""
     tilted_about_x = rotate_x(sincos(alpha_rad), v)
     return rotate_y(sincos(beta_rad), tilted_about_x)
 
 
-def tilt_matrix(alpha_rad, beta_rad):
+def tilt_matrix(alpha_rad: ArrayLike, beta_rad: ArrayLike) -> Matrix3:
     """Body -> world rotation of the tilted eye, roty(beta) rotx(alpha), seed Eq. (trocarshift)."""
     return roty(beta_rad) @ rotx(alpha_rad)
 
@@ -189,7 +191,7 @@ class Perturbation:
 PERTURBATION_FIELDS = tuple(Perturbation.__dataclass_fields__)
 
 
-def perturbation_from_vector(x) -> Perturbation:
+def perturbation_from_vector(x: SourceVector) -> Perturbation:
     """Perturbation from an array whose last axis follows ``PERTURBATION_FIELDS``."""
     x = jnp.asarray(x)
     return Perturbation(**{name: x[..., i] for i, name in enumerate(PERTURBATION_FIELDS)})

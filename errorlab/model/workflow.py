@@ -25,12 +25,13 @@ microscope_level_*_deg    world      the view centre moves (visible area only)
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..types import ArrayLike, Points, PolarDeg
 from .checks import is_concrete
 from .execute import Instrument, Outcome, World, bend_sincos, execute
 from .eye import (
@@ -73,7 +74,8 @@ class Scenario:
     through_image: bool = static_field(default=False)
 
 
-def make_scenario(targets_deg, centre_deg=None, **kwargs) -> Scenario:
+def make_scenario(targets_deg: ArrayLike, centre_deg: ArrayLike | None = None,
+                  **kwargs: Any) -> Scenario:
     """Checked constructor: targets on the posterior retina; centre defaults to the
     normalised mean direction of the targets."""
     targets = np.atleast_2d(np.asarray(targets_deg, dtype=float))
@@ -113,28 +115,30 @@ def _check_clicks_in_image(scenario: Scenario) -> None:
         )
 
 
-def _polar_points(polar_deg, radius_mm):
+def _polar_points(polar_deg: ArrayLike, radius_mm: ArrayLike) -> Points:
     polar_deg = jnp.asarray(polar_deg)
     return polar_to_point(jnp.radians(polar_deg[..., 0]), jnp.radians(polar_deg[..., 1]),
                           radius_mm)
 
 
-def _targets_and_centre_deg(scenario: Scenario):
+def _targets_and_centre_deg(scenario: Scenario) -> PolarDeg:
     return jnp.concatenate([scenario.targets_deg, scenario.centre_deg[None, :]], axis=0)
 
 
-def _clicks(scenario: Scenario):
+def _clicks(scenario: Scenario) -> Points:
     """Pixels of the targets and the centre (last row), imaged by the nominal eye."""
     points = _polar_points(_targets_and_centre_deg(scenario), scenario.eye.radius_mm)
     return point_to_pixel(points, scenario.image, scenario.eye, compensate_kappa=True)
 
 
 class Trial(NamedTuple):
+    """One trial: the plan made on the belief and its outcome in the world."""
+
     plan: Plan
     outcome: Outcome
 
 
-def belief_targets(scenario: Scenario, perturbation: Perturbation):
+def belief_targets(scenario: Scenario, perturbation: Perturbation) -> Points:
     """Function 1 on the belief: (T+1, 3) body points, the centre last."""
     if not scenario.through_image:
         return _polar_points(_targets_and_centre_deg(scenario), scenario.eye.radius_mm)
@@ -144,7 +148,7 @@ def belief_targets(scenario: Scenario, perturbation: Perturbation):
                           scenario.planner.compensate_kappa)
 
 
-def true_targets(scenario: Scenario, perturbation: Perturbation):
+def true_targets(scenario: Scenario, perturbation: Perturbation) -> Points:
     """Function 1 in the world: (T+1, 3) body points of the true eye, the centre last."""
     radius = scenario.eye.radius_mm + perturbation.eye_radius_mm
     if not scenario.through_image:
@@ -181,8 +185,8 @@ def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) ->
     )
 
     plan = plan_robot(belief_points[:-1], belief_points[-1], trocars_believed, tilt,
-                      radius_nominal_mm, scenario.planner, scenario.robot, scenario.layout.side,
-                      tilt_for_robot=(alpha_believed_rad, beta_believed_rad))
+                      alpha_believed_rad, beta_believed_rad, scenario.planner, scenario.robot,
+                      scenario.layout.side)
     world = World(
         radius_mm=radius_true_mm, alpha_rad=alpha_true_rad, beta_rad=beta_true_rad,
         trocars_body=trocars_true, targets_body=true_points[:-1], centre_body=true_points[-1],
