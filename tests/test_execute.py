@@ -10,6 +10,7 @@ is -2 p.u.
 import jax
 import numpy as np
 import pytest
+from helpers import rodrigues, rotx
 
 from errorlab.model.execute import Instrument, bend_angle_rad
 from errorlab.model.plan import PlannerConfig
@@ -27,22 +28,6 @@ POLE = np.array([0.0, 0.0, -R])
 d2r, r2d = np.radians, np.degrees
 SC = make_scenario([[180.0, 0.0]], [180.0, 0.0])
 SIM = jax.jit(simulate)  # shares its compilation with test_plan and errorlab.seed.paper
-
-
-def rotx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def roty(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def rodrigues(n, a):
-    n = np.asarray(n, dtype=float) / np.linalg.norm(n)
-    k = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
-    return np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * k @ k
 
 
 def run(**p):

@@ -7,6 +7,7 @@ nodal point, fovea), and the image-axis convention of model.md section 2.
 
 import numpy as np
 import pytest
+from helpers import rotx
 
 from errorlab.model.eye import (
     EyeGeometry,
@@ -20,11 +21,6 @@ from errorlab.model.eye import (
 )
 
 R = 12.1
-
-
-def rotx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def kappa2_by_roots(kappa_deg, nodal_mm, r):

@@ -10,6 +10,7 @@ import dataclasses
 import jax
 import numpy as np
 import pytest
+from helpers import rotx, roty, rotz
 
 from errorlab.model.eye import polar_to_point
 from errorlab.model.plan import (
@@ -65,22 +66,6 @@ def plan_of(sc):
                 np.testing.assert_array_equal(np.asarray(v), np.asarray(vals[0]), err_msg=name)
             fields[name] = jax.tree.map(np.asarray, vals[0])
     return plans[0]._replace(**fields)
-
-
-# --- NumPy rotations of model.md section 1 -------------------------------------------------
-def rotx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def roty(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def rotz(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
 
 
 def polar(theta_deg, phi_deg, r=R):

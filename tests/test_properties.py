@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import rotx, roty
 
 from errorlab.model.eye import (
     EyeGeometry,
@@ -171,28 +172,16 @@ def test_polar_point_polar_round_trip():
 
 
 # --- the planned tip lies on the retina ----------------------------------------------------
-def _rotx(a):
-    c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1),
-                     np.stack([z, s, c], -1)], -2)
-
-
-def _roty(a):
-    c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1),
-                     np.stack([-s, z, c], -1)], -2)
-
-
 @pytest.mark.parametrize("key", [(3, False), (9, False)])
 def test_planned_tip_on_the_retina(key):
     plan = nominal(key).plan
     t2, t4 = np.radians(plan.theta2_deg), np.radians(plan.theta4_deg)
-    local = np.einsum("ntij,ntjk,k->nti", _rotx(t4), _roty(t2), np.array([0.0, 0.0, -1.0]))
+    local = np.einsum("ntij,ntjk,k->nti", rotx(t4), roty(t2), np.array([0.0, 0.0, -1.0]))
     u = np.einsum("nij,ntj->nti", plan.robot_frame, local)
     tip = plan.rcm_world[:, None, :] + plan.depth_mm[..., None] * u
     np.testing.assert_allclose(np.linalg.norm(tip, axis=-1), R, atol=1e-9)
     # and it is the target, tilted by R = roty(beta) rotx(alpha)
-    rot = _roty(np.radians(plan.beta_deg)) @ _rotx(np.radians(plan.alpha_deg))
+    rot = roty(np.radians(plan.beta_deg)) @ rotx(np.radians(plan.alpha_deg))
     tg = np.asarray(polar_to_point(np.radians(TARGETS[..., 0]), np.radians(TARGETS[..., 1]), R))
     np.testing.assert_allclose(tip, np.einsum("nij,ntj->nti", rot, tg), atol=1e-9)
     # the RCM is a trocar on the sphere
