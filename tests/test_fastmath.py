@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.test_util import check_grads
 
-from errorlab.model import fastmath as fm
+from errorlab.model import fastmath
 
 RNG = np.random.default_rng(42)
 
@@ -14,7 +14,7 @@ RNG = np.random.default_rng(42)
 def test_sincos_matches_numpy_to_two_ulp():
     x = np.concatenate([RNG.uniform(-1e4, 1e4, 200_000), RNG.uniform(-7, 7, 200_000),
                         RNG.normal(0, 1e-4, 10_000), [0.0, -0.0, np.pi / 2, np.pi, 1e-300]])
-    s, c = (np.asarray(a) for a in jax.jit(fm.sincos)(jnp.asarray(x)))
+    s, c = (np.asarray(a) for a in jax.jit(fastmath.sincos)(jnp.asarray(x)))
     assert np.max(np.abs(s - np.sin(x))) <= 4.5e-16
     assert np.max(np.abs(c - np.cos(x))) <= 4.5e-16
     small = np.abs(x) < 1e-2
@@ -27,10 +27,10 @@ def test_atan2_asin_match_numpy_including_axes_and_signs():
     x = RNG.normal(size=200_000) * 10 ** RNG.uniform(-6, 6, 200_000)
     y = np.concatenate([y, [0.0, 0.0, -0.0, 1.0, -1.0, 0.0, 2.0]])
     x = np.concatenate([x, [1.0, -1.0, -1.0, 0.0, 0.0, 0.0, -np.inf * 0 + 3.0]])
-    got = np.asarray(jax.jit(fm.atan2)(jnp.asarray(y), jnp.asarray(x)))
+    got = np.asarray(jax.jit(fastmath.atan2)(jnp.asarray(y), jnp.asarray(x)))
     np.testing.assert_allclose(got, np.arctan2(y, x), rtol=0, atol=4.5e-16)
     u = np.concatenate([RNG.uniform(-1, 1, 200_000), [-1.0, 1.0, 0.0, 1 - 1e-12]])
-    np.testing.assert_allclose(np.asarray(jax.jit(fm.asin)(jnp.asarray(u))), np.arcsin(u),
+    np.testing.assert_allclose(np.asarray(jax.jit(fastmath.asin)(jnp.asarray(u))), np.arcsin(u),
                                rtol=0, atol=4.5e-16)
 
 
@@ -38,7 +38,7 @@ def test_ndtr_matches_scipy_in_both_tails():
     from scipy.special import ndtr
 
     x = np.concatenate([np.linspace(-37.0, 9.0, 100_001), RNG.normal(0.0, 3.0, 100_000)])
-    got = np.asarray(jax.jit(fm.ndtr)(jnp.asarray(x)))
+    got = np.asarray(jax.jit(fastmath.ndtr)(jnp.asarray(x)))
     want = ndtr(x)
     assert np.max(np.abs(got - want)) <= 2.3e-16
     lower = x < -1.0  # the lower tail keeps its relative accuracy (erfc, not 1 - erf)
@@ -46,7 +46,7 @@ def test_ndtr_matches_scipy_in_both_tails():
 
 
 def test_derivatives_are_the_analytic_ones():
-    check_grads(lambda t: fm.sincos(t)[0] + 2 * fm.sincos(t)[1], (0.7,), order=2)
-    check_grads(lambda a, b: fm.atan2(a, b), (0.3, -0.8), order=1)
-    check_grads(fm.asin, (0.4,), order=1)
-    assert abs(float(jax.grad(fm.sin)(0.3)) - np.cos(0.3)) <= 2.3e-16
+    check_grads(lambda t: fastmath.sincos(t)[0] + 2 * fastmath.sincos(t)[1], (0.7,), order=2)
+    check_grads(lambda a, b: fastmath.atan2(a, b), (0.3, -0.8), order=1)
+    check_grads(fastmath.asin, (0.4,), order=1)
+    assert abs(float(jax.grad(fastmath.sin)(0.3)) - np.cos(0.3)) <= 2.3e-16

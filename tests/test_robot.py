@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from errorlab.model import robot as rb
 from errorlab.model.robot import (
     LEVER_MM,
     STROKE_OFFSET_MM,
@@ -191,6 +190,6 @@ def test_seed_gamma_grid_position():
 
 
 def test_default_constants_are_the_documented_ones():
-    assert rb.LEVER_MM == pytest.approx(79.1793, abs=1e-9)
-    assert rb.STROKE_OFFSET_MM == pytest.approx(0.17213, abs=1e-9)
+    assert LEVER_MM == pytest.approx(79.1793, abs=1e-9)
+    assert STROKE_OFFSET_MM == pytest.approx(0.17213, abs=1e-9)
     assert RobotModel().stroke_mm == 13.5 and RobotModel().grid_step_mm == 0.1
