@@ -162,17 +162,17 @@ def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) ->
     """One trial of the workflow under ``perturbation`` (pure; vmap over it)."""
     radius_nominal_mm = scenario.eye.radius_mm
     radius_true_mm = radius_nominal_mm + perturbation.eye_radius_mm
-    rad = jnp.radians
+    radians = jnp.radians
 
     belief_points = belief_targets(scenario, perturbation)
     true_points = true_targets(scenario, perturbation)
 
     # Function 3 on the belief, then the eye is tilted (with error) and detected.
     tilt = eye_tilt(belief_points[-1], radius_nominal_mm, scenario.planner)
-    alpha_true_rad = tilt.alpha_rad + rad(perturbation.eye_tilt_x_deg)
-    beta_true_rad = tilt.beta_rad + rad(perturbation.eye_tilt_y_deg)
-    alpha_believed_rad = alpha_true_rad + rad(perturbation.eye_detection_x_deg)
-    beta_believed_rad = beta_true_rad + rad(perturbation.eye_detection_y_deg)
+    alpha_true_rad = tilt.alpha_rad + radians(perturbation.eye_tilt_x_deg)
+    beta_true_rad = tilt.beta_rad + radians(perturbation.eye_tilt_y_deg)
+    alpha_believed_rad = alpha_true_rad + radians(perturbation.eye_detection_x_deg)
+    beta_believed_rad = beta_true_rad + radians(perturbation.eye_detection_y_deg)
 
     # Function 2: trocar poses, planted (world and belief) and detected (belief).
     trocars_true = displaced_trocars(scenario.layout, radius_true_mm,
@@ -190,18 +190,18 @@ def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) ->
     world = World(
         radius_mm=radius_true_mm, alpha_rad=alpha_true_rad, beta_rad=beta_true_rad,
         trocars_body=trocars_true, targets_body=true_points[:-1], centre_body=true_points[-1],
-        robot_alignment_z_rad=rad(perturbation.robot_alignment_z_deg),
-        trocar_roll_rad=rad(perturbation.trocar_roll_deg),
-        trocar_yaw_rad=rad(perturbation.trocar_yaw_deg),
+        robot_alignment_z_rad=radians(perturbation.robot_alignment_z_deg),
+        trocar_roll_rad=radians(perturbation.trocar_roll_deg),
+        trocar_yaw_rad=radians(perturbation.trocar_yaw_deg),
         bend_x_sincos=bend_sincos(perturbation.instrument_offset_x_mm, scenario.instrument),
         bend_y_sincos=bend_sincos(perturbation.instrument_offset_y_mm, scenario.instrument),
-        joint_offset_theta2_rad=rad(perturbation.joint_offset_theta2_deg),
-        joint_offset_theta4_rad=rad(perturbation.joint_offset_theta4_deg),
+        joint_offset_theta2_rad=radians(perturbation.joint_offset_theta2_deg),
+        joint_offset_theta4_rad=radians(perturbation.joint_offset_theta4_deg),
         joint_offset_depth_mm=perturbation.joint_offset_depth_mm,
-        microscope_level_x_rad=rad(perturbation.microscope_level_x_deg),
-        microscope_level_y_rad=rad(perturbation.microscope_level_y_deg),
+        microscope_level_x_rad=radians(perturbation.microscope_level_x_deg),
+        microscope_level_y_rad=radians(perturbation.microscope_level_y_deg),
     )
-    outcome = execute(plan, world, rad(scenario.planner.visible_half_angle_deg),
+    outcome = execute(plan, world, radians(scenario.planner.visible_half_angle_deg),
                       scenario.layout.side)
     return Trial(plan, outcome)
 
