@@ -26,10 +26,11 @@ from __future__ import annotations
 from typing import Annotated, NamedTuple
 
 import jax
+import jax.numpy as jnp
 from jax.typing import ArrayLike
 
 __all__ = ["ArrayLike", "Grid", "Matrix3", "Pixels", "PerTarget", "Points", "PolarDeg",
-           "Scalar", "SinCos", "SourceVector", "TargetPoints", "TrocarPoints",
+           "Scalar", "SinCos", "SourceVector", "StackedSinCos", "TargetPoints", "TrocarPoints",
            "TrocarWeights", "Vec3"]
 
 #: A scalar, or one value per leading (batch) axis.
@@ -58,6 +59,11 @@ Grid = Annotated[jax.Array, "grid"]
 SourceVector = Annotated[jax.Array, "... 21"]
 
 
+#: (sin, cos) pairs stacked on a last axis of size 2, as a record such as ``Plan`` keeps
+#: them (one array per field); ``SinCos.stack`` and ``SinCos.unstack`` convert.
+StackedSinCos = Annotated[jax.Array, "... 2"]
+
+
 class SinCos(NamedTuple):
     """(sin a, cos a) of an angle a that the model does not evaluate.
 
@@ -68,3 +74,12 @@ class SinCos(NamedTuple):
 
     sin: jax.Array
     cos: jax.Array
+
+    def stack(self) -> StackedSinCos:
+        """The pair as one array, sin and cos along a new last axis."""
+        return jnp.stack(self, axis=-1)
+
+    @classmethod
+    def unstack(cls, pairs: StackedSinCos) -> SinCos:
+        """The pair of an array made by ``stack``."""
+        return cls(pairs[..., 0], pairs[..., 1])

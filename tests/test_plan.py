@@ -57,14 +57,13 @@ def plan_of(sc):
                  Perturbation()).plan for j in range(sc.targets_deg.shape[0])]
     fields = {}
     for name in plans[0]._fields:
-        vals = [getattr(p, name) for p in plans]  # arrays, or SinCos pairs of arrays
+        vals = [np.asarray(getattr(p, name)) for p in plans]
         if name in PER_TARGET:
-            fields[name] = jax.tree.map(lambda *v: np.concatenate([np.asarray(x) for x in v]),
-                                        *vals)
+            fields[name] = np.concatenate(vals)
         else:
             for v in vals[1:]:
-                np.testing.assert_array_equal(np.asarray(v), np.asarray(vals[0]), err_msg=name)
-            fields[name] = jax.tree.map(np.asarray, vals[0])
+                np.testing.assert_array_equal(v, vals[0], err_msg=name)
+            fields[name] = vals[0]
     return plans[0]._replace(**fields)
 
 

@@ -133,7 +133,8 @@ def true_robot_frame(plan: Plan, world: World, rcm_world: Vec3) -> TrueRobotFram
     tangent, _, normal = trocar_frame(rcm_world)
     roll, yaw = sincos(world.trocar_roll_rad), sincos(world.trocar_yaw_rad)
     alignment = sincos(world.robot_alignment_z_rad)
-    return TrueRobotFrame(plan.theta_ini_sincos, tangent, normal, roll, yaw, alignment)
+    return TrueRobotFrame(SinCos.unstack(plan.theta_ini_sincos), tangent, normal, roll, yaw,
+                          alignment)
 
 
 def from_true_robot(frame: TrueRobotFrame, side: int, w: Vec3) -> Vec3:
@@ -160,9 +161,9 @@ def commanded_joints(plan: Plan, world: World) -> JointSinCos:
     (``joint_sincos_local``) and the bend by ``bend_sincos``, so only the two
     offsets need a sincos per sample.
     """
-    theta2 = angle_sum(plan.theta2_sincos, sincos(world.joint_offset_theta2_rad),
+    theta2 = angle_sum(SinCos.unstack(plan.theta2_sincos), sincos(world.joint_offset_theta2_rad),
                        world.bend_x_sincos)
-    theta4 = angle_sum(plan.theta4_sincos, sincos(world.joint_offset_theta4_rad),
+    theta4 = angle_sum(SinCos.unstack(plan.theta4_sincos), sincos(world.joint_offset_theta4_rad),
                        world.bend_y_sincos)
     return JointSinCos(theta2, theta4, plan.depth_mm + world.joint_offset_depth_mm)
 

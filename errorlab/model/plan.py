@@ -19,6 +19,7 @@ from ..types import (
     PerTarget,
     Scalar,
     SinCos,
+    StackedSinCos,
     TargetPoints,
     TrocarPoints,
     TrocarWeights,
@@ -265,7 +266,7 @@ class Plan(NamedTuple):
     robot_frame: Matrix3
     theta_ini_required_deg: Scalar
     theta_ini_deg: Scalar
-    theta_ini_sincos: SinCos  # of theta_ini, exact from the geometry
+    theta_ini_sincos: StackedSinCos  # (sin, cos) of theta_ini, exact from the geometry
     theta_ini_limited: Scalar  # bool
     gamma_deg: Scalar
     initial_position_mm: Scalar
@@ -275,8 +276,8 @@ class Plan(NamedTuple):
     theta4_limit_deg: Scalar
     theta2_deg: PerTarget
     theta4_deg: PerTarget
-    theta2_sincos: SinCos  # of theta2, per target (what execute uses)
-    theta4_sincos: SinCos  # of theta4, per target
+    theta2_sincos: StackedSinCos  # (T, 2): (sin, cos) of theta2 (what execute uses)
+    theta4_sincos: StackedSinCos  # (T, 2)
     depth_mm: PerTarget
     outside_working_angle: PerTarget  # bool
     outside_visible: PerTarget  # bool
@@ -376,7 +377,7 @@ def plan_robot(targets_body: TargetPoints, centre_body: Vec3, trocars_body: Troc
         tilt_limited=tilt.limited, visible_centre_body=tilt.visible_centre_body,
         trocar_index=choice.index, trocar_weights=choice.weights, rcm_world=choice.rcm_world,
         robot_frame=frame, theta_ini_required_deg=degrees(theta_ini.required_rad),
-        theta_ini_deg=degrees(theta_ini.limited_rad), theta_ini_sincos=theta_ini.sincos,
+        theta_ini_deg=degrees(theta_ini.limited_rad), theta_ini_sincos=theta_ini.sincos.stack(),
         theta_ini_limited=theta_ini.limited, gamma_deg=degrees(fastmath.atan2(*gamma)),
         initial_position_mm=position.position_mm,
         initial_position_at_limit=position.at_stroke_limit,
@@ -384,7 +385,7 @@ def plan_robot(targets_body: TargetPoints, centre_body: Vec3, trocars_body: Troc
         theta4_limit_deg=degrees(theta4_half_range_rad),
         theta2_deg=degrees(fastmath.atan2(*joints.theta2)),
         theta4_deg=degrees(fastmath.atan2(*joints.theta4)),
-        theta2_sincos=joints.theta2, theta4_sincos=joints.theta4, depth_mm=depth,
+        theta2_sincos=joints.theta2.stack(), theta4_sincos=joints.theta4.stack(), depth_mm=depth,
         outside_working_angle=outside_working, outside_visible=outside_visible,
         depth_out_of_range=depth_out_of_range,
     )
