@@ -51,14 +51,12 @@ TrocarPoints = Annotated[jax.Array, "... trocars 3"]
 TrocarWeights = Annotated[jax.Array, "... trocars"]
 #: Pixel coordinates (x, y) on the fundus image [px].
 Pixels = Annotated[jax.Array, "... 2"]
-#: Polar angles (theta, phi) per target [deg].
-PolarDeg = Annotated[jax.Array, "targets 2"]
+#: Polar angles (theta, phi) [deg], one row per target or point.
+PolarDeg = Annotated[jax.Array, "... 2"]
 #: The seed's grid of initial positions [mm].
 Grid = Annotated[jax.Array, "grid"]
 #: One value per error source, in the order of ``PERTURBATION_FIELDS``.
 SourceVector = Annotated[jax.Array, "... 21"]
-
-
 #: (sin, cos) pairs stacked on a last axis of size 2, as a record such as ``Plan`` keeps
 #: them (one array per field); ``SinCos.stack`` and ``SinCos.unstack`` convert.
 StackedSinCos = Annotated[jax.Array, "... 2"]
