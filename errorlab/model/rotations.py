@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ..types import ArrayLike, Matrix3, Scalar, SinCos, Vec3
 from .fastmath import sincos
 
 
@@ -18,38 +19,25 @@ def _stack(rows):
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def rotx(a):
-    """Rotation by ``a`` [rad] about +X: [[1,0,0],[0,c,-s],[0,s,c]]."""
-    s, c = sincos(a)
-    o, z = jnp.ones_like(a), jnp.zeros_like(a)
-    return _stack([[o, z, z], [z, c, -s], [z, s, c]])
+def rotx(angle_rad: ArrayLike) -> Matrix3:
+    """Rotation by ``angle_rad`` about +X: [[1,0,0],[0,c,-s],[0,s,c]]."""
+    s, c = sincos(angle_rad)
+    ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
+    return _stack([[ones, zeros, zeros], [zeros, c, -s], [zeros, s, c]])
 
 
-def roty(a):
-    """Rotation by ``a`` [rad] about +Y: [[c,0,s],[0,1,0],[-s,0,c]]."""
-    s, c = sincos(a)
-    o, z = jnp.ones_like(a), jnp.zeros_like(a)
-    return _stack([[c, z, s], [z, o, z], [-s, z, c]])
+def roty(angle_rad: ArrayLike) -> Matrix3:
+    """Rotation by ``angle_rad`` about +Y: [[c,0,s],[0,1,0],[-s,0,c]]."""
+    s, c = sincos(angle_rad)
+    ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
+    return _stack([[c, zeros, s], [zeros, ones, zeros], [-s, zeros, c]])
 
 
-def rotz(a):
-    """Rotation by ``a`` [rad] about +Z: [[c,-s,0],[s,c,0],[0,0,1]]."""
-    s, c = sincos(a)
-    o, z = jnp.ones_like(a), jnp.zeros_like(a)
-    return _stack([[c, -s, z], [s, c, z], [z, z, o]])
-
-
-def axis_angle(axis, a):
-    """Rotation by ``a`` [rad] about the unit vector ``axis`` (Rodrigues' formula)."""
-    axis = jnp.asarray(axis)
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zero = jnp.zeros_like(x)
-    k = _stack([[zero, -z, y], [z, zero, -x], [-y, x, zero]])
-    a = jnp.asarray(a)[..., None, None]
-    eye = jnp.eye(3, dtype=k.dtype)
-    s, c = sincos(a)
-    return eye + s * k + (1.0 - c) * (k @ k)
-
+def rotz(angle_rad: ArrayLike) -> Matrix3:
+    """Rotation by ``angle_rad`` about +Z: [[c,-s,0],[s,c,0],[0,0,1]]."""
+    s, c = sincos(angle_rad)
+    ones, zeros = jnp.ones_like(angle_rad), jnp.zeros_like(angle_rad)
+    return _stack([[c, -s, zeros], [s, c, zeros], [zeros, zeros, ones]])
 
 
 # Rotations applied to vectors without forming matrices. Under vmap a 3x3 product is
@@ -59,7 +47,7 @@ def _parts(v):
     return v[..., 0], v[..., 1], v[..., 2]
 
 
-def _out(parts):
+def _materialised(parts):
     # Materialise each rotated vector: left to itself XLA's CPU fusion recomputes a
     # component in every consumer, and nested rotations multiply that (each component
     # feeds three at the next level) - 100x slower in errorlab bench without this.
@@ -69,82 +57,73 @@ def _out(parts):
 # Sums over a 3-axis written out: XLA's CPU backend hands small reductions to a
 # library kernel (YNNPACK) that cost a quarter of the Monte Carlo model in a profile;
 # written out they fuse with their producers.
-def dot3(a, b):
+def dot3(a: Vec3, b: Vec3) -> Scalar:
     """a . b over the last axis (size 3)."""
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
-def norm3(a):
+def norm3(a: Vec3) -> Scalar:
     """|a| over the last axis (size 3)."""
     return jnp.sqrt(dot3(a, a))
 
 
-def blend(weights, points):
+def blend(weights: jax.Array, points: jax.Array) -> Vec3:
     """sum_i weights[..., i] points[..., i, :] over a short, static axis of points."""
     return sum(weights[..., i, None] * points[..., i, :] for i in range(points.shape[-2]))
 
 
-def angle_sincos(a):
-    """(sin a, cos a) of an angle [rad], or the pair itself if ``a`` is one already:
-    the rotations below take either, so a caller that rotates by a and by -a (a
-    frame and its inverse) evaluates the trigonometry once."""
-    return a if isinstance(a, tuple) else sincos(a)
+def negated(angle: SinCos) -> SinCos:
+    """(sin, cos) of -a from those of a."""
+    return SinCos(-angle.sin, angle.cos)
 
 
-def negate_angle(a):
-    """-a, for an angle or a (sin, cos) pair."""
-    if isinstance(a, tuple):
-        return -a[0], a[1]
-    return -a
-
-
-def angle_sum(*angles):
-    """(sin, cos) of the sum of angles, each an angle [rad] or a (sin, cos) pair, by the
-    addition theorem: no trigonometry for the pairs (a planned joint angle known by
-    its sin and cos plus an error angle costs one sincos, of the error)."""
-    s, c = angle_sincos(angles[0])
-    for a in angles[1:]:
-        sa, ca = angle_sincos(a)
+def angle_sum(*angles: SinCos) -> SinCos:
+    """(sin, cos) of the sum of angles given by their (sin, cos), by the addition
+    theorem: no trigonometry (a planned joint angle known by its sin and cos plus an
+    error angle costs one sincos, of the error)."""
+    s, c = angles[0]
+    for sa, ca in angles[1:]:
         s, c = s * ca + c * sa, c * ca - s * sa
-    return s, c
+    return SinCos(s, c)
 
 
-def unit_pair(y, x):
+def atan2_sincos(y: ArrayLike, x: ArrayLike) -> SinCos:
     """(sin, cos) of atan2(y, x) without inverse trigonometry: (y, x) / |(y, x)|, and
     (0, 1) at the origin (atan2(0, 0) = 0)."""
-    r = jnp.sqrt(x * x + y * y)
-    zero = r == 0.0
-    safe = jnp.where(zero, 1.0, r)
-    return jnp.where(zero, 0.0, y / safe), jnp.where(zero, 1.0, x / safe)
+    norm = jnp.sqrt(x * x + y * y)
+    zero = norm == 0.0
+    safe = jnp.where(zero, 1.0, norm)
+    return SinCos(jnp.where(zero, 0.0, y / safe), jnp.where(zero, 1.0, x / safe))
 
 
-def rotate_x(a, v):
-    """rotx(a) @ v, broadcasting a (...) over v (..., 3); a an angle or (sin, cos)."""
-    s, c = angle_sincos(a)
+def rotate_x(angle: SinCos, v: Vec3) -> Vec3:
+    """rotx(a) @ v for a given by its (sin, cos), broadcasting a (...) over v (..., 3)."""
+    s, c = angle
     x, y, z = _parts(v)
-    return _out([x, c * y - s * z, s * y + c * z])
+    return _materialised([x, c * y - s * z, s * y + c * z])
 
 
-def rotate_y(a, v):
-    """roty(a) @ v."""
-    s, c = angle_sincos(a)
+def rotate_y(angle: SinCos, v: Vec3) -> Vec3:
+    """roty(a) @ v for a given by its (sin, cos)."""
+    s, c = angle
     x, y, z = _parts(v)
-    return _out([c * x + s * z, y, -s * x + c * z])
+    return _materialised([c * x + s * z, y, -s * x + c * z])
 
 
-def rotate_z(a, v):
-    """rotz(a) @ v."""
-    s, c = angle_sincos(a)
+def rotate_z(angle: SinCos, v: Vec3) -> Vec3:
+    """rotz(a) @ v for a given by its (sin, cos)."""
+    s, c = angle
     x, y, z = _parts(v)
-    return _out([c * x - s * y, s * x + c * y, z])
+    return _materialised([c * x - s * y, s * x + c * y, z])
 
 
-def rotate(axis, a, v):
-    """axis_angle(axis, a) @ v by Rodrigues: v c + (k x v) s + k (k . v)(1 - c)."""
-    s, c = angle_sincos(a)
+def rotate(axis: Vec3, angle: SinCos, v: Vec3) -> Vec3:
+    """rot(axis, a) @ v for a given by its (sin, cos), by Rodrigues (docs/model.md
+    section 1): v c + (k x v) s + k (k . v)(1 - c) with k the unit ``axis``."""
+    s, c = angle
     kx, ky, kz = _parts(axis)
     x, y, z = _parts(v)
-    d = (kx * x + ky * y + kz * z) * (1 - c)
-    return _out([x * c + (ky * z - kz * y) * s + kx * d,
-                 y * c + (kz * x - kx * z) * s + ky * d,
-                 z * c + (kx * y - ky * x) * s + kz * d])
+    along = (kx * x + ky * y + kz * z) * (1 - c)
+    return _materialised([x * c + (ky * z - kz * y) * s + kx * along,
+                          y * c + (kz * x - kx * z) * s + ky * along,
+                          z * c + (kx * y - ky * x) * s + kz * along])
