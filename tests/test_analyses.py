@@ -140,10 +140,13 @@ def test_two_host_devices_bench_and_sharded_reduction():
         from errorlab.devices import configure_host_devices
         configure_host_devices(2)
         import jax
-        jax.config.update("jax_enable_x64", True)
+        import errorlab
+        from errorlab.cache import enable_compilation_cache
+        errorlab.enable_x64()
+        enable_compilation_cache()  # the test run's cache (ERRORLAB_CACHE_DIR, conftest)
         assert len(jax.devices()) == 2
         from errorlab.bench.throughput import run_bench
-        r = run_bench(samples=65536, loop_samples=20, image=False)
+        r = run_bench(samples=65536, loop_samples=20, image=False, study=False)
         for k in ("samples_per_s", "montecarlo_samples_per_s", "draws_us_per_sample",
                   "model_us_per_sample",
                   "reference_loop_samples_per_s", "reference_vectorised_samples_per_s",

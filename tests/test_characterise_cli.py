@@ -56,8 +56,9 @@ def _python_m(*args):
                           env=env, capture_output=True, text=True, timeout=300)
 
 
-@pytest.mark.parametrize("argv", [["--noise", "a,b"], ["--n-images", "0"],
-                                  ["--size-px", "-5"]])
+# One case through a fresh interpreter (the entry point itself); the in-process corpus
+# above covers the other bad flags.
+@pytest.mark.parametrize("argv", [["--n-images", "0"]])
 def test_python_m_bad_input_one_line(argv):
     p = _python_m(*argv)
     assert p.returncode == 2, p.stderr

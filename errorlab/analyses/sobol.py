@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..outputs import MAIN, index
-from ..propagate.chunks import map_chunks
+from ..propagate.executor import map_rows
 from ..propagate.problem import Draws, evaluate_scenario
 from ..propagate.sobol import saltelli_design, sobol_indices
 from ..report import figures as F
@@ -68,6 +68,12 @@ def _outputs_at(scenario, draws: Draws, nominal, u):
     return evaluate_scenario(scenario, nominal, draws.from_unit(u)).outputs
 
 
+def outputs_task(scenario, draws: Draws, nominal, u):
+    """The outputs at unit-cube points u: the unit of work the design is mapped over (here
+    or on a cluster, ``executor.map_rows``)."""
+    return _outputs_at(scenario, draws, nominal, jnp.asarray(u))
+
+
 def run(study: Study, progress: bool = False) -> Result:
     analysis = study.analysis
     problem = common.problem_of(study)
@@ -77,8 +83,7 @@ def run(study: Study, progress: bool = False) -> Result:
     draws, nominal = problem.draws, jnp.int32(problem.nominal_trocar)
 
     def f(u):
-        y = map_chunks(lambda part: _outputs_at(problem.scenario, draws, nominal,
-                                                jnp.asarray(part)), u, min(CHUNK, len(u)))
+        y = map_rows(outputs_task, (problem.scenario, draws, nominal), u, min(CHUNK, len(u)))
         return y[:, :, keep].reshape(len(u), -1)  # (n, T * K')
 
     fa, fb = f(a), f(b)

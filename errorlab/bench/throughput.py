@@ -21,9 +21,11 @@ reason errorlab has its own.
 
 from __future__ import annotations
 
+import os
 import platform
 import resource
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -57,7 +59,7 @@ def reference_params() -> dict:
 
 
 def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 16384,
-              image: bool = True) -> dict:
+              image: bool = True, study: bool = True) -> dict:
     from ..propagate.montecarlo import run_montecarlo
     from ..reference import simulate_loop, simulate_vectorised
 
@@ -130,6 +132,8 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
         from ..cli.locate import bench_locate
 
         res["image_locate_2000px_s"] = bench_locate(size_px=2000)["seconds_median"]
+    if study:
+        res.update(study_times())
     return res
 
 
@@ -214,4 +218,44 @@ def format_bench(r: dict) -> str:
     if "image_locate_2000px_s" in r:
         lines.append(f"  image: locate a 2000 x 2000 px image in "
                      f"{r['image_locate_2000px_s']:.3f} s")
+    if "study_cold_s" in r:
+        lines.append(f"  errorlab run {r['study']}: {r['study_cold_s']:.1f} s with an empty "
+                     f"compilation cache, {r['study_warm_s']:.1f} s with a filled one "
+                     f"(peak RSS {r['study_peak_rss_mb']:.0f} MB)")
     return "\n".join(lines)
+
+
+STUDY = Path(__file__).resolve().parents[2] / "studies" / "paper_validation.toml"
+
+
+def study_times(study: Path = STUDY) -> dict:
+    """Wall time of ``errorlab run STUDY`` as a user feels it, compilation included: in a
+    fresh process against an empty compilation cache (cold), then again against the
+    cache the first run filled (warm); and the larger of the two runs' peak RSS."""
+    import subprocess
+    import sys
+    import tempfile
+
+    if not study.exists():
+        return {}
+    with tempfile.TemporaryDirectory(prefix="errorlab-bench-") as tmp:
+        env = {**os.environ, "ERRORLAB_CACHE_DIR": str(Path(tmp) / "cache")}
+        env.pop("ERRORLAB_NO_CACHE", None)
+        times, rss = [], []
+        for i in range(2):
+            out = Path(tmp) / f"run{i}"
+            code = ("import resource, sys, time; t = time.perf_counter(); "
+                    "from errorlab.cli import main; rc = main(sys.argv[1:]); "
+                    "print(time.perf_counter() - t, "
+                    "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+            t0 = time.perf_counter()
+            done = subprocess.run([sys.executable, "-c", code, "run", str(study), "--out",
+                                   str(out), "--quiet"], env=env, capture_output=True,
+                                  text=True)
+            wall = time.perf_counter() - t0
+            if done.returncode != 0:
+                raise RuntimeError(f"errorlab run {study} failed: {done.stderr[-500:]}")
+            rss.append(float(done.stdout.strip().splitlines()[-1].split()[1]) / 1024)
+            times.append(wall)
+    return {"study": f"studies/{study.name}", "study_cold_s": times[0],
+            "study_warm_s": times[1], "study_peak_rss_mb": max(rss)}

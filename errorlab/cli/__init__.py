@@ -10,6 +10,7 @@ like Ctrl-C. float64 is switched on here.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -72,12 +73,39 @@ def cmd_run(args) -> int:
     for note in study.notes:
         print(f"errorlab: note: {note}", file=sys.stderr)
     cmd = "errorlab run " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else None
-    done = run_study(study, out, progress=not args.quiet and sys.stderr.isatty(), command=cmd)
+    progress = not args.quiet and sys.stderr.isatty()
+    with _cluster(args, study, progress):
+        done = run_study(study, out, progress=progress, command=cmd)
     print(f"wrote {out}/ (summary.json, tables, report) for study '{study.name}' "
           f"[{study.kind}]")
     for line in study.analysis_kind.lines(study, done.result):
         print(line)
     return 0
+
+
+@contextlib.contextmanager
+def _cluster(args, study, progress: bool):
+    """The Dask cluster of ``--scheduler``/``--workers`` for the run, or nothing."""
+    if args.scheduler is None and args.workers is None:
+        yield None
+        return
+    if args.scheduler is not None and args.workers is not None:
+        raise InputError("--scheduler and --workers are both given (allowed: one: an existing "
+                         "cluster's address, or the number of local workers to start)")
+    if study.analysis.get("keep_samples"):
+        raise InputError(f"{study.path}: analysis.keep_samples = true is not allowed with "
+                         "--scheduler/--workers (the samples stay on the workers; run it "
+                         "locally)")
+    from ..propagate.executor import DaskExecutor, connect, using
+
+    client = connect(args.scheduler, args.workers)
+    try:
+        with using(DaskExecutor(client, progress)):
+            yield client
+    finally:
+        client.close()
+        if args.workers is not None and client.cluster is not None:
+            client.cluster.close()
 
 
 def cmd_reports(args) -> int:
@@ -137,7 +165,7 @@ def cmd_bench(args) -> int:
     check_count("--samples", args.samples, 16384, 10**8)
     check_count("--loop-samples", args.loop_samples, 1, 10**6)
     res = run_bench(samples=args.samples, loop_samples=args.loop_samples,
-                    image=not args.no_image)
+                    image=not args.no_image, study=not args.no_study)
     print(json.dumps(res, indent=2) if args.json else format_bench(res))
     return 0
 
@@ -157,6 +185,15 @@ def integer(text: str) -> int:
     if not (s.lstrip("+-").isascii() and s.lstrip("+-").isdigit()):
         raise argparse.ArgumentTypeError(f"invalid integer: {shown_text(text)!r}")
     return int(s)
+
+
+def positive(text: str) -> int:
+    """An argparse type: an integer >= 1 (ASCII digits)."""
+    n = integer(text)
+    if not 1 <= n <= 1024:
+        raise argparse.ArgumentTypeError(f"invalid count: {shown_text(text)!r} (allowed: 1 to "
+                                         "1024)")
+    return n
 
 
 class _Parser(argparse.ArgumentParser):
@@ -192,6 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--allow-long", action="store_true",
                    help="run a study estimated to take more than 30 minutes")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the chunks on the Dask cluster at ADDRESS (tcp://HOST:PORT)")
+    s.add_argument("--workers", type=positive, metavar="N",
+                   help="run the chunks on a Dask LocalCluster of N worker processes")
     s.set_defaults(func=cmd_run)
 
     s = sub.add_parser("reports", help="regenerate reports/ from every shipped study",
@@ -216,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--loop-samples", type=integer, default=2000,
                    help="samples for the per-sample NumPy loop reference")
     s.add_argument("--no-image", action="store_true", help="skip the image benchmark")
+    s.add_argument("--no-study", action="store_true",
+                   help="skip timing errorlab run studies/paper_validation.toml (cold and "
+                        "warm compilation cache, in fresh processes)")
     s.add_argument("--sobol", action="store_true",
                    help="instead: Sobol' analysis of Ishigami (design + model + estimator + "
                         "bootstrap) beside SALib, or beside the previous NumPy estimator "

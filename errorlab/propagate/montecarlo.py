@@ -91,7 +91,7 @@ def perturbation_samples(problem: Problem, n: int, seed: int, sampler: str = "ra
     return np.asarray(draw_unit(draws, jnp.asarray(u)))
 
 
-def _threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
+def threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
     lists = [list(thresholds.get(name, [])) for name in OUTPUT_NAMES]
     width = max([1] + [len(t) for t in lists])
     arr = np.empty((len(OUTPUT_NAMES), width))
@@ -99,6 +99,42 @@ def _threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
         t = t or [np.inf]
         arr[k] = t + [t[-1]] * (width - len(t))
     return arr, {name: lst for name, lst in zip(OUTPUT_NAMES, lists, strict=True) if lst}
+
+
+class ChunkSource:
+    """The chunks of one run: ``at(start)`` dispatches the draws and the model for the
+    chunk that begins at sample ``start`` (a multiple of ``chunk``) and returns
+    (perturbations, outputs, flags) on the device(s). ``chunk`` is ``chunk_size``
+    rounded up to whole blocks per device; the local loop and a cluster task use the
+    same chunks, so they compute the same numbers."""
+
+    def __init__(self, problem: Problem, n_samples: int, seed: int, sampler: str,
+                 chunk_size: int):
+        n_dev = len(jax.devices())
+        blocks = max(1, math.ceil(chunk_size / BLOCK))
+        self.blocks_per_chunk = math.ceil(blocks / n_dev) * n_dev  # whole blocks per device
+        self.chunk = self.blocks_per_chunk * BLOCK
+        self.problem, self.n_samples, self.seed, self.sampler = problem, n_samples, seed, \
+            sampler
+        self._run = _chunk_function(problem, sampler)
+        self._shard_blocks = sharding_for(self.blocks_per_chunk)
+        self._shard_rows = sharding_for(self.chunk)
+
+    @staticmethod
+    def _put(a, sharding):
+        return jax.device_put(a, sharding) if sharding is not None else a
+
+    def at(self, start: int):
+        if self.sampler == "random":
+            b0 = start // BLOCK
+            ids = self._put(jnp.arange(b0, b0 + self.blocks_per_chunk), self._shard_blocks)
+            return self._run(ids, self.seed)
+        if self.sampler == "lhs":
+            u = _lhs_rows(self.problem, self.n_samples, self.seed, start, self.chunk)
+        else:
+            u = unit_samples(self.sampler, self.chunk, self.problem.dimension, self.seed,
+                             start=start)
+        return self._run(self._put(jnp.asarray(u), self._shard_rows), self.seed)
 
 
 def _chunk_function(problem: Problem, sampler: str):
@@ -137,28 +173,20 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
         raise ValueError(f"sampler = {sampler!r} is not allowed (allowed: {', '.join(SAMPLERS)})")
     if n_samples < 2:
         raise ValueError(f"samples = {n_samples} is too small (allowed: >= 2)")
-    n_dev = len(jax.devices())
-    blocks_per_chunk = max(1, math.ceil(chunk_size / BLOCK))
-    blocks_per_chunk = math.ceil(blocks_per_chunk / n_dev) * n_dev  # whole blocks per device
-    chunk = blocks_per_chunk * BLOCK
-    run = _chunk_function(problem, sampler)
+    from .executor import current_executor
+
+    executor = current_executor()
+    if executor is not None:
+        if keep_samples:
+            raise ValueError("keep_samples is not allowed on a cluster (the samples stay on "
+                             "the workers; run it locally)")
+        return executor.montecarlo(problem, n_samples, seed, sampler=sampler,
+                                   chunk_size=chunk_size, thresholds=thresholds,
+                                   quantiles=quantiles, progress=progress)
+    source = ChunkSource(problem, n_samples, seed, sampler, chunk_size)
+    chunk, chunk_at = source.chunk, source.at
     n_targets = int(problem.scenario.targets_deg.shape[0])
-    thr, thr_report = _threshold_array(thresholds or {}, n_targets)
-
-    shard_blocks = sharding_for(blocks_per_chunk)
-    shard_rows = sharding_for(chunk)
-
-    def put(a, sharding):
-        return jax.device_put(a, sharding) if sharding is not None else a
-
-    def chunk_at(start: int):
-        if sampler == "random":
-            b0 = start // BLOCK
-            return run(put(jnp.arange(b0, b0 + blocks_per_chunk), shard_blocks), seed)
-        u = unit_samples(sampler, chunk, problem.dimension, seed, start=start,
-                         n_total=n_samples if sampler == "lhs" else None) \
-            if sampler != "lhs" else _lhs_rows(problem, n_samples, seed, start, chunk)
-        return run(put(jnp.asarray(u), shard_rows), seed)
+    thr, thr_report = threshold_array(thresholds or {}, n_targets)
 
     reducer = None
     flag_counts = np.zeros((n_targets, len(FLAG_NAMES)), dtype=np.int64)
@@ -173,7 +201,7 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
             x, outs, flags = chunk_at(start)
             take = min(chunk, n_samples - start)
             if reducer is None:
-                reducer = _reducer_from_pilot(np.asarray(outs[:min(BLOCK, take)]), thr)
+                reducer = reducer_from_pilot(np.asarray(outs[:min(BLOCK, take)]), thr)
             dispatched = (reducer.reduce(outs, flags, take), take, start, outs)
             if keep_samples:
                 kept.append((start, np.asarray(x)[:take], np.asarray(outs)[:take]))
@@ -192,7 +220,7 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
                             np.asarray(pooled.hist))
 
 
-def _reducer_from_pilot(pilot: np.ndarray, thr: np.ndarray) -> ChunkReducer:
+def reducer_from_pilot(pilot: np.ndarray, thr: np.ndarray) -> ChunkReducer:
     """The chunk reducer, with histogram edges from the first block (a fixed pilot, so
     the quantiles do not depend on the chunk size)."""
     if not np.all(np.isfinite(pilot)):

@@ -24,7 +24,6 @@ from jax.scipy.special import ndtri
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import Scenario, simulate, simulate_jit
 from ..sources import Correlation, Distribution, check_correlation, get_source
-from .chunks import map_chunks
 
 
 class Evaluation(NamedTuple):
@@ -182,5 +181,15 @@ class Problem:
 
     def evaluate_rows(self, x, chunk: int) -> Evaluation:
         """``evaluate`` of many rows in padded chunks of one compiled shape (the one
-        the Monte Carlo runner uses), returned as NumPy arrays."""
-        return Evaluation(*map_chunks(lambda part: tuple(self.evaluate_jit(part)), x, chunk))
+        the Monte Carlo runner uses), returned as NumPy arrays; on the current cluster
+        when there is one (``executor.map_rows``)."""
+        from .executor import map_rows
+
+        return Evaluation(*map_rows(evaluate_rows_task, (self.scenario, self.nominal_trocar),
+                                    np.asarray(x), chunk))
+
+
+def evaluate_rows_task(scenario: Scenario, nominal_trocar: int, x) -> tuple:
+    """(outputs, flags) of perturbation rows x: the unit of work ``evaluate_rows`` maps."""
+    ev = evaluate_jit(scenario, jnp.int32(nominal_trocar), jnp.asarray(x))
+    return ev.outputs, ev.flags

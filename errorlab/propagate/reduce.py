@@ -111,7 +111,14 @@ class ChunkReducer:
         """Merge a dispatched reduction into the accumulators; returns the flag counts.
         ``outs`` (the chunk's outputs, on the device) is read only to report
         non-finite values, which show as non-finite means or infinite extrema."""
-        per_target, pooled, flag_counts = jax.device_get(reduced)
+        return self.absorb_parts(jax.device_get(reduced), take, first_sample,
+                                 lambda: int(np.count_nonzero(~np.isfinite(
+                                     np.asarray(outs)[:take]))))
+
+    def absorb_parts(self, parts, take: int, first_sample: int, count_bad) -> np.ndarray:
+        """``absorb`` for reduced parts already on the host (a cluster task's result);
+        ``count_bad()`` counts the chunk's non-finite outputs, for the error message."""
+        per_target, pooled, flag_counts = parts
         t = self.per_target.shape[0]
         # One partial summary per device, rows in order: device d holds rows
         # [d rows, (d + 1) rows) of the chunk (the last chunk's may all be padding).
@@ -119,7 +126,7 @@ class ChunkReducer:
         valid = np.clip(take - rows * np.arange(per_target["count"].shape[0]), 0, rows)
         used = valid > 0
         if not all(np.all(np.isfinite(per_target[k][used])) for k in ("mean", "min", "max")):
-            bad = int(np.count_nonzero(~np.isfinite(np.asarray(outs)[:take])))
+            bad = count_bad()
             raise FloatingPointError(
                 f"{bad} non-finite outputs in samples "
                 f"{first_sample}...{first_sample + take - 1}: the model left its domain")

@@ -1,0 +1,71 @@
+"""Monte Carlo chunks and row maps on a Dask LocalCluster give the local run's numbers, to
+the last bit (two one-device workers against this one-device process: the same compiled
+programs and the same merge order; propagate/executor.py). Skipped without the
+``cluster`` extra."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed", reason="the 'cluster' extra (Dask "
+                                  "distributed) is not installed")
+
+from errorlab.errors import InputError  # noqa: E402
+from errorlab.model.workflow import make_scenario  # noqa: E402
+from errorlab.propagate.executor import DaskExecutor, connect, map_rows, using  # noqa: E402
+from errorlab.propagate.montecarlo import perturbation_samples, run_montecarlo  # noqa: E402
+from errorlab.propagate.problem import Problem, evaluate_rows_task  # noqa: E402
+from errorlab.sources import REGISTRY  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def problem():
+    sc = make_scenario([[170, 0], [170, 90]], [180, 0])
+    return Problem(sc, {n: REGISTRY[n].default for n in ("trocar_roll_deg", "eye_radius_mm",
+                                                          "instrument_offset_x_mm")})
+
+
+@pytest.fixture(scope="module")
+def client():
+    import jax
+
+    if len(jax.devices()) != 1:
+        pytest.skip("the bit-for-bit comparison needs a one-device test process")
+    c = connect(workers=2)
+    yield c
+    c.close()
+    c.cluster.close()
+
+
+def _same(a, b):
+    for part in ("pooled", "per_target"):
+        for k in ("mean", "sd", "min", "max", "quantiles", "p_within"):
+            np.testing.assert_array_equal(getattr(a, part)[k], getattr(b, part)[k], err_msg=k)
+    np.testing.assert_array_equal(a.pooled_counts, b.pooled_counts)
+    np.testing.assert_array_equal(a.flag_fraction, b.flag_fraction)
+
+
+@pytest.mark.parametrize("sampler", ["random", "sobol"])
+def test_monte_carlo_on_a_cluster_equals_the_local_run(problem, client, sampler):
+    # 7 chunks of 2048 (the last one partial) in 2 tasks of up to 4 chunks each
+    kw = dict(sampler=sampler, chunk_size=2048, thresholds={"tip_error_mm": [0.3, 1.0]})
+    local = run_montecarlo(problem, 13000, 5, **kw)
+    with using(DaskExecutor(client)):
+        remote = run_montecarlo(problem, 13000, 5, **kw)
+    _same(local, remote)
+
+
+def test_row_maps_on_a_cluster_equal_the_local_ones(problem, client):
+    x = perturbation_samples(problem, 5000, 2)
+    args = (problem.scenario, problem.nominal_trocar)
+    local = map_rows(evaluate_rows_task, args, x, 1024)
+    with using(DaskExecutor(client)):
+        remote = map_rows(evaluate_rows_task, args, x, 1024)
+    for a, b in zip(local, remote, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_an_unreachable_scheduler_is_one_line():
+    with pytest.raises(InputError, match="cannot reach the scheduler"):
+        connect("tcp://127.0.0.1:9", timeout="1s")
