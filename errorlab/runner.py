@@ -24,8 +24,10 @@ folder that errorlab did not write. Typed results become JSON once, here
 
 from __future__ import annotations
 
+import importlib
 import json
 import sys
+import threading
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -59,10 +61,17 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     ``out`` is checked before any work (``results.check_out``: errorlab replaces only its
     own result folders) and written atomically (``results.write_result``)."""
     check_out(out)
+    # matplotlib's import (about a second) overlaps the computation, which spends most of
+    # its time in XLA with the GIL released; the report then finds it imported.
+    threading.Thread(target=_import_plotting, daemon=True).start()
     done = compute(study, progress=progress)
     done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
     write_result(out, lambda tmp: _write(tmp, study, done))
     return done
+
+
+def _import_plotting() -> None:
+    importlib.import_module("errorlab.report.figures.style")
 
 
 def _write(tmp: Path, study: Study, done: Computed) -> None:

@@ -125,6 +125,7 @@ def test_sobol_study_runs_and_ranks():
     assert idx["joint_offset_theta4_deg"]["total"] == pytest.approx(0.0, abs=0.02)
 
 
+@pytest.mark.slow  # a fresh process compiling for two devices
 def test_two_host_devices_bench_and_sharded_reduction():
     """As the command line runs: one XLA host device per core (here two, in a fresh
     process). The bench's keys are there, and the Monte Carlo chunk reduction, which

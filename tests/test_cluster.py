@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # worker processes to start: in .ci/run's slow run
+
 distributed = pytest.importorskip("distributed", reason="the 'cluster' extra (Dask "
                                   "distributed) is not installed")
 

@@ -85,6 +85,7 @@ def test_point_is_on_the_smooth_path():
     assert outputs(Z0).shape == (N_OUT,)
 
 
+@pytest.mark.slow  # reverse mode compiles the model again; forward mode is checked fast
 def test_check_grads_rev():
     # One random direction in the joint (perturbation, target angle) space, reverse mode;
     # forward mode is checked column by column against central differences below.

@@ -297,7 +297,9 @@ def test_jit_lower_of_a_scenario_argument():
     jax.jit(simulate).lower(sc, Perturbation())
 
 
-@pytest.mark.parametrize("case", ["polar_seed_sweep", "image_45", "image_wide"])
+@pytest.mark.parametrize("case", ["polar_seed_sweep",
+                                  pytest.param("image_45", marks=pytest.mark.slow),
+                                  pytest.param("image_wide", marks=pytest.mark.slow)])
 def test_model_is_finite_at_both_ends_of_every_source_range(case):
     """The physical ranges the study validator enforces (docs/model.md section 11) are
     ranges where the model holds: every output is finite with each source at either end

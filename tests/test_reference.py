@@ -198,9 +198,24 @@ def test_nominal_has_no_error(case):
 
 @pytest.fixture(scope="module")
 def jax_results():
-    """JAX outcomes per case on the same N_VECTOR perturbations (compiled once per case)."""
+    """JAX outcomes per case on the same N_VECTOR perturbations (each case compiled once,
+    when a test first asks for it)."""
     perts = _perturbations(N_VECTOR, seed=3)
-    return perts, {case: _jax(params, perts) for case, params in CASES.items()}
+    results: dict = {}
+
+    def get(case):
+        if case not in results:
+            results[case] = _jax(CASES[case], perts)
+        return results[case]
+
+    return perts, get
+
+
+# The JAX side compiles the model once per case; the default run checks one case, the
+# slow run (.ci/run) all of them.
+FAST_CASES = ("sweep_side3_polar",)
+JAX_CASES = [pytest.param(c, marks=() if c in FAST_CASES else pytest.mark.slow)
+             for c in CASES]
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -211,18 +226,18 @@ def test_loop_matches_vectorised(case):
     _assert_agree(loop, vec, f"{case} loop vs vectorised")
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("case", JAX_CASES)
 def test_loop_matches_jax(case, jax_results):
     perts, results = jax_results
-    expected = {key: value[:N_LOOP] for key, value in results[case].items()}
+    expected = {key: value[:N_LOOP] for key, value in results(case).items()}
     _assert_agree(reference.simulate_loop(CASES[case], perts[:N_LOOP]), expected, f"{case} loop")
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("case", JAX_CASES)
 def test_vectorised_matches_jax(case, jax_results):
     perts, results = jax_results
     _assert_agree(
-        reference.simulate_vectorised(CASES[case], perts), results[case], f"{case} vectorised"
+        reference.simulate_vectorised(CASES[case], perts), results(case), f"{case} vectorised"
     )
 
 

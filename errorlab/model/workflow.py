@@ -100,7 +100,7 @@ def make_scenario(targets_deg: ArrayLike, centre_deg: ArrayLike | None = None,
 def _check_clicks_in_image(scenario: Scenario) -> None:
     """The clicks must fall inside the image disc (Function 1 is undefined outside)."""
     image = scenario.image
-    pixels = np.asarray(_clicks(scenario))
+    pixels = np.asarray(_clicks_jit(scenario))
     dist = np.hypot(pixels[:, 0] - image.centre_x_px, pixels[:, 1] - image.centre_y_px)
     if np.any(dist > image.d_pixel / 2):
         i = int(np.argmax(dist))
@@ -129,6 +129,11 @@ def _clicks(scenario: Scenario) -> Points:
     """Pixels of the targets and the centre (last row), imaged by the nominal eye."""
     points = _polar_points(_targets_and_centre_deg(scenario), scenario.eye.radius_mm)
     return point_to_pixel(points, scenario.image, scenario.eye, compensate_kappa=True)
+
+
+# One compiled program for the check at construction, instead of dispatching each of the
+# imaging steps' operations one by one (a second of a study's start-up).
+_clicks_jit = jax.jit(_clicks)
 
 
 class Trial(NamedTuple):
