@@ -27,10 +27,10 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..traced import cached
 from ..types import ArrayLike, Points, PolarDeg
 from .checks import is_concrete
 from .execute import Instrument, Outcome, World, bend_sincos, execute
@@ -133,7 +133,7 @@ def _clicks(scenario: Scenario) -> Points:
 
 # One compiled program for the check at construction, instead of dispatching each of the
 # imaging steps' operations one by one (a second of a study's start-up).
-_clicks_jit = jax.jit(_clicks)
+_clicks_jit = cached(_clicks, "clicks")
 
 
 class Trial(NamedTuple):
@@ -211,7 +211,7 @@ def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) ->
     return Trial(plan, outcome)
 
 
-_simulate_jit = jax.jit(simulate)
+_simulate_jit = cached(simulate, "simulate")
 
 
 def simulate_jit(scenario: Scenario, perturbation: Perturbation = Perturbation()) -> Trial:

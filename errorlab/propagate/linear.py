@@ -30,6 +30,7 @@ import numpy as np
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import simulate
 from ..outputs import index
+from ..traced import cached
 from .problem import Problem, trial_arrays
 
 # Outputs that are norms of a vector: linearised through the vector (module docstring).
@@ -69,7 +70,6 @@ def _outputs_and_vectors(scenario, nominal_index, x):
     return outs, jnp.stack([o.landing_offset_mm, vis], axis=1)  # (T, 2, 3)
 
 
-@jax.jit
 def _value_and_jacobian(scenario, nominal_index, x):
     """f(x) and its Jacobian from one forward-mode pass (jacfwd's pushforward with the
     primal kept), so the model is traced once; shared by every problem of the same
@@ -83,6 +83,9 @@ def _value_and_jacobian(scenario, nominal_index, x):
     value, columns = jax.vmap(pushforward, out_axes=(None, -1))(jnp.eye(x.shape[0],
                                                                          dtype=x.dtype))
     return value, columns
+
+
+_value_and_jacobian = cached(_value_and_jacobian, "value_and_jacobian")
 
 
 def _gauss3(n_log2: int = 16) -> np.ndarray:

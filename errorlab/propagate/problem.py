@@ -24,6 +24,7 @@ from jax.scipy.special import ndtri
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import Scenario, simulate, simulate_jit
 from ..sources import Correlation, Distribution, check_correlation, get_source
+from ..traced import cached
 
 
 class Evaluation(NamedTuple):
@@ -62,7 +63,7 @@ def evaluate_scenario(scenario: Scenario, nominal_index, x) -> Evaluation:
 
 # Module-level, so every problem with a scenario of the same structure (static fields,
 # shapes) shares one compiled model: the distributions only enter the draws.
-evaluate_jit = jax.jit(evaluate_scenario)
+evaluate_jit = cached(evaluate_scenario, "evaluate")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,157 @@
+"""Traced programs kept on disk: a study's start-up without tracing its model again.
+
+The compilation cache (``errorlab.cache``) keeps XLA's compiled code, but JAX still traces
+the Python model into a program before it can look the compiled code up, and tracing the
+workflow (thousands of operations) costs about a second per compiled function. ``cached``
+wraps a function so that its lowered program is exported once (``jax.export``), written
+beside the compilation cache, and loaded instead of traced afterwards.
+
+The key of a program is everything it depends on: the function's name, a hash of
+errorlab's own source files (any change of the code makes new programs), the JAX
+version, the tree structure and static values of the arguments (a scenario's static
+fields, a ``Draws``), the shapes, dtypes and shardings of its arrays, and the device
+count. Without a compilation cache (``--no-cache``) nothing is kept and the function is
+an ordinary ``jax.jit``. The exported program is the same lowered computation the jit
+would compile, so the numbers are the same (tests/test_traced.py checks it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import importlib
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+
+
+@functools.cache
+def code_hash() -> str:
+    """A hash of every Python file of the errorlab package (its programs' source)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _folder() -> Path | None:
+    path = jax.config.jax_compilation_cache_dir
+    return Path(path) / "traced" if path else None
+
+
+def _describe(leaf) -> str:
+    sharding = getattr(leaf, "sharding", None)
+    spec = getattr(sharding, "spec", None)
+    return f"{getattr(leaf, 'shape', ())}:{getattr(leaf, 'dtype', type(leaf).__name__)}:{spec}"
+
+
+def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Callable:
+    """``fun`` compiled, with its traced program kept on disk (module docstring).
+
+    fun: a function of pytrees of arrays (hashable static arguments at ``static_argnums``
+    whose ``repr`` shows their value) returning a pytree of arrays whose nodes are
+    tuples, NamedTuples or errorlab's pytree dataclasses."""
+    jitted = jax.jit(fun, static_argnums=static_argnums)
+    programs: dict = {}
+
+    def call(*args):
+        folder = _folder()
+        if folder is None:
+            return jitted(*args)
+        static = tuple(args[i] for i in static_argnums)
+        dynamic = [a for i, a in enumerate(args) if i not in static_argnums]
+        leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+            return jitted(*args)  # inside another transformation: trace as usual
+        key_text = "|".join([name, code_hash(), jax.__version__, jax.default_backend(),
+                             str(jax.config.jax_enable_x64), str(len(jax.devices())),
+                             str(treedef), repr(static), *map(_describe, leaves)])
+        key = hashlib.sha256(key_text.encode()).hexdigest()[:32]
+        program = programs.get(key)
+        if program is None:
+            # jit of the program's call: later calls take JAX's fast dispatch path
+            program = programs[key] = jax.jit(_load_or_export(
+                folder / f"{name}-{key}.bin", fun, static_argnums, static, treedef, leaves).call)
+        return program(*leaves)
+
+    call.__wrapped__ = fun
+    call.jitted = jitted
+    return call
+
+
+def _arguments(static_argnums, static, dynamic):
+    statics, dyn = iter(static), iter(dynamic)
+    return [next(statics) if i in static_argnums else next(dyn)
+            for i in range(len(static) + len(dynamic))]
+
+
+# The output tree's node types (NamedTuples, pytree dataclasses) are written in front of
+# the program so that a fresh process can register them for deserialisation.
+_REGISTERED: set = set()
+
+
+def _node_types(treedef, found: dict) -> dict:
+    kind = treedef.node_data()
+    if kind is not None and kind[0] not in (tuple, list, dict, type(None)):
+        cls = kind[0]
+        found[f"{cls.__module__}:{cls.__qualname__}"] = cls
+    for child in treedef.children():
+        _node_types(child, found)
+    return found
+
+
+def _register(path: str, cls=None) -> None:
+    if path in _REGISTERED:
+        return
+    from jax import export
+
+    if cls is None:
+        module, qualname = path.split(":")
+        cls = importlib.import_module(module)
+        for part in qualname.split("."):
+            cls = getattr(cls, part)
+    if dataclasses.is_dataclass(cls):
+        export.register_pytree_node_serialization(
+            cls, serialized_name=path,
+            serialize_auxdata=lambda aux: json.dumps(list(aux)).encode(),
+            deserialize_auxdata=lambda data: tuple(json.loads(data)))
+    else:
+        export.register_namedtuple_serialization(cls, serialized_name=path)
+    _REGISTERED.add(path)
+
+
+def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
+    from jax import export
+
+    if path.exists():
+        data = path.read_bytes()
+        head, _, blob = data.partition(b"\n")
+        try:
+            for type_path in json.loads(head):
+                _register(type_path)
+            return export.deserialize(bytearray(blob))
+        except Exception as error:  # a truncated or foreign file: export it again, say so
+            import warnings
+
+            warnings.warn(f"{path}: unreadable traced program ({type(error).__name__}); "
+                          "tracing again", stacklevel=3)
+
+    def flat(*flat_leaves):
+        dynamic = jax.tree_util.tree_unflatten(treedef, flat_leaves)
+        return fun(*_arguments(static_argnums, static, dynamic))
+
+    program = export.export(jax.jit(flat))(*leaves)
+    types = _node_types(program.out_tree, {})
+    for type_path, cls in types.items():
+        _register(type_path, cls)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(json.dumps(sorted(types)).encode() + b"\n" + program.serialize())
+    tmp.replace(path)  # another process may write the same program: the last one stays
+    return program

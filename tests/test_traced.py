@@ -1,0 +1,101 @@
+"""errorlab.traced: a program loaded from disk computes what the jit computes, bit for bit;
+its key separates what changes the program; a damaged file is traced again, with a
+warning; inside another transformation the function is traced as usual."""
+
+import dataclasses
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from errorlab import traced
+from errorlab.model.plan import PlannerConfig
+from errorlab.model.workflow import make_scenario, simulate
+from errorlab.propagate.problem import evaluate_scenario
+
+TARGETS_DEG = [[160.0, 30.0], [145.0, 200.0]]
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(traced, "_folder", lambda: tmp_path)
+    return tmp_path
+
+
+def _x(n=8, seed=0):
+    return jnp.asarray(np.random.default_rng(seed).normal(0.0, 0.3, (n, 21)))
+
+
+def _cheap(scenario, nominal_index, x):
+    """The scenario's whole tree as input (its static fields in the key), a small program."""
+    return x * scenario.layout.ring_radius_mm + nominal_index
+
+
+def test_loaded_program_equals_jit_bit_for_bit(folder):
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    want = jax.jit(evaluate_scenario)(scenario, jnp.int32(0), x)
+    exported = traced.cached(evaluate_scenario, "evaluate_test")
+    first = exported(scenario, jnp.int32(0), x)  # traced and written
+    assert len(list(folder.glob("evaluate_test-*.bin"))) == 1
+    loaded = traced.cached(evaluate_scenario, "evaluate_test")  # a fresh process's view
+    second = loaded(scenario, jnp.int32(0), x)  # read from the file
+    for got in (first, second):
+        assert type(got) is type(want)
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_output_tree_of_dataclasses_and_namedtuples_survives_the_file(folder):
+    scenario = make_scenario(TARGETS_DEG)
+    want = jax.jit(simulate)(scenario)
+    traced.cached(simulate, "simulate_test")(scenario)
+    got = traced.cached(simulate, "simulate_test")(scenario)
+    assert jax.tree.structure(got) == jax.tree.structure(want)
+    assert got.plan.trocar_index.tolist() == want.plan.trocar_index.tolist()
+    np.testing.assert_array_equal(np.asarray(got.outcome.landing_offset_mm),
+                                  np.asarray(want.outcome.landing_offset_mm))
+
+
+def test_key_separates_static_fields_shapes_and_dtypes(folder):
+    fun = traced.cached(_cheap, "cheap_keys")
+    scenario = make_scenario(TARGETS_DEG)
+    soft = dataclasses.replace(scenario, planner=dataclasses.replace(
+        scenario.planner, trocar_selection="soft"))
+    assert isinstance(soft.planner, PlannerConfig)
+    fun(scenario, jnp.int32(0), _x(8))
+    fun(soft, jnp.int32(0), _x(8))  # a static field: another program
+    fun(scenario, jnp.int32(0), _x(16))  # another shape: another program
+    fun(scenario, jnp.int32(0), _x(8).astype(jnp.float32))  # another dtype
+    assert len(list(folder.glob("cheap_keys-*.bin"))) == 4
+    got = fun(scenario, jnp.int32(0), _x(8, seed=1))  # other values: the same program
+    assert len(list(folder.glob("cheap_keys-*.bin"))) == 4
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(_cheap(scenario, 0, _x(8, seed=1))))
+
+
+def test_damaged_file_is_traced_again_with_a_warning(folder):
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    want = np.asarray(_cheap(scenario, 0, x))
+    traced.cached(_cheap, "cheap_damaged")(scenario, jnp.int32(0), x)
+    (path,) = folder.glob("cheap_damaged-*.bin")
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.warns(UserWarning, match="unreadable traced program"):
+        got = traced.cached(_cheap, "cheap_damaged")(scenario, jnp.int32(0), x)
+    np.testing.assert_array_equal(np.asarray(got), want)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # written again whole: read without a warning
+        traced.cached(_cheap, "cheap_damaged")(scenario, jnp.int32(0), x)
+
+
+def test_inside_grad_and_without_a_cache_it_is_the_plain_function(folder, monkeypatch):
+    scenario = make_scenario(TARGETS_DEG)
+    fun = traced.cached(_cheap, "cheap_grad")
+    x = _x(1)[0]
+    g = jax.grad(lambda v: jnp.sum(jnp.sin(fun(scenario, jnp.int32(0), v))))(x)
+    g_plain = jax.grad(lambda v: jnp.sum(jnp.sin(_cheap(scenario, 0, v))))(x)
+    np.testing.assert_array_equal(np.asarray(g), np.asarray(g_plain))
+    assert not list(folder.glob("cheap_grad-*.bin"))  # nothing exported under a trace
+    monkeypatch.setattr(traced, "_folder", lambda: None)  # --no-cache
+    fun(scenario, jnp.int32(0), _x())
+    assert not list(folder.glob("cheap_grad-*.bin"))
