@@ -776,7 +776,9 @@ def test_sigterm_during_a_run_leaves_nothing(sandbox):
     before = _tree(sandbox.parent)
     proc = subprocess.Popen([sys.executable, "-m", "errorlab.cli", "run", str(study), "--out",
                              "new/deep/out", "--quiet"], stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
+                            env={**os.environ, "PYTHONWARNINGS": "ignore",
+                                 # matplotlib's own font cache, outside the user's tree
+                                 "MPLCONFIGDIR": str(sandbox.parent.parent / "mpl")})
     time.sleep(4.0)  # into the computation (import and validation take about 2 s)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)

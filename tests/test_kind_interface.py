@@ -102,3 +102,23 @@ def test_an_unregistered_kind_is_refused(tmp_path, capsys):
     assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert "study.kind = 'toy' is not allowed" in err
+
+
+def test_the_kinds_keep_their_order_whatever_is_imported_first():
+    # a test module that imports analyses.map before anything else used to move map to
+    # the end of the README's tables (CI failed on it)
+    import subprocess
+    import sys
+
+    code = ("from errorlab.analyses import map, tolerance, sweep\n"
+            "from errorlab.analyses import builtin, interface\n"
+            "print(list(interface.kinds())[:len(builtin.ORDER)] == list(builtin.ORDER))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.stdout.strip() == "True", out.stderr
+
+
+def test_a_registered_kind_comes_after_the_shipped_ones(toy):
+    from errorlab.analyses import builtin
+
+    assert list(interface.kinds()) == [*builtin.ORDER, "toy"]

@@ -157,7 +157,9 @@ def test_readme_documents_every_study_key():
         for key in spec:
             assert f"`{section}.{key}`" in readme, f"{section}.{key} missing from README"
     # the table is the validator's own: its ranges, defaults and allowed values
-    assert schema_markdown() in readme
+    missing = [row for row in schema_markdown().splitlines() if row not in readme]
+    assert not missing, "README rows differ from the schema (python -m errorlab.study.docs " \
+        "--write README.md):\n" + "\n".join(missing)
 
 
 def test_sources_and_paper_commands(capsys):

@@ -85,10 +85,12 @@ def unregister(kind: str) -> None:
 
 
 def kinds() -> dict[str, Analysis]:
-    """Every registered kind, in registration order (the built-in ones first)."""
-    from . import builtin  # noqa: F401  (registers montecarlo, linear, ...)
+    """Every registered kind: the shipped ones in ``builtin.ORDER``, then the others in
+    registration order."""
+    from . import builtin  # registers montecarlo, linear, ...
 
-    return dict(_KINDS)
+    shipped = {k: _KINDS[k] for k in builtin.ORDER if k in _KINDS}
+    return shipped | {k: a for k, a in _KINDS.items() if k not in shipped}
 
 
 def get(kind: str) -> Analysis:
