@@ -9,7 +9,7 @@ Two implementations of the same model:
   researcher writes first;
 * :func:`simulate_vectorised` -- the same model broadcast over samples with NumPy.
 
-Both take a ``params`` dict (keys and defaults in :data:`DEFAULT_PARAMS`) and an ``(n, 21)``
+Both take a ``params`` dict (keys and defaults in :data:`DEFAULT_PARAMS`) and an ``(n, 34)``
 array of perturbations whose columns are :data:`PERTURBATION_FIELDS` (§9, §11), and return a dict
 of ``(n, T)`` per-target and ``(n,)`` per-sample arrays (see :data:`TARGET_KEYS`,
 :data:`SAMPLE_KEYS`).
@@ -70,6 +70,19 @@ PERTURBATION_FIELDS: tuple[str, ...] = (
     "d_pixel_percent",
     "microscope_level_x_deg",
     "microscope_level_y_deg",
+    "trocar_pitch_deg",
+    "eye_centre_x_mm",
+    "eye_centre_y_mm",
+    "eye_centre_z_mm",
+    "eye_centre_detection_x_mm",
+    "eye_centre_detection_y_mm",
+    "eye_centre_detection_z_mm",
+    "rcm_offset_axial_mm",
+    "rcm_offset_ring_mm",
+    "rcm_offset_meridian_mm",
+    "instrument_attachment_mm",
+    "target_theta_deg",
+    "target_phi_deg",
 )
 
 #: Returned per-target quantities, each of shape (n, T).
@@ -93,6 +106,7 @@ SAMPLE_KEYS: tuple[str, ...] = (
     "gamma_deg",
     "initial_position_mm",
     "visible_centre_error_mm",
+    "rcm_error_mm",
 )
 
 #: Model parameters and their defaults (§4-§10). ``targets_deg`` is (T, 2) of (theta, phi).
@@ -123,6 +137,12 @@ DEFAULT_PARAMS: dict = {
     "instrument_insert_mm": 20.0,
     "through_image": False,
     "compensate_kappa": True,
+    # §9a belief options (defaults: errorlab 0.1's model)
+    "trocar_position": "eye_pose",
+    "placement_known": True,
+    "rcm": "true_trocar",
+    "eye_reference": "centre",
+    "trocar_angles": "registration",
 }
 
 
@@ -142,6 +162,17 @@ def _resolve(params: dict | None) -> dict:
         raise ValueError("side must be 3 or 9 (o'clock)")
     if p["initial_position"] not in ("grid", "exact"):
         raise ValueError('initial_position must be "grid" or "exact"')
+    options = {
+        "trocar_position": ("eye_pose", "tracked"),
+        "rcm": ("true_trocar", "believed_trocar"),
+        "eye_reference": ("centre", "limbus"),
+        "trocar_angles": ("registration", "placement"),
+    }
+    for key, allowed in options.items():
+        if p[key] not in allowed:
+            raise ValueError(f"{key} must be one of {allowed}")
+    if p["trocar_position"] == "tracked" and not p["placement_known"]:
+        raise ValueError("a tracked trocar sees its placement (§9a)")
     return p
 
 
@@ -409,40 +440,65 @@ def _simulate_one(p: dict, row: np.ndarray) -> dict:
     targets_b, centre_b = belief[:-1], belief[-1]
     targets_wb, centre_wb = world[:-1], world[-1]  # body frame of the true eye
 
+    # §9 reconstruction error of the believed targets (not the centre)
+    d_theta, d_phi = deg(e["target_theta_deg"]), deg(e["target_phi_deg"])
+    moved = []
+    for t_b, (_, ph) in zip(targets_b, angles[:-1], strict=True):
+        axis = np.array([math.sin(deg(ph) + d_phi), math.cos(deg(ph) + d_phi), 0.0])
+        moved.append(_rot(axis, -d_theta) @ _rz(-d_phi) @ t_b)
+    targets_b = moved
+
     # §6 Function 3 on the belief; §9 world and detected tilt
     alpha, beta = _tilt_1(centre_b, r0, deg(p["tilt_limit_deg"]))
     alpha_w, beta_w = alpha + deg(e["eye_tilt_x_deg"]), beta + deg(e["eye_tilt_y_deg"])
     alpha_b = alpha_w + deg(e["eye_detection_x_deg"])
     beta_b = beta_w + deg(e["eye_detection_y_deg"])
+    rot_w = _ry(beta_w) @ _rx(alpha_w)
+    rot_b = _ry(beta_b) @ _rx(alpha_b)
 
-    # §5 trocars: world on the true sphere moved by placement; belief on r0 moved by the sum
+    # §9 eye centres
+    c_w = np.array([e["eye_centre_x_mm"], e["eye_centre_y_mm"], e["eye_centre_z_mm"]])
+    c_b = np.array([e["eye_centre_detection_x_mm"], e["eye_centre_detection_y_mm"],
+                    e["eye_centre_detection_z_mm"]])
+    if p["eye_reference"] == "limbus":
+        c_b = c_b + (rot_w - rot_b) @ np.array([0.0, 0.0, r0])
+
+    # §5, §9 trocars: true body frame (placement, and the placement reading of roll/yaw);
+    # believed world position from the eye pose (known placement + detection) or tracked
     phi_side, psi_side = _side_angles(p["side"])
     rho = float(p["ring_radius_mm"])
-    trocars_b, trocars_w = [], []
+    known = 1.0 if p["placement_known"] else 0.0
+    trocars_true, trocars_bw = [], []
     for off in p["offsets_deg"]:
         phi = phi_side + deg(off)
         base_b = np.array([-rho * math.cos(phi), rho * math.sin(phi), math.sqrt(r0**2 - rho**2)])
         base_w = np.array([-rho * math.cos(phi), rho * math.sin(phi), math.sqrt(rw**2 - rho**2)])
-        trocars_b.append(
-            _move_1(
+        true = _move_1(base_w, e["trocar_placement_ring_mm"], e["trocar_placement_meridian_mm"])
+        if p["trocar_angles"] == "placement":
+            t_ax = _tangent_1(true)
+            b_ax = np.cross(true / _norm(true), t_ax)
+            turn = _rot(b_ax, deg(e["trocar_yaw_deg"])) @ _rot(t_ax, deg(e["trocar_roll_deg"]))
+            true = turn @ true
+        trocars_true.append(true)
+        if p["trocar_position"] == "tracked":
+            seen = _move_1(true, e["trocar_detection_ring_mm"], e["trocar_detection_meridian_mm"])
+            trocars_bw.append(c_w + rot_w @ seen)
+        else:
+            believed = _move_1(
                 base_b,
-                e["trocar_placement_ring_mm"] + e["trocar_detection_ring_mm"],
-                e["trocar_placement_meridian_mm"] + e["trocar_detection_meridian_mm"],
+                known * e["trocar_placement_ring_mm"] + e["trocar_detection_ring_mm"],
+                known * e["trocar_placement_meridian_mm"] + e["trocar_detection_meridian_mm"],
             )
-        )
-        trocars_w.append(
-            _move_1(base_w, e["trocar_placement_ring_mm"], e["trocar_placement_meridian_mm"])
-        )
+            trocars_bw.append(c_b + rot_b @ believed)
 
-    # §7 Function 4 in the world of the believed tilt
-    rot_b = _ry(beta_b) @ _rx(alpha_b)
-    c_prime = rot_b @ centre_b
+    # §7 Function 4 in the believed world
+    c_prime = c_b + rot_b @ centre_b
     selected, best = 0, math.inf
-    for i, trocar in enumerate(trocars_b):
-        dx = abs((rot_b @ trocar)[0] - c_prime[0])
+    for i, trocar in enumerate(trocars_bw):
+        dx = abs(trocar[0] - c_prime[0])
         if dx < best:  # first minimum on ties
             selected, best = i, dx
-    rcm = rot_b @ trocars_b[selected]
+    rcm = trocars_bw[selected]
     v = c_prime - rcm
     v_s = _rz(-psi_side) @ v
     theta_ini_req = math.atan2(-v_s[1], -v_s[2])
@@ -453,30 +509,33 @@ def _simulate_one(p: dict, row: np.ndarray) -> dict:
     gamma = _joints_1(frame, v)[0]
     s0 = _initial_position_1(gamma, p)
 
-    # §9 execution
-    rot_w = _ry(beta_w) @ _rx(alpha_w)
-    rcm_w = rot_w @ trocars_w[selected]
-    normal = rcm_w / _norm(rcm_w)
-    tangent = _tangent_1(rcm_w)
-    frame_w = (
-        _rz(deg(e["robot_alignment_z_deg"]))
-        @ _rot(normal, deg(e["trocar_yaw_deg"]))
-        @ _rot(tangent, deg(e["trocar_roll_deg"]))
-        @ frame
-    )
+    # §9 execution, every world point relative to the true eye centre c_w
+    trocar_w = rot_w @ trocars_true[selected]
+    dock = trocar_w if p["rcm"] == "true_trocar" else rcm - c_w
+    normal = dock / _norm(dock)
+    tangent = _tangent_1(dock)
+    binormal = np.cross(normal, tangent)
+    rcm_w = (dock + e["rcm_offset_axial_mm"] * normal + e["rcm_offset_ring_mm"] * tangent
+             + e["rcm_offset_meridian_mm"] * binormal)
+    registration = _rot(binormal, deg(e["trocar_pitch_deg"]))
+    if p["trocar_angles"] == "registration":
+        registration = (_rot(normal, deg(e["trocar_yaw_deg"])) @ registration
+                        @ _rot(tangent, deg(e["trocar_roll_deg"])))
+    frame_w = _rz(deg(e["robot_alignment_z_deg"])) @ registration @ frame
     free = p["instrument_length_mm"] - p["instrument_insert_mm"]
     bend_x = math.atan(e["instrument_offset_x_mm"] / free)
     bend_y = math.atan(e["instrument_offset_y_mm"] / free)
     off2, off4 = deg(e["joint_offset_theta2_deg"]), deg(e["joint_offset_theta4_deg"])
-    off_z = e["joint_offset_depth_mm"]
+    off_z = e["joint_offset_depth_mm"] + e["instrument_attachment_mm"]
 
     per_target = {key: [] for key in TARGET_KEYS}
     for t_b, t_wb in zip(targets_b, targets_wb, strict=True):
-        theta2, theta4, depth = _joints_1(frame, rot_b @ t_b - rcm)  # §8 planned
+        theta2, theta4, depth = _joints_1(frame, c_b + rot_b @ t_b - rcm)  # §8 planned
         t2e, t4e, ze = theta2 + off2 + bend_x, theta4 + off4 + bend_y, depth + off_z
         u = frame_w @ _rx(t4e) @ _ry(t2e) @ np.array([0.0, 0.0, -1.0])
-        s_hit = -2.0 * float(rcm_w @ u)
-        if s_hit <= 0.0:  # misses the retina
+        rcm_u = float(rcm_w @ u)
+        s_hit = -rcm_u + math.sqrt(max(rcm_u**2 + rw**2 - float(rcm_w @ rcm_w), 0.0))
+        if s_hit <= 1e-9:  # misses the retina
             s_hit = ze
         hit = rcm_w + s_hit * u
         target_w = rot_w @ t_wb
@@ -506,13 +565,14 @@ def _simulate_one(p: dict, row: np.ndarray) -> dict:
         "gamma_deg": math.degrees(gamma),
         "initial_position_mm": s0,
         "visible_centre_error_mm": _norm(vis - rot_w @ centre_wb),
+        "rcm_error_mm": _norm(rcm_w - trocar_w),
     }
 
 
 def simulate_loop(params: dict, perturbations: np.ndarray) -> dict[str, np.ndarray]:
     """Plan and execute every sample in a plain Python loop (§4-§9).
 
-    ``perturbations`` is (n, 21) with columns :data:`PERTURBATION_FIELDS`. Returns the planned
+    ``perturbations`` is (n, 34) with columns :data:`PERTURBATION_FIELDS`. Returns the planned
     joints ``theta2_deg``, ``theta4_deg``, ``depth_mm`` and the errors of §9 as (n, T) arrays, and
     the per-sample plan quantities (commanded tilt, trocar index, theta_ini, gamma, initial
     position) and ``visible_centre_error_mm`` as (n,) arrays.
@@ -690,6 +750,24 @@ def simulate_vectorised(params: dict, perturbations: np.ndarray) -> dict[str, np
     targets_b, centre_b = belief[:, :-1], belief[:, -1]
     targets_wb, centre_wb = world[:, :-1], world[:, -1]
 
+    # §9 reconstruction error of the believed targets (not the centre), (n, T, 3)
+    d_theta = rad(e["target_theta_deg"])[:, None]
+    d_phi = rad(e["target_phi_deg"])[:, None]
+    phi_t = rad(p["targets_deg"][:, 1])[None, :] + d_phi
+    rotated = np.stack(
+        [
+            targets_b[..., 0] * np.cos(d_phi) + targets_b[..., 1] * np.sin(d_phi),
+            -targets_b[..., 0] * np.sin(d_phi) + targets_b[..., 1] * np.cos(d_phi),
+            targets_b[..., 2],
+        ],
+        -1,
+    )  # rotz(-dphi)
+    axis = np.stack([np.sin(phi_t), np.cos(phi_t), np.zeros_like(phi_t)], -1)
+    # Rodrigues about the unit axis by -dtheta
+    c, s_ = np.cos(-d_theta)[..., None], np.sin(-d_theta)[..., None]
+    targets_b = (rotated * c + np.cross(axis, rotated) * s_
+                 + axis * np.sum(axis * rotated, -1, keepdims=True) * (1.0 - c))
+
     # §6 Function 3 on the belief; §9 world and detected tilt
     limit = rad(p["tilt_limit_deg"])
     alpha_req = 0.5 * np.arcsin(-centre_b[:, 1] / r0)
@@ -701,32 +779,49 @@ def simulate_vectorised(params: dict, perturbations: np.ndarray) -> dict[str, np
         alpha_w + rad(e["eye_detection_x_deg"]),
         beta_w + rad(e["eye_detection_y_deg"]),
     )
+    rot_w = _ry_n(beta_w) @ _rx_n(alpha_w)
+    rot_b = _ry_n(beta_b) @ _rx_n(alpha_b)
 
-    # §5 trocars, (n, 3 trocars, 3)
+    # §9 eye centres, (n, 3)
+    c_w = np.stack([e["eye_centre_x_mm"], e["eye_centre_y_mm"], e["eye_centre_z_mm"]], -1)
+    c_b = np.stack(
+        [e["eye_centre_detection_x_mm"], e["eye_centre_detection_y_mm"],
+         e["eye_centre_detection_z_mm"]], -1)
+    if p["eye_reference"] == "limbus":
+        c_b = c_b + _apply(rot_w - rot_b, np.broadcast_to([0.0, 0.0, r0], (n, 3)))
+
+    # §5, §9 trocars, (n, 3 trocars, 3)
     phi_side, psi_side = _side_angles(p["side"])
     rho = float(p["ring_radius_mm"])
-    ring_b = e["trocar_placement_ring_mm"] + e["trocar_detection_ring_mm"]
-    meridian_b = e["trocar_placement_meridian_mm"] + e["trocar_detection_meridian_mm"]
-    trocars_b, trocars_w = [], []
+    known = 1.0 if p["placement_known"] else 0.0
+    ring_b = known * e["trocar_placement_ring_mm"] + e["trocar_detection_ring_mm"]
+    meridian_b = known * e["trocar_placement_meridian_mm"] + e["trocar_detection_meridian_mm"]
+    trocars_true, trocars_bw = [], []
     for off in p["offsets_deg"]:
         phi = phi_side + rad(off)
         xy = np.broadcast_to([-rho * np.cos(phi), rho * np.sin(phi)], (n, 2))
         base_b = np.concatenate([xy, np.full((n, 1), np.sqrt(r0**2 - rho**2))], axis=1)
         base_w = np.concatenate([xy, np.sqrt(rw**2 - rho**2)[:, None]], axis=1)
-        trocars_b.append(_move_n(base_b, ring_b, meridian_b))
-        trocars_w.append(
-            _move_n(base_w, e["trocar_placement_ring_mm"], e["trocar_placement_meridian_mm"])
-        )
-    trocars_b = np.stack(trocars_b, axis=1)
-    trocars_w = np.stack(trocars_w, axis=1)
+        true = _move_n(base_w, e["trocar_placement_ring_mm"], e["trocar_placement_meridian_mm"])
+        if p["trocar_angles"] == "placement":
+            t_ax = _tangent_n(true)
+            b_ax = np.cross(true / np.linalg.norm(true, axis=-1, keepdims=True), t_ax)
+            true = _apply(_rot_n(b_ax, rad(e["trocar_yaw_deg"])),
+                          _apply(_rot_n(t_ax, rad(e["trocar_roll_deg"])), true))
+        trocars_true.append(true)
+        if p["trocar_position"] == "tracked":
+            seen = _move_n(true, e["trocar_detection_ring_mm"], e["trocar_detection_meridian_mm"])
+            trocars_bw.append(c_w + _apply(rot_w, seen))
+        else:
+            trocars_bw.append(c_b + _apply(rot_b, _move_n(base_b, ring_b, meridian_b)))
+    trocars_true = np.stack(trocars_true, axis=1)
+    trocars_bw = np.stack(trocars_bw, axis=1)
 
-    # §7 Function 4
-    rot_b = _ry_n(beta_b) @ _rx_n(alpha_b)
-    c_prime = _apply(rot_b, centre_b)
-    trocars_prime = _apply(rot_b, trocars_b)
-    selected = np.argmin(np.abs(trocars_prime[:, :, 0] - c_prime[:, None, 0]), axis=1)
+    # §7 Function 4 in the believed world
+    c_prime = c_b + _apply(rot_b, centre_b)
+    selected = np.argmin(np.abs(trocars_bw[:, :, 0] - c_prime[:, None, 0]), axis=1)
     rows = np.arange(n)
-    rcm = trocars_prime[rows, selected]
+    rcm = trocars_bw[rows, selected]
     v = c_prime - rcm
     v_s = _apply(_rz_n(np.full(n, -psi_side)), v)
     theta_ini = np.clip(
@@ -739,30 +834,37 @@ def simulate_vectorised(params: dict, perturbations: np.ndarray) -> dict[str, np
     s0 = _initial_position_n(gamma, p)
 
     # §8 Function 5, (n, T)
-    theta2, theta4, depth = _joints_n(frame, _apply(rot_b, targets_b) - rcm[:, None, :])
+    targets_bw = c_b[:, None, :] + _apply(rot_b, targets_b)
+    theta2, theta4, depth = _joints_n(frame, targets_bw - rcm[:, None, :])
 
-    # §9 execution
-    rot_w = _ry_n(beta_w) @ _rx_n(alpha_w)
-    rcm_w = _apply(rot_w, trocars_w[rows, selected])
-    normal = rcm_w / np.linalg.norm(rcm_w, axis=-1, keepdims=True)
-    frame_w = (
-        _rz_n(rad(e["robot_alignment_z_deg"]))
-        @ _rot_n(normal, rad(e["trocar_yaw_deg"]))
-        @ _rot_n(_tangent_n(rcm_w), rad(e["trocar_roll_deg"]))
-        @ frame
-    )
+    # §9 execution, relative to the true eye centre
+    trocar_w = _apply(rot_w, trocars_true[rows, selected])
+    dock = trocar_w if p["rcm"] == "true_trocar" else rcm - c_w
+    normal = dock / np.linalg.norm(dock, axis=-1, keepdims=True)
+    tangent = _tangent_n(dock)
+    binormal = np.cross(normal, tangent)
+    rcm_w = (dock + e["rcm_offset_axial_mm"][:, None] * normal
+             + e["rcm_offset_ring_mm"][:, None] * tangent
+             + e["rcm_offset_meridian_mm"][:, None] * binormal)
+    registration = _rot_n(binormal, rad(e["trocar_pitch_deg"]))
+    if p["trocar_angles"] == "registration":
+        registration = (_rot_n(normal, rad(e["trocar_yaw_deg"])) @ registration
+                        @ _rot_n(tangent, rad(e["trocar_roll_deg"])))
+    frame_w = _rz_n(rad(e["robot_alignment_z_deg"])) @ registration @ frame
     free = p["instrument_length_mm"] - p["instrument_insert_mm"]
     bend_x = np.arctan(e["instrument_offset_x_mm"] / free)[:, None]
     bend_y = np.arctan(e["instrument_offset_y_mm"] / free)[:, None]
     off2 = rad(e["joint_offset_theta2_deg"])[:, None]
     off4 = rad(e["joint_offset_theta4_deg"])[:, None]
-    off_z = e["joint_offset_depth_mm"][:, None]
+    off_z = (e["joint_offset_depth_mm"] + e["instrument_attachment_mm"])[:, None]
     t2e, t4e, ze = theta2 + off2 + bend_x, theta4 + off4 + bend_y, depth + off_z
     # rotx(t4e) roty(t2e) (0, 0, -1) in closed form (§8)
     local = np.stack([-np.sin(t2e), np.cos(t2e) * np.sin(t4e), -np.cos(t2e) * np.cos(t4e)], -1)
     u = _apply(frame_w, local)
-    s_hit = -2.0 * np.einsum("ni,nti->nt", rcm_w, u)
-    s_hit = np.where(s_hit <= 0.0, ze, s_hit)  # misses the retina
+    rcm_u = np.einsum("ni,nti->nt", rcm_w, u)
+    s_hit = -rcm_u + np.sqrt(
+        np.maximum(rcm_u**2 + (rw**2 - np.sum(rcm_w**2, -1))[:, None], 0.0))
+    s_hit = np.where(s_hit <= 1e-9, ze, s_hit)  # misses the retina
     hit = rcm_w[:, None, :] + s_hit[..., None] * u
     targets_w = _apply(rot_w, targets_wb)
     r2, r4, rz = _joints_n(frame_w, targets_w - rcm_w[:, None, :])
@@ -793,4 +895,5 @@ def simulate_vectorised(params: dict, perturbations: np.ndarray) -> dict[str, np
         "gamma_deg": np.degrees(gamma),
         "initial_position_mm": s0,
         "visible_centre_error_mm": np.linalg.norm(vis - _apply(rot_w, centre_wb), axis=-1),
+        "rcm_error_mm": np.linalg.norm(rcm_w - trocar_w, axis=-1),
     }

@@ -139,6 +139,10 @@ def uniform(low, high):
     return Distribution("uniform", low=low, high=high)
 
 
+SCOPES = ("session", "trial", "target")
+ORIGINS = ("seed", "derived", "assumed")
+
+
 class Source(NamedTuple):
     name: str
     unit: str
@@ -146,83 +150,149 @@ class Source(NamedTuple):
     seed_error: int  # the seed's error number (Discussion, (1)-(7))
     meaning: str
     default: Distribution
-    default_why: str
+    default_why: str  # where the default comes from, in words
     # The values the model is valid for, in the source's unit (see ``value_range``; the
     # eye radius and kappa are bounded through the true eye instead).
     bounds: tuple[float, float] = (-30.0, 30.0)
+    # How often the error is drawn anew in an experiment (docs/model.md section 11):
+    # once per session (the robot set up, the instrument attached once), per trial
+    # (each repeat of the whole process) or per target.
+    scope: str = "trial"
+    # seed: a number the seed states; derived: computed from one (the conversion in
+    # default_why); assumed: errorlab's assumption, no number in the seed.
+    origin: str = "assumed"
 
 
-# Per-axis SD for the trocar pose detector: the seed's 3.06 +- 2.36 deg is the
-# magnitude of a 2D angular error; a Rayleigh magnitude with mean 3.06 deg has a
-# per-axis sigma of 3.06 / sqrt(pi / 2) = 2.44 deg.
-TROCAR_POSE_SD_DEG = 3.06 / np.sqrt(np.pi / 2)
+# The trocar tracker of the seed's group (Colibri5, seed Sec. Function2): 3.06 +- 2.36 deg
+# mean +- SD of the angular error of the cannula axis, a magnitude over two tangent axes.
+# Its RMS is sqrt(3.06^2 + 2.36^2) = 3.86 deg; an isotropic 2D normal error with that
+# second moment has sigma = RMS / sqrt(2) = 2.73 deg per axis. (A Rayleigh fit to the
+# mean alone gives 2.44 deg, but the stated SD/mean 0.77 is not a Rayleigh's 0.52: the
+# second moment is the number that fixes sigma.)
+TROCAR_TRACKER_RMS_DEG = float(np.hypot(3.06, 2.36))
+TROCAR_POSE_SD_DEG = TROCAR_TRACKER_RMS_DEG / np.sqrt(2.0)
+_TRACKER_WHY = ("derived: the seed's trocar tracker 3.06 +- 2.36 deg (Sec. Function2), RMS "
+                "3.86 deg over two tangent axes -> 2.73 deg per axis; not used in the seed's "
+                "experiments (poses came from encoders and known geometry)")
+_NO_JOINT = ("assumed: a few tenths of a degree for a calibrated robot; the seed states no "
+             "joint accuracy (its 0.2 deg is the phantom's tilt-axis encoders)")
 
 REGISTRY: dict[str, Source] = {s.name: s for s in [
     Source("robot_alignment_z_deg", "deg", "world", 1,
        "rotation of the robot about the microscope axis (Z) relative to the eye",
-       normal(1.0), "assumed: manual robot set-up"),
+       normal(1.0), "assumed: manual robot set-up; no number in the seed", scope="session"),
     Source("instrument_offset_x_mm", "mm", "world", 2,
        "instrument-trocar offset x_error along the robot's X, bending theta2 (Eq. (error2))",
-       normal(0.2), "assumed: manual alignment", (-5.0, 5.0)),
+       normal(0.2), "assumed: manual alignment; no number in the seed", (-5.0, 5.0)),
     Source("instrument_offset_y_mm", "mm", "world", 2,
        "instrument-trocar offset along the robot's Y, bending theta4 (Eq. (error2))",
-       normal(0.2), "assumed: manual alignment", (-5.0, 5.0)),
+       normal(0.2), "assumed: manual alignment; no number in the seed", (-5.0, 5.0)),
     Source("joint_offset_theta2_deg", "deg", "world", 3,
        "kinematic error of joint theta2 (executed minus commanded)",
-       normal(0.2), "seed: 0.2 deg encoder accuracy"),
+       normal(0.2), _NO_JOINT, scope="target"),
     Source("joint_offset_theta4_deg", "deg", "world", 3,
        "kinematic error of joint theta4 (executed minus commanded)",
-       normal(0.2), "seed: 0.2 deg encoder accuracy"),
+       normal(0.2), _NO_JOINT, scope="target"),
     Source("joint_offset_depth_mm", "mm", "world", 3,
        "kinematic error of the depth joint Z (executed minus commanded)",
-       normal(0.1), "assumed", (-10.0, 10.0)),
+       normal(0.1), "assumed: no number in the seed", (-10.0, 10.0), scope="target"),
     Source("trocar_roll_deg", "deg", "world", 4,
-       "error of the trocar frame the robot registers to, about the ring tangent",
-       normal(float(TROCAR_POSE_SD_DEG)), "seed: trocar pose error 3.06 +- 2.36 deg (Rayleigh)"),
+       "trocar roll (seed 4a): registered robot frame turned about the ring tangent t, or "
+       "(placement reading) the trocar moved along the meridian about the eye centre",
+       normal(float(TROCAR_POSE_SD_DEG)), _TRACKER_WHY, origin="derived"),
     Source("trocar_yaw_deg", "deg", "world", 4,
-       "error of the trocar frame the robot registers to, about the sclera normal",
-       normal(float(TROCAR_POSE_SD_DEG)), "seed: trocar pose error 3.06 +- 2.36 deg (Rayleigh)"),
+       "trocar yaw (seed 4b): registered robot frame spun about the sclera normal n, or "
+       "(placement reading) the trocar moved along the ring about the eye centre",
+       normal(1.0), "assumed: the holder's marking thorn fixes the spin (seed Discussion: "
+       "the yaw error is smaller than the roll); a cannula-axis tracker does not see it"),
     Source("trocar_placement_ring_mm", "mm", "both", 4,
        "trocar planted off its layout position along the limbal ring",
-       normal(0.5), "assumed: trocars planted by hand", (-5.0, 5.0)),
+       normal(0.5), "assumed: trocars planted by hand; no number in the seed", (-5.0, 5.0)),
     Source("trocar_placement_meridian_mm", "mm", "both", 4,
        "trocar planted off its layout position along the meridian (+ = posterior)",
-       normal(0.5), "assumed: trocars planted by hand", (-5.0, 5.0)),
+       normal(0.5), "assumed: trocars planted by hand; no number in the seed", (-5.0, 5.0)),
     Source("trocar_detection_ring_mm", "mm", "belief", 4,
-       "error of the detected trocar position along the ring",
-       normal(0.2), "assumed", (-5.0, 5.0)),
+       "error of the detected (or tracked) trocar position along the ring",
+       normal(0.2), "assumed: no number in the seed", (-5.0, 5.0)),
     Source("trocar_detection_meridian_mm", "mm", "belief", 4,
-       "error of the detected trocar position along the meridian",
-       normal(0.2), "assumed", (-5.0, 5.0)),
+       "error of the detected (or tracked) trocar position along the meridian",
+       normal(0.2), "assumed: no number in the seed", (-5.0, 5.0)),
     Source("eye_tilt_x_deg", "deg", "both", 5,
        "eye tilted off the commanded alpha (about X)",
-       uniform(-0.1, 0.1), "seed: manual tilting within +-0.1 deg", (-20.0, 20.0)),
+       uniform(-0.1, 0.1), "seed: the phantom tilted by hand within +-0.1 deg",
+       (-20.0, 20.0), origin="seed"),
     Source("eye_tilt_y_deg", "deg", "both", 5,
        "eye tilted off the commanded beta (about Y)",
-       uniform(-0.1, 0.1), "seed: manual tilting within +-0.1 deg", (-20.0, 20.0)),
+       uniform(-0.1, 0.1), "seed: the phantom tilted by hand within +-0.1 deg",
+       (-20.0, 20.0), origin="seed"),
     Source("eye_detection_x_deg", "deg", "belief", 5,
        "error of the detected eye pose about X",
-       normal(0.2), "seed: 0.2 deg encoder accuracy"),
+       normal(1.0), "assumed: eye-pose tracking from images in surgery, far worse than the "
+       "0.2 deg encoders of the phantom's tilt axes (which the seed's experiments used)"),
     Source("eye_detection_y_deg", "deg", "belief", 5,
        "error of the detected eye pose about Y",
-       normal(0.2), "seed: 0.2 deg encoder accuracy"),
+       normal(1.0), "assumed: eye-pose tracking from images in surgery, far worse than the "
+       "0.2 deg encoders of the phantom's tilt axes (which the seed's experiments used)"),
     Source("kappa_deg", "deg", "world", 6,
        "true angle kappa minus the planner's 5 deg (acts through Function 1)",
-       normal(1.5), "assumed: inter-subject spread", (-30.0, 30.0)),
+       normal(1.5), "assumed: inter-subject spread", (-30.0, 30.0), scope="session"),
     Source("eye_radius_mm", "mm", "world", 6,
        "true eyeball radius minus the planner's 12.1 mm",
-       normal(0.5), "assumed: axial length SD about 1 mm", (-8.0, 8.0)),
+       normal(0.5), "assumed: axial length SD about 1 mm", (-8.0, 8.0), scope="session"),
     Source("d_pixel_percent", "%", "belief", 6,
        "error of the detected image diameter D_pixel (pixel scale), percent",
-       normal(0.02), "docs/image.md: detection SD 0.008 % at noise 0.05, doubled",
-       (-50.0, 50.0)),
+       normal(0.02), "derived: docs/image.md detection SD 0.008 % at noise 0.05, doubled",
+       (-50.0, 50.0), origin="derived"),
     Source("microscope_level_x_deg", "deg", "world", 7,
        "tilt of the microscope image plane about X (moves the view centre)",
-       normal(0.5), "assumed"),
+       normal(0.5), "assumed: no number in the seed", scope="session"),
     Source("microscope_level_y_deg", "deg", "world", 7,
        "tilt of the microscope image plane about Y (moves the view centre)",
-       normal(0.5), "assumed"),
+       normal(0.5), "assumed: no number in the seed", scope="session"),
+    Source("trocar_pitch_deg", "deg", "world", 4,
+       "tilt of the cannula axis about b = n x t (the second sclera tangent): registered "
+       "robot frame turned about b (with roll, the tracker's 2-DOF axis tilt)",
+       normal(float(TROCAR_POSE_SD_DEG)), _TRACKER_WHY, origin="derived"),
+    *[Source(f"eye_centre_{a}_mm", "mm", "world", 5,
+             f"true eye centre displaced along world {a.upper()}, unknown to the planner",
+             normal(0.2), "assumed: the eye held by a jig or the head fixed; no number in the "
+             "seed", (-5.0, 5.0), scope="session") for a in "xyz"],
+    *[Source(f"eye_centre_detection_{a}_mm", "mm", "belief", 5,
+             f"error of the believed eye centre along world {a.upper()}",
+             normal(0.2), "assumed: no number in the seed", (-5.0, 5.0)) for a in "xyz"],
+    Source("rcm_offset_axial_mm", "mm", "world", 3,
+       "robot's RCM off the dock along the cannula axis (sclera normal; + = out of the eye)",
+       normal(0.3), "assumed: RCM calibration of the robot; no number in the seed",
+       (-5.0, 5.0), scope="session"),
+    Source("rcm_offset_ring_mm", "mm", "world", 3,
+       "robot's RCM off the dock across the cannula, along the ring tangent t",
+       normal(0.1), "assumed: RCM calibration of the robot; no number in the seed",
+       (-5.0, 5.0), scope="session"),
+    Source("rcm_offset_meridian_mm", "mm", "world", 3,
+       "robot's RCM off the dock across the cannula, along b (+ = posterior)",
+       normal(0.1), "assumed: RCM calibration of the robot; no number in the seed",
+       (-5.0, 5.0), scope="session"),
+    Source("instrument_attachment_mm", "mm", "world", 3,
+       "instrument tip further along the instrument than the robot's kinematics assume "
+       "(tool length or attachment depth; seed error 3, 'attaching the instrument')",
+       normal(0.5), "assumed: attached by hand once per session; no number in the seed (a "
+       "study may give it a mean)", (-10.0, 10.0), scope="session"),
+    Source("target_theta_deg", "deg", "belief", 6,
+       "direct error of Function 1 in theta (believed minus true; theta from the anterior "
+       "pole)",
+       normal(0.5), "seed: Function 1 measured theta -1.65 +- 0.50 deg (5 targets x 4 "
+       "repeats); the SD here, the mean belongs to that set-up (kappa not compensated; "
+       "+1.65 deg in errorlab's theta, D4)", scope="target", origin="seed"),
+    Source("target_phi_deg", "deg", "belief", 6,
+       "direct error of Function 1 in the clock angle phi (believed minus true)",
+       normal(1.44), "seed: Function 1 measured phi 0.81 +- 1.44 deg; the SD here, the mean "
+       "belongs to that set-up", scope="target", origin="seed"),
 ]}
+
+for _s in REGISTRY.values():
+    assert _s.scope in SCOPES and _s.origin in ORIGINS, _s.name
+    # the origin and the text agree: "seed: ...", "derived: ..." or "assumed: ..."
+    assert _s.default_why.startswith(_s.origin + ":"), _s.name
 
 assert tuple(REGISTRY) == PERTURBATION_FIELDS, "registry and Perturbation must agree"
 SOURCE_INDEX = {name: i for i, name in enumerate(REGISTRY)}

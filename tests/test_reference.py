@@ -14,7 +14,12 @@ from errorlab.model.execute import Instrument
 from errorlab.model.eye import EyeGeometry, FundusImage
 from errorlab.model.plan import PlannerConfig
 from errorlab.model.robot import RobotModel
-from errorlab.model.scene import PERTURBATION_FIELDS, TrocarLayout, perturbation_from_vector
+from errorlab.model.scene import (
+    PERTURBATION_FIELDS,
+    BeliefModel,
+    TrocarLayout,
+    perturbation_from_vector,
+)
 from errorlab.model.workflow import make_scenario, simulate
 
 ATOL = 1e-9  # deg or mm
@@ -44,6 +49,19 @@ SD = {
     "d_pixel_percent": 2.0,
     "microscope_level_x_deg": 1.0,
     "microscope_level_y_deg": 1.0,
+    "trocar_pitch_deg": 3.0,
+    "eye_centre_x_mm": 0.5,
+    "eye_centre_y_mm": 0.5,
+    "eye_centre_z_mm": 0.5,
+    "eye_centre_detection_x_mm": 0.3,
+    "eye_centre_detection_y_mm": 0.3,
+    "eye_centre_detection_z_mm": 0.3,
+    "rcm_offset_axial_mm": 0.5,
+    "rcm_offset_ring_mm": 0.3,
+    "rcm_offset_meridian_mm": 0.3,
+    "instrument_attachment_mm": 0.5,
+    "target_theta_deg": 1.0,
+    "target_phi_deg": 2.0,
 }
 
 SWEEP = {
@@ -69,11 +87,17 @@ LIMITS = {
     "stroke_mm": 3.0,
     "initial_position": "exact",
 }
+# The belief options of section 9a, every non-default value in one of two cases.
+BELIEF_ALT = {**SWEEP, "trocar_position": "tracked", "rcm": "believed_trocar",
+              "eye_reference": "limbus", "trocar_angles": "placement"}
+BELIEF_UNKNOWN = {**IMAGE_SIDE9, "placement_known": False, "rcm": "believed_trocar"}
 CASES = {
     "sweep_side3_polar": SWEEP,
     "image_side9_nokappa": IMAGE_SIDE9,
     "exact_position": EXACT,
     "tight_limits": LIMITS,
+    "belief_tracked_limbus_placement": BELIEF_ALT,
+    "belief_unknown_placement": BELIEF_UNKNOWN,
 }
 # With the world equal to the belief every error is zero (section 9) -- only where the planner
 # compensates kappa (the true fovea is always off-axis).
@@ -82,6 +106,7 @@ NOMINAL_CASES = {
     "image_side9_kappa": {**IMAGE_SIDE9, "compensate_kappa": True},
     "exact_position": EXACT,
     "tight_limits": LIMITS,
+    "belief_tracked_limbus_placement": BELIEF_ALT,
 }
 
 
@@ -125,6 +150,13 @@ def _jax(params, perts):
         instrument=Instrument(
             length_mm=p["instrument_length_mm"], insert_mm=p["instrument_insert_mm"]
         ),
+        belief=BeliefModel(
+            trocar_position=p["trocar_position"],
+            placement_known=p["placement_known"],
+            rcm=p["rcm"],
+            eye_reference=p["eye_reference"],
+            trocar_angles=p["trocar_angles"],
+        ),
         through_image=p["through_image"],
     )
     trial = jax.vmap(lambda x: simulate(scenario, perturbation_from_vector(x)))(jnp.asarray(perts))
@@ -142,6 +174,7 @@ def _jax(params, perts):
         "tip_error_mm",
         "tip_gap_mm",
         "visible_centre_error_mm",
+        "rcm_error_mm",
     ):
         out[key] = getattr(outcome, key)
     return {key: np.asarray(value) for key, value in out.items()}
@@ -183,14 +216,14 @@ def test_pixel_round_trip():
 
 def test_click_outside_image_raises():
     with pytest.raises(ValueError, match="outside the fundus image"):
-        reference.simulate_vectorised({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, 21)))
+        reference.simulate_vectorised({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, len(reference.PERTURBATION_FIELDS))))
     with pytest.raises(ValueError, match="outside the fundus image"):
-        reference.simulate_loop({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, 21)))
+        reference.simulate_loop({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, len(reference.PERTURBATION_FIELDS))))
 
 
 @pytest.mark.parametrize("case", list(NOMINAL_CASES))
 def test_nominal_has_no_error(case):
-    out = reference.simulate_vectorised(NOMINAL_CASES[case], np.zeros((1, 21)))
+    out = reference.simulate_vectorised(NOMINAL_CASES[case], np.zeros((1, len(reference.PERTURBATION_FIELDS))))
     for key in ("theta2_error_deg", "theta4_error_deg", "depth_error_mm", "tip_error_mm"):
         assert np.max(np.abs(out[key])) < 1e-9, key
     assert np.max(np.abs(out["tip_gap_mm"])) < 1e-9

@@ -1,12 +1,14 @@
 """The truth model: where the instrument tip really goes when the world differs from
 the planner's belief, and the two error measures.
 
-The robot docks its RCM on the *true* trocar (the instrument physically passes
-through it) with the planned initial tilt, turned by the robot-eye alignment error
+The robot docks on the *true* trocar (the instrument physically passes through it;
+``scenario.belief.rcm = "believed_trocar"`` docks it where the planner believes the
+trocar is instead, docs/model.md section 9a), its RCM offset from the dock by the RCM
+offset sources, with the planned initial tilt, turned by the robot-eye alignment error
 about the microscope axis and by the error of the trocar frame the robot registers to
-(roll about the ring tangent t, yaw about the sclera normal n). It then executes the
-planned joints, offset by its kinematic error and by the bend of an instrument that
-is not aligned with the trocar (seed Eq. (error2)):
+(roll about the ring tangent t, pitch about b = n x t, yaw about the sclera normal
+n). It then executes the planned joints, offset by its kinematic error and by the
+bend of an instrument that is not aligned with the trocar (seed Eq. (error2)):
 
     theta_error = arctan(x_error / (l_instrument - l_insert)),
 
@@ -28,7 +30,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..types import ArrayLike, PerTarget, Scalar, SinCos, TargetPoints, TrocarPoints, Vec3
+from ..types import ArrayLike, PerTarget, Scalar, SinCos, TargetPoints, Vec3
 from . import fastmath
 from .fastmath import sincos
 from .plan import (
@@ -44,7 +46,6 @@ from .plan import (
 from .pytree import pytree_dataclass
 from .rotations import (
     angle_sum,
-    blend,
     dot3,
     negated,
     norm3,
@@ -84,17 +85,20 @@ class World:
     radius_mm: Scalar
     alpha_rad: Scalar  # true eye tilt about X
     beta_rad: Scalar  # true eye tilt about Y
-    trocars_body: TrocarPoints  # [mm]
+    trocar_mm: Vec3  # the true chosen trocar, world orientation, from the true eye centre
+    dock_mm: Vec3  # where the robot docks (the true trocar or the believed one), same frame
+    rcm_offset_mm: Vec3  # RCM minus dock along (n, t, b) of the dock: axial, ring, meridian
     targets_body: TargetPoints  # [mm]
     centre_body: Vec3  # [mm]
     robot_alignment_z_rad: Scalar
-    trocar_roll_rad: Scalar
-    trocar_yaw_rad: Scalar
+    trocar_roll_rad: Scalar  # 0 with the placement reading (the roll moved the trocar)
+    trocar_yaw_rad: Scalar  # idem
+    trocar_pitch_rad: Scalar
     bend_x_sincos: SinCos  # of the instrument bend added to theta2
     bend_y_sincos: SinCos  # ... added to theta4
     joint_offset_theta2_rad: Scalar
     joint_offset_theta4_rad: Scalar
-    joint_offset_depth_mm: Scalar
+    joint_offset_depth_mm: Scalar  # depth joint error + instrument attachment error
     microscope_level_x_rad: Scalar
     microscope_level_y_rad: Scalar
 
@@ -112,6 +116,7 @@ class Outcome(NamedTuple):
     visible_centre_error_mm: Scalar  # true visible centre to target centre
     visible_offset_mm: Vec3  # true visible centre minus target centre (world)
     outside_visible: PerTarget  # bool, with the true tilt and microscope
+    rcm_error_mm: Scalar  # the insertion error: RCM to the true trocar
 
 
 class TrueRobotFrame(NamedTuple):
@@ -121,26 +126,33 @@ class TrueRobotFrame(NamedTuple):
     the negated angles without more trigonometry."""
 
     theta_ini: SinCos  # the planned initial tilt of F
-    tangent: Vec3  # t of the trocar frame at the true RCM
-    normal: Vec3  # n of the trocar frame at the true RCM
+    tangent: Vec3  # t of the trocar frame at the dock
+    binormal: Vec3  # b = n x t
+    normal: Vec3  # n of the trocar frame at the dock
     roll: SinCos  # about t
+    pitch: SinCos  # about b
     yaw: SinCos  # about n
     alignment: SinCos  # about the microscope axis
 
 
-def true_robot_frame(plan: Plan, world: World, rcm_world: Vec3) -> TrueRobotFrame:
-    """F_w of the robot docked on the true RCM with the planned initial tilt."""
-    tangent, _, normal = trocar_frame(rcm_world)
+def true_robot_frame(plan: Plan, world: World) -> TrueRobotFrame:
+    """F_w of the robot docked at ``world.dock_mm`` with the planned initial tilt, its
+    registration turned by roll (about t), pitch (about b) and yaw (about n) of the
+    trocar frame there."""
+    tangent, binormal, normal = trocar_frame(world.dock_mm)
     roll, yaw = sincos(world.trocar_roll_rad), sincos(world.trocar_yaw_rad)
+    pitch = sincos(world.trocar_pitch_rad)
     alignment = sincos(world.robot_alignment_z_rad)
-    return TrueRobotFrame(SinCos.unstack(plan.theta_ini_sincos), tangent, normal, roll, yaw,
-                          alignment)
+    return TrueRobotFrame(SinCos.unstack(plan.theta_ini_sincos), tangent, binormal, normal,
+                          roll, pitch, yaw, alignment)
 
 
 def from_true_robot(frame: TrueRobotFrame, side: int, w: Vec3) -> Vec3:
-    """F_w w: a robot-frame vector in the world."""
+    """F_w w: a robot-frame vector in the world (F_w = rotz(alignment) rot(n, yaw)
+    rot(b, pitch) rot(t, roll) F)."""
     v = from_robot(frame.theta_ini, side, w)
     v = rotate(frame.tangent, frame.roll, v)
+    v = rotate(frame.binormal, frame.pitch, v)
     v = rotate(frame.normal, frame.yaw, v)
     return rotate_z(frame.alignment, v)
 
@@ -149,8 +161,16 @@ def to_true_robot(frame: TrueRobotFrame, side: int, v: Vec3) -> Vec3:
     """F_w^T v: a world vector in the true robot frame."""
     v = rotate_z(negated(frame.alignment), v)
     v = rotate(frame.normal, negated(frame.yaw), v)
+    v = rotate(frame.binormal, negated(frame.pitch), v)
     v = rotate(frame.tangent, negated(frame.roll), v)
     return to_robot(frame.theta_ini, side, v)
+
+
+def rcm_point(world: World, frame: TrueRobotFrame) -> Vec3:
+    """The RCM: the dock moved by the RCM offset along n (axial), t (ring), b (meridian)."""
+    axial, ring, meridian = (world.rcm_offset_mm[..., i] for i in range(3))
+    return (world.dock_mm + axial[..., None] * frame.normal + ring[..., None] * frame.tangent
+            + meridian[..., None] * frame.binormal)
 
 
 def commanded_joints(plan: Plan, world: World) -> JointSinCos:
@@ -197,10 +217,10 @@ def execute(plan: Plan, world: World, visible_half_angle_rad: ArrayLike,
             side: int = 3) -> Outcome:
     """Run the plan in the true world (see the module docstring)."""
     alpha_rad, beta_rad = world.alpha_rad, world.beta_rad
-    # The chosen trocar is a (one-hot or soft) blend of the trocars; tilting is linear.
-    rcm_world = tilt_apply(alpha_rad, beta_rad, blend(plan.trocar_weights, world.trocars_body))
+    # Every world point here is relative to the true eye centre (docs/model.md section 9).
     targets_world = tilt_apply(alpha_rad, beta_rad, world.targets_body)
-    frame = true_robot_frame(plan, world, rcm_world)
+    frame = true_robot_frame(plan, world)
+    rcm_world = rcm_point(world, frame)
 
     commanded = commanded_joints(plan, world)
     u = from_true_robot(frame, side, instrument_local(commanded.theta2, commanded.theta4))
@@ -234,4 +254,5 @@ def execute(plan: Plan, world: World, visible_half_angle_rad: ArrayLike,
         visible_centre_error_mm=norm3(visible_centre_world - centre_world),
         visible_offset_mm=visible_centre_world - centre_world,
         outside_visible=outside_visible,
+        rcm_error_mm=norm3(rcm_world - world.trocar_mm),
     )

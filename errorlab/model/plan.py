@@ -347,9 +347,20 @@ def plan_robot(targets_body: TargetPoints, centre_body: Vec3, trocars_body: Troc
     on gamma (robot.initial_position). Function 5: theta2, theta4, Z for each target
     (Eqs. (reverserotate), (targetangle), (finalangle), (accessibility)).
     """
-    trocars_world = tilt_apply(believed_alpha_rad, believed_beta_rad, trocars_body)
-    centre_world = tilt_apply(believed_alpha_rad, believed_beta_rad, centre_body)
-    targets_world = tilt_apply(believed_alpha_rad, believed_beta_rad, targets_body)
+    return plan_in_world(targets_body,
+                         tilt_apply(believed_alpha_rad, believed_beta_rad, targets_body),
+                         tilt_apply(believed_alpha_rad, believed_beta_rad, centre_body),
+                         tilt_apply(believed_alpha_rad, believed_beta_rad, trocars_body),
+                         tilt, config, robot, side)
+
+
+def plan_in_world(targets_body: TargetPoints, targets_world: TargetPoints, centre_world: Vec3,
+                  trocars_world: TrocarPoints, tilt: EyeTilt, config: PlannerConfig,
+                  robot: RobotModel, side: int) -> Plan:
+    """Functions 4 and 5 on believed points already in the world (microscope) frame:
+    the targets, their centre and the trocars as the planner believes them (section 9:
+    the believed eye pose and centre applied to the body points, or tracked trocars).
+    ``targets_body`` only serves the plan's visibility flag (Function 3's frame)."""
     choice = select_trocar(trocars_world, centre_world, config)
 
     centre_from_rcm = centre_world - choice.rcm_world

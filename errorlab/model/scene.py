@@ -27,11 +27,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..types import ArrayLike, Matrix3, SourceVector, TrocarPoints, Vec3
+from ..types import ArrayLike, Matrix3, SinCos, SourceVector, TrocarPoints, Vec3
 from .checks import check_positive, is_concrete
 from .fastmath import sincos
 from .pytree import pytree_dataclass, static_field
-from .rotations import norm3, rotate_x, rotate_y, rotx, roty
+from .rotations import norm3, rotate, rotate_x, rotate_y, rotate_z, rotx, roty
 
 RING_RADIUS_MM = 3.0 / np.sin(np.radians(20.0))
 SIDES = (3, 9)
@@ -145,6 +145,74 @@ def _displace(x, y, z, rho, q2, ring_mm, meridian_mm) -> Vec3:
                       z * meridian.cos + sin_over_rho * (q2 - z * z)], axis=-1)
 
 
+TROCAR_POSITIONS = ("eye_pose", "tracked")
+RCM_PLACEMENTS = ("true_trocar", "believed_trocar")
+EYE_REFERENCES = ("centre", "limbus")
+TROCAR_ANGLE_READINGS = ("registration", "placement")
+
+
+@pytree_dataclass
+class BeliefModel:
+    """What the planner knows and where the robot docks (docs/model.md section 9a).
+
+    trocar_position : "eye_pose" (the believed eye pose applied to the known layout) or
+        "tracked" (a tracker sees the trocar: the true trocar + its detection error).
+    placement_known : the planner knows where the trocars were planted (3D-printed
+        phantom) or not (hand-planted); only with trocar_position = "eye_pose".
+    rcm : "true_trocar" (the robot docks on the true trocar) or "believed_trocar" (it
+        puts its RCM where the planner believes the chosen trocar is).
+    eye_reference : "centre" or "limbus": the point the detected eye pose turns about.
+    trocar_angles : "registration" (roll, yaw turn the robot's registered frame) or
+        "placement" (they move the trocar on the sphere about the eye centre).
+
+    The defaults are errorlab 0.1's model. All static: each choice is its own program.
+    """
+
+    trocar_position: str = static_field(default="eye_pose")
+    placement_known: bool = static_field(default=True)
+    rcm: str = static_field(default="true_trocar")
+    eye_reference: str = static_field(default="centre")
+    trocar_angles: str = static_field(default="registration")
+
+    def __post_init__(self) -> None:
+        for name, options in (("trocar_position", TROCAR_POSITIONS), ("rcm", RCM_PLACEMENTS),
+                              ("eye_reference", EYE_REFERENCES),
+                              ("trocar_angles", TROCAR_ANGLE_READINGS)):
+            value = getattr(self, name)
+            if value not in options:
+                raise ValueError(f"{name} = {value!r} is not allowed (allowed: "
+                                 f"{', '.join(options)})")
+        if not isinstance(self.placement_known, bool):
+            raise ValueError(f"placement_known = {self.placement_known!r} is not allowed "
+                             "(allowed: true or false)")
+        if self.trocar_position == "tracked" and not self.placement_known:
+            raise ValueError("placement_known = false is not allowed with trocar_position = "
+                             "'tracked' (a tracker sees the planted trocar; allowed: true, or "
+                             "trocar_position = 'eye_pose')")
+
+
+def turn_about_centre(p: Vec3, roll: SinCos, yaw: SinCos) -> Vec3:
+    """rot(b, yaw) rot(t, roll) p with (t, b, n) the trocar frame at p: sclera point(s) p
+    turned about axes through the eye centre (the placement reading of trocar roll and
+    yaw, docs/model.md section 9a). Roll moves p along the meridian, yaw along the ring;
+    both keep |p|."""
+    tangent, binormal, _ = trocar_frame(p)
+    return rotate(binormal, yaw, rotate(tangent, roll, p))
+
+
+def reconstruction_error(points: Vec3, phi_rad: ArrayLike, dtheta_rad: ArrayLike,
+                         dphi_rad: ArrayLike) -> Vec3:
+    """rot(a, -dtheta) rotz(-dphi) p, a = (sin(phi + dphi), cos(phi + dphi), 0): the
+    believed target moved by (dtheta, dphi) in polar angles about its nominal clock angle
+    phi (docs/model.md section 9; exact for a point at (theta, phi))."""
+    clock = sincos(dphi_rad)
+    turned = rotate_z(SinCos(-clock.sin, clock.cos), points)
+    meridian = sincos(phi_rad + dphi_rad)
+    axis = jnp.stack([meridian.sin, meridian.cos, jnp.zeros_like(meridian.sin)], axis=-1)
+    polar = sincos(dtheta_rad)
+    return rotate(axis, SinCos(-polar.sin, polar.cos), turned)
+
+
 def tilt_apply(alpha_rad: ArrayLike, beta_rad: ArrayLike, v: Vec3) -> Vec3:
     """roty(beta) rotx(alpha) v, elementwise (the hot-path form of ``tilt_matrix``)."""
     tilted_about_x = rotate_x(sincos(alpha_rad), v)
@@ -186,6 +254,21 @@ class Perturbation:
     d_pixel_percent: float = 0.0
     microscope_level_x_deg: float = 0.0
     microscope_level_y_deg: float = 0.0
+    # Added in errorlab 0.2 (issue 12), after the first 21 so that their Philox streams
+    # (numbered by position) and every earlier number stay put.
+    trocar_pitch_deg: float = 0.0
+    eye_centre_x_mm: float = 0.0
+    eye_centre_y_mm: float = 0.0
+    eye_centre_z_mm: float = 0.0
+    eye_centre_detection_x_mm: float = 0.0
+    eye_centre_detection_y_mm: float = 0.0
+    eye_centre_detection_z_mm: float = 0.0
+    rcm_offset_axial_mm: float = 0.0
+    rcm_offset_ring_mm: float = 0.0
+    rcm_offset_meridian_mm: float = 0.0
+    instrument_attachment_mm: float = 0.0
+    target_theta_deg: float = 0.0
+    target_phi_deg: float = 0.0
 
 
 PERTURBATION_FIELDS = tuple(Perturbation.__dataclass_fields__)

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..types import ArrayLike, Points, PolarDeg
+from ..types import ArrayLike, Points, PolarDeg, Scalar, TrocarPoints, Vec3
 from .checks import is_concrete
 from .execute import Instrument, Outcome, World, bend_sincos, execute
 from .eye import (
@@ -43,10 +43,21 @@ from .eye import (
     point_to_pixel,
     polar_to_point,
 )
-from .plan import Plan, PlannerConfig, eye_tilt, plan_robot
+from .fastmath import sincos
+from .plan import Plan, PlannerConfig, eye_tilt, plan_in_world
 from .pytree import pytree_dataclass, replace, static_field
 from .robot import RobotModel
-from .scene import Perturbation, TrocarLayout, displaced_trocars
+from .rotations import blend
+from .scene import (
+    BeliefModel,
+    Perturbation,
+    TrocarLayout,
+    displace_on_sphere,
+    displaced_trocars,
+    reconstruction_error,
+    tilt_apply,
+    turn_about_centre,
+)
 
 
 @pytree_dataclass
@@ -71,6 +82,7 @@ class Scenario:
     planner: PlannerConfig = PlannerConfig()
     robot: RobotModel = RobotModel()
     instrument: Instrument = Instrument()
+    belief: BeliefModel = BeliefModel()
     through_image: bool = static_field(default=False)
 
 
@@ -158,48 +170,126 @@ def true_targets(scenario: Scenario, perturbation: Perturbation) -> Points:
     return pixel_to_point(_clicks(scenario), scenario.image, eye, compensate_kappa=True)
 
 
+def _vector(x, y, z) -> Vec3:
+    return jnp.stack(jnp.broadcast_arrays(x, y, z), axis=-1)
+
+
+class Poses(NamedTuple):
+    """The eye poses of one trial (docs/model.md section 9): true and believed tilt,
+    true and believed centre in the world frame."""
+
+    alpha_true_rad: Scalar
+    beta_true_rad: Scalar
+    alpha_believed_rad: Scalar
+    beta_believed_rad: Scalar
+    centre_true_mm: Vec3
+    centre_believed_mm: Vec3
+
+
+def eye_poses(scenario: Scenario, perturbation: Perturbation, tilt) -> Poses:
+    """The commanded tilt executed with error and detected with error; the eye centre
+    displaced in the world and in the belief (referenced to the limbus, a rotation error
+    also moves the believed centre)."""
+    radians = jnp.radians
+    p = perturbation
+    alpha_true = tilt.alpha_rad + radians(p.eye_tilt_x_deg)
+    beta_true = tilt.beta_rad + radians(p.eye_tilt_y_deg)
+    alpha_believed = alpha_true + radians(p.eye_detection_x_deg)
+    beta_believed = beta_true + radians(p.eye_detection_y_deg)
+    centre_true = _vector(p.eye_centre_x_mm, p.eye_centre_y_mm, p.eye_centre_z_mm)
+    centre_believed = _vector(p.eye_centre_detection_x_mm, p.eye_centre_detection_y_mm,
+                              p.eye_centre_detection_z_mm)
+    if scenario.belief.eye_reference == "limbus":
+        limbus = _vector(0.0, 0.0, scenario.eye.radius_mm)
+        centre_believed = centre_believed + (tilt_apply(alpha_true, beta_true, limbus)
+                                             - tilt_apply(alpha_believed, beta_believed, limbus))
+    return Poses(alpha_true, beta_true, alpha_believed, beta_believed, centre_true,
+                 centre_believed)
+
+
+def true_trocars_body(scenario: Scenario, perturbation: Perturbation) -> TrocarPoints:
+    """The trocars where they are, in the true eye's body frame: the layout on the true
+    sphere, moved by the placement errors and (placement reading) turned about the
+    centre by trocar roll and yaw."""
+    p = perturbation
+    trocars = displaced_trocars(scenario.layout, scenario.eye.radius_mm + p.eye_radius_mm,
+                                p.trocar_placement_ring_mm, p.trocar_placement_meridian_mm)
+    if scenario.belief.trocar_angles == "placement":
+        trocars = turn_about_centre(trocars, sincos(jnp.radians(p.trocar_roll_deg)),
+                                    sincos(jnp.radians(p.trocar_yaw_deg)))
+    return trocars
+
+
+def believed_trocars_world(scenario: Scenario, perturbation: Perturbation, poses: Poses,
+                           trocars_true: TrocarPoints) -> TrocarPoints:
+    """Where the planner believes the trocars are, in the world (section 9a,
+    ``trocar_position``)."""
+    p, belief = perturbation, scenario.belief
+    if belief.trocar_position == "tracked":
+        seen = displace_on_sphere(trocars_true, p.trocar_detection_ring_mm,
+                                  p.trocar_detection_meridian_mm)
+        return poses.centre_true_mm + tilt_apply(poses.alpha_true_rad, poses.beta_true_rad,
+                                                 seen)
+    known = 1.0 if belief.placement_known else 0.0
+    body = displaced_trocars(scenario.layout, scenario.eye.radius_mm,
+                             known * p.trocar_placement_ring_mm + p.trocar_detection_ring_mm,
+                             known * p.trocar_placement_meridian_mm
+                             + p.trocar_detection_meridian_mm)
+    return poses.centre_believed_mm + tilt_apply(poses.alpha_believed_rad,
+                                                 poses.beta_believed_rad, body)
+
+
 def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) -> Trial:
     """One trial of the workflow under ``perturbation`` (pure; vmap over it)."""
     radius_nominal_mm = scenario.eye.radius_mm
     radius_true_mm = radius_nominal_mm + perturbation.eye_radius_mm
     radians = jnp.radians
+    p, belief = perturbation, scenario.belief
 
     belief_points = belief_targets(scenario, perturbation)
     true_points = true_targets(scenario, perturbation)
+    believed_targets = reconstruction_error(belief_points[:-1],
+                                            radians(scenario.targets_deg[:, 1]),
+                                            radians(p.target_theta_deg),
+                                            radians(p.target_phi_deg))
 
     # Function 3 on the belief, then the eye is tilted (with error) and detected.
     tilt = eye_tilt(belief_points[-1], radius_nominal_mm, scenario.planner)
-    alpha_true_rad = tilt.alpha_rad + radians(perturbation.eye_tilt_x_deg)
-    beta_true_rad = tilt.beta_rad + radians(perturbation.eye_tilt_y_deg)
-    alpha_believed_rad = alpha_true_rad + radians(perturbation.eye_detection_x_deg)
-    beta_believed_rad = beta_true_rad + radians(perturbation.eye_detection_y_deg)
+    poses = eye_poses(scenario, perturbation, tilt)
 
-    # Function 2: trocar poses, planted (world and belief) and detected (belief).
-    trocars_true = displaced_trocars(scenario.layout, radius_true_mm,
-                                     perturbation.trocar_placement_ring_mm,
-                                     perturbation.trocar_placement_meridian_mm)
-    trocars_believed = displaced_trocars(
-        scenario.layout, radius_nominal_mm,
-        perturbation.trocar_placement_ring_mm + perturbation.trocar_detection_ring_mm,
-        perturbation.trocar_placement_meridian_mm + perturbation.trocar_detection_meridian_mm,
-    )
+    # Function 2: trocar poses, where they are and where the planner believes them.
+    trocars_true = true_trocars_body(scenario, perturbation)
+    trocars_believed = believed_trocars_world(scenario, perturbation, poses, trocars_true)
 
-    plan = plan_robot(belief_points[:-1], belief_points[-1], trocars_believed, tilt,
-                      alpha_believed_rad, beta_believed_rad, scenario.planner, scenario.robot,
-                      scenario.layout.side)
+    def believed_world(v):
+        return poses.centre_believed_mm + tilt_apply(poses.alpha_believed_rad,
+                                                     poses.beta_believed_rad, v)
+
+    plan = plan_in_world(believed_targets, believed_world(believed_targets),
+                         believed_world(belief_points[-1]), trocars_believed, tilt,
+                         scenario.planner, scenario.robot, scenario.layout.side)
+    # The execution works from the true eye centre (section 9, "Execution").
+    trocar = tilt_apply(poses.alpha_true_rad, poses.beta_true_rad,
+                        blend(plan.trocar_weights, trocars_true))
+    dock = trocar if belief.rcm == "true_trocar" else plan.rcm_world - poses.centre_true_mm
+    registration = 1.0 if belief.trocar_angles == "registration" else 0.0
     world = World(
-        radius_mm=radius_true_mm, alpha_rad=alpha_true_rad, beta_rad=beta_true_rad,
-        trocars_body=trocars_true, targets_body=true_points[:-1], centre_body=true_points[-1],
-        robot_alignment_z_rad=radians(perturbation.robot_alignment_z_deg),
-        trocar_roll_rad=radians(perturbation.trocar_roll_deg),
-        trocar_yaw_rad=radians(perturbation.trocar_yaw_deg),
-        bend_x_sincos=bend_sincos(perturbation.instrument_offset_x_mm, scenario.instrument),
-        bend_y_sincos=bend_sincos(perturbation.instrument_offset_y_mm, scenario.instrument),
-        joint_offset_theta2_rad=radians(perturbation.joint_offset_theta2_deg),
-        joint_offset_theta4_rad=radians(perturbation.joint_offset_theta4_deg),
-        joint_offset_depth_mm=perturbation.joint_offset_depth_mm,
-        microscope_level_x_rad=radians(perturbation.microscope_level_x_deg),
-        microscope_level_y_rad=radians(perturbation.microscope_level_y_deg),
+        radius_mm=radius_true_mm, alpha_rad=poses.alpha_true_rad, beta_rad=poses.beta_true_rad,
+        trocar_mm=trocar, dock_mm=dock,
+        rcm_offset_mm=_vector(p.rcm_offset_axial_mm, p.rcm_offset_ring_mm,
+                              p.rcm_offset_meridian_mm),
+        targets_body=true_points[:-1], centre_body=true_points[-1],
+        robot_alignment_z_rad=radians(p.robot_alignment_z_deg),
+        trocar_roll_rad=registration * radians(p.trocar_roll_deg),
+        trocar_yaw_rad=registration * radians(p.trocar_yaw_deg),
+        trocar_pitch_rad=radians(p.trocar_pitch_deg),
+        bend_x_sincos=bend_sincos(p.instrument_offset_x_mm, scenario.instrument),
+        bend_y_sincos=bend_sincos(p.instrument_offset_y_mm, scenario.instrument),
+        joint_offset_theta2_rad=radians(p.joint_offset_theta2_deg),
+        joint_offset_theta4_rad=radians(p.joint_offset_theta4_deg),
+        joint_offset_depth_mm=p.joint_offset_depth_mm + p.instrument_attachment_mm,
+        microscope_level_x_rad=radians(p.microscope_level_x_deg),
+        microscope_level_y_rad=radians(p.microscope_level_y_deg),
     )
     outcome = execute(plan, world, radians(scenario.planner.visible_half_angle_deg),
                       scenario.layout.side)
