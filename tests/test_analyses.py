@@ -45,11 +45,34 @@ def test_seed_findings_are_computed_from_the_slopes():
             + rows("instrument_offset_y_mm", 0, 3.8) + rows("trocar_roll_deg", 0.0, 1.0)
             + rows("trocar_yaw_deg", 0.4, 0.04) + rows("eye_detection_x_deg", 0.0, 2.0)
             + rows("eye_detection_y_deg", 1.0, 0.0))
-    v = {f.finding: f.agrees for f in seed_findings(pd.DataFrame(base))}
-    assert v == {"1": True, "2": True, "4a": True, "4b": True, "5": True}
+    v = {f.finding: f.verdict for f in seed_findings(pd.DataFrame(base))}
+    assert v == {"1": "agrees", "2": "agrees", "4a": "agrees", "4b": "agrees", "5": "agrees"}
     flipped = (rows("robot_alignment_z_deg", 0.4, 0.3) + base[3:])
-    v = {f.finding: f.agrees for f in seed_findings(pd.DataFrame(flipped))}
-    assert v["1"] is False
+    v = {f.finding: f.verdict for f in seed_findings(pd.DataFrame(flipped))}
+    assert v["1"] == "differs"
+    # equal slopes are a tie, not a difference: theta2 and theta4 alike for the alignment,
+    # and the eye pose exactly as large as the trocar roll (errorlab's default belief)
+    tied = (rows("robot_alignment_z_deg", 0.4, 0.4) + base[3:15]
+            + rows("eye_detection_x_deg", 0.0, 1.0) + rows("eye_detection_y_deg", 0.9, 0.0))
+    v = {f.finding: f.verdict for f in seed_findings(pd.DataFrame(tied))}
+    assert v["1"] == "tie" and v["5"] == "tie"
+    smaller = base[:15] + rows("eye_detection_x_deg", 0.0, 0.5) + rows("eye_detection_y_deg",
+                                                                         0.5, 0.0)
+    assert {f.finding: f.verdict for f in seed_findings(pd.DataFrame(smaller))}["5"] == \
+        "differs"
+
+
+def test_option_alternatives_change_one_option_at_a_time():
+    from errorlab.model.scene import BeliefModel
+    from errorlab.seed.findings import option_alternatives
+
+    alts = option_alternatives(BeliefModel())
+    assert alts == [("trocar_position", "tracked"), ("placement_known", False),
+                    ("rcm", "believed_trocar"), ("eye_reference", "limbus"),
+                    ("trocar_angles", "placement")]
+    # from a tracked trocar, 'placement unknown' is refused by the model: left out
+    alts = option_alternatives(BeliefModel(trocar_position="tracked"))
+    assert ("placement_known", False) not in alts and ("trocar_position", "eye_pose") in alts
 
 
 TOL = {

@@ -25,6 +25,7 @@ from errorlab.model.workflow import make_scenario, simulate
 ATOL = 1e-9  # deg or mm
 N_LOOP = 150
 N_VECTOR = 400
+N_COLUMNS = len(reference.PERTURBATION_FIELDS)
 
 #: Standard deviation per perturbation column (a few degrees / tenths of a millimetre).
 SD = {
@@ -216,14 +217,14 @@ def test_pixel_round_trip():
 
 def test_click_outside_image_raises():
     with pytest.raises(ValueError, match="outside the fundus image"):
-        reference.simulate_vectorised({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, len(reference.PERTURBATION_FIELDS))))
+        reference.simulate_vectorised({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, N_COLUMNS)))
     with pytest.raises(ValueError, match="outside the fundus image"):
-        reference.simulate_loop({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, len(reference.PERTURBATION_FIELDS))))
+        reference.simulate_loop({**IMAGE_SIDE9, "fov_deg": 45.0}, np.zeros((1, N_COLUMNS)))
 
 
 @pytest.mark.parametrize("case", list(NOMINAL_CASES))
 def test_nominal_has_no_error(case):
-    out = reference.simulate_vectorised(NOMINAL_CASES[case], np.zeros((1, len(reference.PERTURBATION_FIELDS))))
+    out = reference.simulate_vectorised(NOMINAL_CASES[case], np.zeros((1, N_COLUMNS)))
     for key in ("theta2_error_deg", "theta4_error_deg", "depth_error_mm", "tip_error_mm"):
         assert np.max(np.abs(out[key])) < 1e-9, key
     assert np.max(np.abs(out["tip_gap_mm"])) < 1e-9

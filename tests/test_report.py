@@ -209,7 +209,8 @@ def test_sweep_report(tmp_path):
     html, _ = _check_report(tmp_path, files, n_figures=1)  # Z is flat: no Z figure
     assert "figures/sweep_joints.png" in files["figures"]
     assert "Z (depth) error stays below" in html
-    assert html.count('class="agrees"') + html.count('class="differs"') == len(findings) == 5
+    assert (html.count('class="agrees"') + html.count('class="tie"')
+            + html.count('class="differs"')) == len(findings) == 5
     assert 'href="fits.csv"' in html and 'href="sweep.csv"' in html
 
 

@@ -163,7 +163,9 @@ def test_readme_documents_every_study_key():
 def test_sources_and_paper_commands(capsys):
     assert main(["sources", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert len(rows) == 21 and {"name", "unit", "side", "default", "allowed"} <= set(rows[0])
+    assert len(rows) == 34 and {"name", "unit", "side", "default", "origin", "scope",
+                                  "allowed"} <= set(rows[0])
+    assert all(r["why"].startswith(r["origin"] + ":") for r in rows)
     assert main(["paper", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert all(set(r) == {"quantity", "seed", "errorlab", "unit"} for r in rows)

@@ -13,25 +13,39 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
+from ..model.pytree import replace
+from ..model.scene import BeliefModel
 from ..propagate.sweep import fit_lines, run_sweep
 from ..report import figures as F
 from ..report.html import TableBlock
 from ..report.sections import targets_text
-from ..schema import Numbers, as_table, reject
-from ..seed.findings import has_seed_sweep, seed_findings
+from ..schema import Flag, Numbers, as_table, check_table, reject
+from ..seed.findings import (
+    SEED_SWEEPS,
+    OptionFindings,
+    has_seed_sweep,
+    option_alternatives,
+    seed_findings,
+)
 from ..sources import REGISTRY, value_range
 from ..study import FUNCTION1_SOURCES, Study, unknown_source, unused_without_image
 from .interface import Analysis, Cost, register
 
+FINDINGS = {"belief_options": Flag("also state the seed's findings under every other value "
+                                   "of each belief option (scenario.belief, docs/model.md "
+                                   "9a), one option changed at a time", False)}
+
 
 class Config(NamedTuple):
     sweeps: dict  # {source: [values in the source's unit]}
+    belief_options: bool = False
 
 
 class Result(NamedTuple):
     table: pd.DataFrame  # source, value, target, theta_deg, phi_deg, every output
     fits: pd.DataFrame  # source, target, output, slope, intercept, r2, max_deviation
     findings: list  # [Finding] (empty unless the seed's sources are all swept)
+    by_option: list = []  # [OptionFindings]: the study's belief first, then each change
 
 
 def parse(ctx) -> Config:
@@ -57,22 +71,43 @@ def parse(ctx) -> Config:
             if not low - 1e-12 <= x <= high + 1e-12:
                 raise reject(path, f"{key}[{i}]", x, why)
         out[n] = values
-    return Config(out)
+    options = check_table(path, "findings", ctx.table("findings"), FINDINGS)["belief_options"]
+    if options and not has_seed_sweep(out):
+        raise reject(path, "findings.belief_options", True, "false unless [sweep] sweeps "
+                     "every source of the seed's findings (" + ", ".join(SEED_SWEEPS) + ")")
+    return Config(out, options)
 
 
 def estimate(study: Study) -> Cost:
-    return Cost(sum(len(v) for v in study.config.sweeps.values()) * study.n_targets, 0)
+    runs = 1 + (len(option_alternatives(study.scenario.belief))
+                if study.config.belief_options else 0)
+    return Cost(runs * sum(len(v) for v in study.config.sweeps.values()) * study.n_targets, 0)
 
 
 def run(study: Study, progress: bool = False) -> Result:
     table = run_sweep(study.scenario, study.config.sweeps)
     fits = fit_lines(table)
-    findings = seed_findings(fits) if has_seed_sweep(study.config.sweeps) else []
-    return Result(table, fits, findings)
+    findings = seed_findings(fits, study.scenario.belief) \
+        if has_seed_sweep(study.config.sweeps) else []
+    by_option = []
+    if study.config.belief_options:
+        belief = study.scenario.belief
+        by_option.append(OptionFindings("(the study's)", "", True, findings))
+        for option, value in option_alternatives(belief):
+            changed = replace(study.scenario,
+                              belief=BeliefModel(**{**belief.__dict__, option: value}))
+            alt = fit_lines(run_sweep(changed, study.config.sweeps))
+            by_option.append(OptionFindings(option, value, False,
+                                            seed_findings(alt, changed.belief)))
+    return Result(table, fits, findings, by_option)
 
 
 def summary(study: Study, r: Result) -> dict:
-    return {"sweep": {"fits": r.fits.to_dict(orient="records"), "findings": r.findings}}
+    out = {"fits": r.fits.to_dict(orient="records"), "findings": r.findings,
+           "belief": dict(study.scenario.belief.__dict__)}
+    if r.by_option:
+        out["findings_by_option"] = r.by_option
+    return {"sweep": out}
 
 
 def tables(study: Study, r: Result) -> dict:
@@ -101,19 +136,68 @@ def report(page, study: Study, r: Result) -> None:
                   "for every swept source, so it has no panel: none of them changes the "
                   "distance from the RCM to the target, which sets Z.")
     if r.findings:
-        n_ok = sum(f.agrees for f in r.findings)
-        page.para(f"errorlab agrees with {n_ok} of the seed's {len(r.findings)} findings on "
-                  "the error sources (verdicts from the fitted slopes, mean |slope| over the "
-                  "targets).")
-        rows = [[f.finding, f.seed, f.errorlab,
-                 ("agrees", "agrees") if f.agrees else ("differs", "differs"), f.note]
+        page.para(f"Under the study's belief ({belief_text(study.scenario.belief)}): "
+                  + verdict_counts(r.findings) + " (verdicts from the fitted slopes, mean "
+                  "|slope| over the targets: agrees, tie when the slopes the finding "
+                  "compares are within a factor 1.1, differs).")
+        rows = [[f.finding, f.seed, f.errorlab, (f.verdict, verdict_class(f.verdict)), f.note]
                 for f in r.findings]
         page.table(TableBlock("The seed's findings vs errorlab",
                               ["finding", "seed's statement", "errorlab", "verdict", "note"],
                               ["", "", "slopes", "", ""], rows, [False] * 5))
+    if r.by_option:
+        findings_by_option(page, r.by_option)
     page.data_table("fits", "Fitted lines per source, target and joint",
                     note="r2 is meaningless where the joint barely moves (|slope| ~ 1e-16): "
                          "there it fits rounding noise.")
+
+
+def belief_text(belief) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in belief.__dict__.items())
+
+
+def verdict_counts(findings: list) -> str:
+    """'errorlab agrees with N of the seed's M findings, ties on K, differs on L' with the
+    findings' numbers, from the verdicts."""
+    def which(v):
+        return [f.finding for f in findings if f.verdict == v]
+
+    parts = [f"errorlab agrees with {len(which('agrees'))} of the seed's {len(findings)} "
+             f"findings ({', '.join(which('agrees')) or 'none'})"]
+    for v, word in (("tie", "is tied on"), ("differs", "differs on")):
+        if which(v):
+            parts.append(f"{word} {', '.join(which(v))}")
+    return "; ".join(parts)
+
+
+def verdict_class(verdict: str) -> str:
+    """CSS class of a verdict cell (a tie is not a difference)."""
+    return {"agrees": "agrees", "tie": "tie", "differs": "differs"}[verdict]
+
+
+def findings_by_option(page, by_option: list) -> None:
+    """The seed's findings under each belief option, one option changed at a time."""
+    page.section("The seed's findings under each belief option", "findings-by-option")
+    names = [f.finding for f in by_option[0].findings]
+    rows = []
+    for o in by_option:
+        label = "the study's belief" if o.is_study_choice else f"{o.option} = {o.value}"
+        slopes = {f.finding: f.errorlab for f in o.findings}
+        rows.append([label] + [(f.verdict, verdict_class(f.verdict)) for f in o.findings]
+                    + [slopes["5"]])
+    changed = [o for o in by_option[1:]
+               if [f.verdict for f in o.findings] != [f.verdict for f in by_option[0].findings]]
+    page.para("Each row changes one belief option of the study (docs/model.md section 9a) "
+              "and repeats the sweep. " + (
+                  "The verdicts change under " + "; ".join(
+                      f"{o.option} = {o.value} (" + ", ".join(
+                          f"finding {a.finding}: {b.verdict} -> {a.verdict}"
+                          for a, b in zip(o.findings, by_option[0].findings, strict=True)
+                          if a.verdict != b.verdict) + ")" for o in changed) + "."
+                  if changed else "No verdict changes under any option."))
+    page.table(TableBlock("Verdicts by belief option",
+                          ["belief"] + [f"finding {n}" for n in names] + ["finding 5 slopes"],
+                          [""] * (len(names) + 2), rows, [False] * (len(names) + 2)))
 
 
 def run_rows(study: Study, r: Result) -> list:
@@ -121,13 +205,18 @@ def run_rows(study: Study, r: Result) -> list:
 
 
 def lines(study: Study, r: Result) -> list:
-    return [f"  finding {f.finding}: {'agrees' if f.agrees else 'DIFFERS'} - {f.seed}"
-            for f in r.findings]
+    out = [f"  finding {f.finding}: {f.verdict.upper() if f.verdict != 'agrees' else 'agrees'}"
+           f" - {f.seed}" for f in r.findings]
+    for o in r.by_option[1:]:
+        out.append(f"  with {o.option} = {o.value}: "
+                   + ", ".join(f"{f.finding} {f.verdict}" for f in o.findings))
+    return out
 
 
 ANALYSIS = register(Analysis(
     kind="sweep",
     summary_line="each source alone over a range: slopes and the seed's findings",
-    tables={"sweep": None}, shared=frozenset(), analysis_keys=frozenset(),
+    tables={"sweep": None, "findings": FINDINGS}, shared=frozenset(),
+    analysis_keys=frozenset(),
     parse=parse, estimate=estimate, run=run, summary=summary, tables_of=tables,
     report=report, run_rows=run_rows, lines=lines))

@@ -28,14 +28,16 @@ def cmd_sources(args) -> int:
     if args.json:
         print(json.dumps([{"name": s.name, "unit": s.unit, "side": s.side,
                            "seed_error": s.seed_error, "meaning": s.meaning,
-                           "default": s.default.describe(), "why": s.default_why,
+                           "default": s.default.describe(), "origin": s.origin,
+                           "why": s.default_why, "scope": s.scope,
                            "allowed": range_text(s.name)}
                           for s in REGISTRY.values()], indent=2))
         return 0
     w = max(len(n) for n in REGISTRY)
-    print(f"{'name':<{w}}  unit  side    seed  default distribution            meaning")
+    print(f"{'name':<{w}}  unit  side    seed  scope    default distribution            "
+          "meaning [origin of the default; allowed values]")
     for s in REGISTRY.values():
-        print(f"{s.name:<{w}}  {s.unit:<4}  {s.side:<6}  ({s.seed_error})   "
+        print(f"{s.name:<{w}}  {s.unit:<4}  {s.side:<6}  ({s.seed_error})   {s.scope:<7}  "
               f"{s.default.describe():<30}  {s.meaning} [{s.default_why}; allowed: "
               f"{range_text(s.name)}]")
     return 0

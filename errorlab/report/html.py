@@ -254,6 +254,7 @@ tbody tr:nth-child(even) { background: #fafafa; }
 p.note { font-size: .82rem; color: #555; margin-top: -.8rem; max-width: 46rem; }
 .agrees { color: #006d2c; font-weight: bold; }
 .differs { color: #b30000; font-weight: bold; }
+.tie { color: #7a5c00; font-weight: bold; }
 .warn { color: #b30000; }
 ul.links li { margin: .1rem 0; }
 """

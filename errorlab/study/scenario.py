@@ -11,14 +11,21 @@ from ..model.execute import Instrument
 from ..model.eye import EyeGeometry, FundusImage
 from ..model.plan import PlannerConfig
 from ..model.robot import RobotModel
-from ..model.scene import TrocarLayout
+from ..model.scene import (
+    EYE_REFERENCES,
+    RCM_PLACEMENTS,
+    TROCAR_ANGLE_READINGS,
+    TROCAR_POSITIONS,
+    BeliefModel,
+    TrocarLayout,
+)
 from ..model.workflow import Scenario, make_scenario
 from ..schema import Choice, Field, Flag, Number, Numbers, Pair, Pairs, check_table, reject
 
 MAX_TARGETS = 1000
 _THETA = Number("theta", unit="deg", low=90.0, high=180.0)
 _PHI = Number("phi", unit="deg", low=-360.0, high=360.0)
-SUBTABLES = ("eye", "image", "trocars", "planner", "robot", "instrument")
+SUBTABLES = ("eye", "image", "trocars", "planner", "robot", "instrument", "belief")
 # Sources that act only through Function 1 (targets clicked on the image).
 FUNCTION1_SOURCES = ("kappa_deg", "d_pixel_percent")
 
@@ -80,6 +87,22 @@ SCENARIO: dict[str, dict[str, Field]] = {
                                0.1, "mm", low=0.0, high=100.0, low_open=True),
         "initial_position": Choice("initial-position search", "grid",
                                    options=("grid", "exact")),
+    },
+    "scenario.belief": {
+        "trocar_position": Choice("how the planner knows the trocar position (eye_pose: "
+                                  "the believed eye pose on the known layout; tracked: "
+                                  "its own detection; docs/model.md 9a)", "eye_pose",
+                                  options=TROCAR_POSITIONS),
+        "placement_known": Flag("the planner knows where the trocars were planted (a "
+                                "phantom's known holes; false: hand-planted; needs "
+                                "trocar_position = eye_pose)", True),
+        "rcm": Choice("where the robot puts its RCM: on the true trocar or where the "
+                      "planner believes the trocar is", "true_trocar", options=RCM_PLACEMENTS),
+        "eye_reference": Choice("the point the detected eye pose turns about", "centre",
+                                options=EYE_REFERENCES),
+        "trocar_angles": Choice("reading of trocar roll and yaw: a registration error of "
+                                "the robot's frame, or the trocar's placement on the sphere",
+                                "registration", options=TROCAR_ANGLE_READINGS),
     },
     "scenario.instrument": {
         "length_mm": Number("instrument length (Eq. (error2))", 35.0, "mm", low=0.0,
@@ -161,6 +184,11 @@ def parse_scenario(path: str, data: dict) -> Scenario:
         raise reject(path, "scenario.instrument.insert_mm", ins["insert_mm"],
                      f"< length_mm = {ins['length_mm']:g} mm")
     _check_distinct_directions(path, sc["targets_deg"], tro["offsets_deg"])
+    bel = sub["belief"]
+    if bel["trocar_position"] == "tracked" and not bel["placement_known"]:
+        raise reject(path, "scenario.belief.placement_known", False,
+                     "true with trocar_position = 'tracked' (a tracker sees the planted "
+                     "trocar), or trocar_position = 'eye_pose'")
     planner = dict(sub["planner"])
     kw = dict(
         eye=EyeGeometry(**eye),
@@ -170,6 +198,7 @@ def parse_scenario(path: str, data: dict) -> Scenario:
         planner=PlannerConfig(compensate_kappa=sc["compensate_kappa"], **planner),
         robot=RobotModel(**rob),
         instrument=Instrument(**ins),
+        belief=BeliefModel(**bel),
         through_image=sc["through_image"],
     )
     try:

@@ -23,6 +23,7 @@ from ..schema import (
 )
 from ..sources import (
     REGISTRY,
+    SCOPES,
     Correlation,
     Distribution,
     check_correlation,
@@ -45,6 +46,7 @@ class SourceSpec:
     distribution: Distribution
     cost: float = 1.0  # relative cost of tightening (tolerance.allocation = "cost")
     cost_given: bool = False
+    scope: str = "trial"  # session / trial / target: how often an experiment redraws it
 
 
 def parse_sources(path: str, section: str, table, scenario: Scenario, kind) -> dict:
@@ -68,11 +70,20 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
     if name in FUNCTION1_SOURCES and not scenario.through_image:
         raise unused_without_image(path, key)
     cost = None
+    scope = REGISTRY[name].scope
     if table == "default":
         dist = REGISTRY[name].default
     else:
         table = as_table(path, key, table, 'a table {distribution = ..., ...} or "default"')
         given = dict(table)
+        scope = given.pop("scope", scope)
+        if not isinstance(scope, str) or scope not in SCOPES:
+            raise reject(path, f"{key}.scope", scope, " / ".join(SCOPES) + " (how often an "
+                         "experiment draws the source anew)")
+        if given == {}:
+            dist = REGISTRY[name].default  # only the scope given: the default distribution
+            check_reach(path, key, name, dist, scenario)
+            return SourceSpec(dist, 1.0, False, scope)
         dkind = given.pop("distribution", "normal")
         if not isinstance(dkind, str) or dkind not in DISTRIBUTION_KEYS:
             raise reject(path, f"{key}.distribution", dkind, " / ".join(DISTRIBUTION_KEYS))
@@ -87,7 +98,7 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
         keys = DISTRIBUTION_KEYS[dkind]
         for k, v in given.items():
             if k not in keys:
-                allowed = ", ".join(("distribution",) + keys + ("cost",))
+                allowed = ", ".join(("distribution",) + keys + ("cost", "scope"))
                 raise InputError(f"{path}: {key}.{k} = {shown(v)} is not used by a {dkind} "
                                  f"distribution (allowed for {dkind}: {allowed})")
             if not is_number(v):
@@ -109,7 +120,7 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
                          f"within [low, high] = [{given['low']:g}, {given['high']:g}]")
         dist = Distribution(dkind, **{k: float(v) for k, v in given.items()})
     check_reach(path, key, name, dist, scenario)
-    return SourceSpec(dist, 1.0 if cost is None else float(cost), cost is not None)
+    return SourceSpec(dist, 1.0 if cost is None else float(cost), cost is not None, scope)
 
 
 def unknown_source(path: str, key: str, name: str) -> InputError:
@@ -142,6 +153,14 @@ def parse_correlation(path: str, data: dict, sources: dict) -> Correlation | Non
         if n not in sources or not sources[n].distribution.random:
             raise reject(path, f"correlation.sources[{i}]", n,
                          "a source given a random distribution in [sources]")
+    scopes = {sources[n].scope for n in ct["sources"]}
+    if len(scopes) > 1:
+        i = next(i for i, n in enumerate(ct["sources"]) if sources[n].scope != sources[
+            ct["sources"][0]].scope)
+        raise reject(path, f"correlation.sources[{i}]", ct["sources"][i],
+                     f"a source of scope {sources[ct['sources'][0]].scope!r} like "
+                     f"{ct['sources'][0]!r} (correlated sources are drawn together; set "
+                     "[sources.NAME] scope)")
     corr = Correlation(tuple(ct["sources"]), np.asarray(ct["matrix"], dtype=float))
     try:
         check_correlation(corr)
