@@ -16,7 +16,13 @@ import pandas as pd
 from .. import __version__
 from ..model.scene import PERTURBATION_FIELDS
 from ..model.workflow import nominal_plan
-from ..outputs import BY_NAME, FLAG_NAMES, JOINTS, OUTPUTS
+from ..outputs import BY_NAME, FLAG_NAMES, JOINTS, OUTPUTS, index
+from ..propagate.experiment import (
+    ExperimentDraws,
+    PredictiveCheck,
+    output_index,
+    predictive_check,
+)
 from ..propagate.linear import LinearResult
 from ..propagate.montecarlo import MonteCarloResult
 from ..propagate.problem import Problem
@@ -247,8 +253,20 @@ def flag_fractions(mc: MonteCarloResult) -> dict:
 class ComparisonRow(NamedTuple):
     seed_mean: float
     seed_sd: float
-    errorlab_mean: float
+    errorlab_mean: float  # per point (Monte Carlo or linear), pooled over the targets
     errorlab_sd: float
+    mean_check: PredictiveCheck | None  # the measured mean in the experiment's predictive
+    sd_check: PredictiveCheck | None  # ... and its SD (None without a design)
+    variance_ratio: float | None  # E[predicted s^2] / measured s^2 (a variance share)
+
+
+class Design(NamedTuple):
+    """How the experiment is simulated: trials x targets points, replicated."""
+
+    trials: int
+    targets: int
+    replications: int
+    level: float  # of the predictive intervals
 
 
 class Comparison(NamedTuple):
@@ -257,41 +275,109 @@ class Comparison(NamedTuple):
     label: str
     section: str
     note: str
-    verdict: str
+    verdict: str  # one sentence computed from the checks
     rows: dict  # {output: ComparisonRow}
+    design: Design | None
+    explanation: list  # [str]: which sources move each output's mean and SD (linear)
+    predictive: dict | None = None  # {output: {"mean": draws, "sd": draws}} (not in JSON)
 
 
-def comparison(experiment: str | None, outputs: dict, variant: str = "base") -> Comparison | None:
-    """The study's outputs ({name: stats with mean and sd}) beside a seed experiment."""
+def comparison(experiment: str | None, outputs: dict, variant: str = "base",
+               draws: ExperimentDraws | None = None, level: float = 0.9,
+               explanation: list | None = None) -> Comparison | None:
+    """The study's outputs ({name: stats with mean and sd}) beside a seed experiment; with
+    ``draws`` (the experiment simulated as it was run) the measured mean and SD are placed
+    in their predictive distributions."""
     if experiment is None:
         return None
     m = MEASURED[experiment]
-    rows = {}
+    rows, predictive = {}, {}
     for name in JOINTS:
         seed_mean, seed_sd = getattr(m, name)
         o = outputs[name]
-        rows[name] = ComparisonRow(float(seed_mean), float(seed_sd), o.mean, o.sd)
-    verdict = comparison_verdict(rows)
+        checks = (None, None, None)
+        if draws is not None:
+            k = output_index(name)
+            checks = (predictive_check(draws.mean[:, k], seed_mean, level),
+                      predictive_check(draws.sd[:, k], seed_sd, level),
+                      float(np.mean(draws.sd[:, k] ** 2) / seed_sd**2))
+            predictive[name] = {"mean": draws.mean[:, k], "sd": draws.sd[:, k]}
+        rows[name] = ComparisonRow(float(seed_mean), float(seed_sd), o.mean, o.sd, *checks)
+    design = None if draws is None else Design(draws.trials, draws.targets,
+                                               draws.replications, level)
+    verdict = comparison_verdict(rows, design)
     return Comparison(experiment, variant, m.label, m.section, m.note + ". " + verdict,
-                      verdict, rows)
+                      verdict, rows, design, list(explanation or []),
+                      predictive if draws is not None else None)
 
 
-def comparison_verdict(rows: dict) -> str:
-    """One sentence: which share of the measured spread the model explains, and which
-    measured biases it does not (a bias is 'unexplained' when it exceeds twice the
-    standard error of a 16-sample mean of the measured SD and the model predicts none)."""
-    shares = ", ".join(f"{BY_NAME[k].label.removesuffix(' error')} "
-                       f"{r.errorlab_sd / r.seed_sd:.0%}"
-                       for k, r in rows.items() if r.seed_sd > 0)
-    biased = [f"{BY_NAME[k].label.removesuffix(' error')} ({r.seed_mean:+.2f})"
-              for k, r in rows.items()
-              if abs(r.seed_mean - r.errorlab_mean) > 2 * r.seed_sd / 4.0]
-    text = f"The modelled sources give these shares of the measured SD: {shares}"
-    if biased:
-        text += ("; the measured mean errors of " + ", ".join(biased) + " are not explained: "
-                 "no modelled source has a non-zero mean, and depth changes only through "
-                 "the eye radius, kappa or the depth joint")
-    return text + "."
+def _label(name: str) -> str:
+    return BY_NAME[name].label.removesuffix(" error")
+
+
+def comparison_verdict(rows: dict, design: Design | None) -> str:
+    """One sentence from the predictive checks: which measured means and SDs fall inside
+    the experiment's predictive intervals, and which do not (with their tail
+    probabilities). Without a design, only the variance ratios (no test)."""
+    if design is None:
+        return ("Not simulated as an experiment (no design): predicted/measured variance "
+                + ", ".join(f"{_label(k)} {(r.errorlab_sd / r.seed_sd) ** 2:.2f}"
+                            for k, r in rows.items() if r.seed_sd > 0))
+    inside, outside = [], []
+    floor = 1.0 / design.replications
+    for k, r in rows.items():
+        for what, c in (("mean", r.mean_check), ("SD", r.sd_check)):
+            item = f"{_label(k)} {what}"
+            if c.verdict == "inside":
+                inside.append(item)
+            else:
+                p = f"p < {floor:.1g}" if c.p_two_sided < floor else f"p = {c.p_two_sided:.2g}"
+                outside.append(f"{item} ({c.verdict} the interval, two-sided {p})")
+    n = len(inside) + len(outside)
+    text = (f"Simulated as run ({design.trials} trials x {design.targets} targets, "
+            f"{design.replications} replicates): {len(inside)} of the {n} measured "
+            f"statistics fall inside their {design.level:.0%} predictive intervals")
+    text += f" ({', '.join(inside)})" if inside else ""
+    if outside:
+        text += "; outside: " + "; ".join(outside)
+    return text
+
+
+def explain(lin: LinearResult, distributions: dict) -> list:
+    """Per joint output, from the linearisation at the sources' expectations: which
+    sources move its mean (first order, J E[x]) and which make up its SD (|J| sigma, RMS
+    over the targets, as shares of the linear variance)."""
+    out = []
+    names = list(PERTURBATION_FIELDS)
+    for name in JOINTS:
+        k = index(name)
+        unit = BY_NAME[name].unit
+        shifts = []
+        for i, n in enumerate(names):
+            d = distributions.get(n)
+            mu = d.expectation if d is not None else 0.0
+            shift = float(np.mean(lin.jacobian[:, k, i])) * mu
+            if abs(shift) > 1e-6:
+                shifts.append((abs(shift), f"{n} ({shift:+.3g} {unit})"))
+        var = np.mean(lin.contribution_sd[:, k, :] ** 2, axis=0)
+        total = float(np.sum(var))
+        parts = sorted(((float(v), n) for v, n in zip(var, names, strict=True) if v > 0),
+                       reverse=True)
+        text = f"{_label(name)}: "
+        if shifts:
+            text += "the mean is moved by " + ", ".join(t for _, t in sorted(shifts,
+                                                                          reverse=True))
+        else:
+            text += "no source of this study moves the mean (none with a mean reaches it)"
+        if total > 0:
+            top = [f"{n} ({np.sqrt(v):.3g} {unit}, {v / total:.0%} of the variance)"
+                   for v, n in parts[:3] if v / total >= 0.05]
+            text += (f"; the SD ({np.sqrt(total):.3g} {unit}, linear) comes from "
+                     + (", ".join(top) if top else "many small contributions"))
+        else:
+            text += "; no source of this study moves it"
+        out.append(text + ".")
+    return out
 
 
 # --- tables ------------------------------------------------------------------------------------

@@ -29,8 +29,14 @@ class Result(NamedTuple):
     comparison: common.Comparison | None
 
 
+# The linear kind sets the per-point mean and SD beside the seed's (no experiment is
+# simulated: the design keys of [compare] are the sampling kinds').
+COMPARE_LINEAR = {"experiment": COMPARE["experiment"]}
+
+
 def parse(ctx) -> Config:
-    return Config(check_table(ctx.path, "compare", ctx.table("compare"), COMPARE)["experiment"])
+    return Config(check_table(ctx.path, "compare", ctx.table("compare"),
+                              COMPARE_LINEAR)["experiment"])
 
 
 def estimate(study: Study) -> Cost:
@@ -41,7 +47,9 @@ def estimate(study: Study) -> Cost:
 def run(study: Study, progress: bool = False) -> Result:
     lin = linearise(common.problem_of(study))
     outputs = common.linear_outputs(lin)
-    return Result(lin, outputs, common.comparison(study.config.compare, outputs))
+    problem = common.problem_of(study)
+    return Result(lin, outputs, common.comparison(
+        study.config.compare, outputs, explanation=common.explain(lin, problem.distributions)))
 
 
 def summary(study: Study, r: Result) -> dict:

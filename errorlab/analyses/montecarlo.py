@@ -17,17 +17,26 @@ import pandas as pd
 
 from ..errors import InputError
 from ..outputs import OUTPUT_NAMES
+from ..propagate.experiment import simulate_experiment
 from ..propagate.linear import linearise
 from ..propagate.montecarlo import MonteCarloResult, run_montecarlo
 from ..report import sections
-from ..schema import Choice, as_table, check_table, reject, unknown_key
+from ..schema import Choice, Integer, Number, as_table, check_table, reject, unknown_key
 from ..seed import MEASURED
 from ..study import BYTES_PER_ROW, NAME_TEXT, Study, analysis_key, source_specs, valid_name
 from . import common
 from .interface import Analysis, Cost, register
 
 EXPERIMENTS = tuple(MEASURED)
-COMPARE = {"experiment": Choice("seed experiment to set beside", options=EXPERIMENTS)}
+COMPARE = {
+    "experiment": Choice("seed experiment to set beside", options=EXPERIMENTS),
+    "trials": Integer("trials of the simulated experiment, each at every target (default: "
+                      "the seed's, 4)", None, low=2, high=1000),
+    "replications": Integer("simulated repeats of the whole experiment (its predictive "
+                            "distribution)", 4000, low=100, high=10**6),
+    "interval": Number("level of the predictive intervals", 0.9, low=0.0, high=1.0,
+                       low_open=True, high_open=True),
+}
 ANALYSIS_KEYS = frozenset({"samples", "seed", "sampler", "chunk_size", "quantiles",
                            "keep_samples", "compare_linear", "convergence", "thresholds"})
 MAX_VARIANTS = 20
@@ -41,6 +50,7 @@ class Variant(NamedTuple):
 class Config(NamedTuple):
     compare: str | None
     variants: dict  # {name: Variant}
+    design: dict = {}  # [compare]'s trials (None: the seed's), replications, interval
 
 
 class VariantResult(NamedTuple):
@@ -71,12 +81,14 @@ class Result(NamedTuple):
 # --- parse -----------------------------------------------------------------------------------
 
 def parse(ctx) -> Config:
-    compare = check_table(ctx.path, "compare", ctx.table("compare"), COMPARE)["experiment"]
+    table = check_table(ctx.path, "compare", ctx.table("compare"), COMPARE)
+    compare = table["experiment"]
     analysis = ctx.analysis
     if analysis["sampler"] == "sobol" and analysis["samples"] > 2**30:
         raise reject(ctx.path, analysis_key("samples", ctx.overrides), analysis["samples"],
                      "<= 2^30 samples for the sobol sampler (scipy's sequence length)")
-    return Config(compare, parse_variants(ctx))
+    design = {k: table[k] for k in ("trials", "replications", "interval")}
+    return Config(compare, parse_variants(ctx), design)
 
 
 def parse_variants(ctx) -> dict:
@@ -123,6 +135,11 @@ def estimate(study: Study) -> Cost:
     d = sum(s.distribution.random for s in study.sources.values())
     n = analysis["samples"]
     evaluations = n * t * (1 + len(study.config.variants))
+    design = study.config.design
+    compared = [study.config.compare] + [v.experiment for v in study.config.variants.values()]
+    for exp in (e for e in compared if e is not None):
+        trials = design.get("trials") or MEASURED[exp].trials
+        evaluations += design.get("replications", 4000) * trials * t * t
     if analysis["convergence"]:
         evaluations += (CONVERGENCE_REFERENCE + 3 * CONVERGENCE_REPEATS
                         * sum(CONVERGENCE_SAMPLES)) * t
@@ -150,7 +167,7 @@ def run(study: Study, progress: bool = False) -> Result:
     mc = run_sources(study, study.sources, progress)
     lin = linearise(common.problem_of(study)) if analysis["compare_linear"] else None
     outputs = common.output_stats(study, mc, lin)
-    cmp = common.comparison(cfg.compare, outputs)
+    cmp = experiment_comparison(study, cfg.compare, study.sources, outputs, "base")
     comparisons = [cmp] if cmp is not None else []
     variants = {}
     for vname, v in cfg.variants.items():
@@ -158,12 +175,29 @@ def run(study: Study, progress: bool = False) -> Result:
         vout = common.output_stats(study, vmc, None)
         variants[vname] = VariantResult(v.experiment, v.sources, vmc, vout,
                                         common.flag_fractions(vmc))
-        vcmp = common.comparison(v.experiment, vout, variant=vname)
+        vcmp = experiment_comparison(study, v.experiment, v.sources, vout, vname)
         if vcmp is not None:
             comparisons.append(vcmp)
     conv = convergence_study(study) if analysis["convergence"] else None
     return Result(mc, lin, outputs, common.flag_fractions(mc), cmp, variants, comparisons,
                   conv)
+
+
+def experiment_comparison(study: Study, experiment: str | None, sources: dict, outputs: dict,
+                          variant: str) -> common.Comparison | None:
+    """The seed experiment simulated as it was run with these sources (their scopes),
+    and the explanation of each joint output from the linearisation."""
+    if experiment is None:
+        return None
+    design = study.config.design
+    problem = common.problem_of(study, sources)
+    trials = design.get("trials") or MEASURED[experiment].trials
+    draws = simulate_experiment(problem, {n: s.scope for n, s in sources.items()}, trials,
+                                design.get("replications", 4000),
+                                study.analysis["seed"] + 7919 * (1 + len(variant)))
+    why = common.explain(linearise(problem), problem.distributions)
+    return common.comparison(experiment, outputs, variant, draws,
+                             design.get("interval", 0.9), why)
 
 
 def convergence_study(study: Study) -> list:
@@ -189,7 +223,7 @@ def convergence_study(study: Study) -> list:
 def summary(study: Study, r: Result) -> dict:
     out = {"outputs": r.outputs, "flags": r.flags}
     if r.comparison is not None:
-        out["comparison"] = r.comparison
+        out["comparison"] = r.comparison._replace(predictive=None)
     if r.variants:
         out["variants"] = {
             name: {"experiment": v.experiment,
@@ -199,7 +233,7 @@ def summary(study: Study, r: Result) -> dict:
                    "flags": v.flags}
             for name, v in r.variants.items()}
     if r.comparisons:
-        out["comparisons"] = r.comparisons
+        out["comparisons"] = [c._replace(predictive=None) for c in r.comparisons]
     if r.convergence is not None:
         out["convergence"] = r.convergence
     return out

@@ -29,38 +29,65 @@ def targets_text(targets_deg) -> str:
 
 
 def validation(page: Page, comparisons: Sequence, outputs: Mapping) -> None:
-    """The study (and its variants) beside the seed's measured mean +- SD."""
+    """The study (and its variants) beside the seed's measurements: each experiment
+    simulated as it was run, the measured mean and SD placed in their predictive
+    distributions, and the sources that move each output (all computed)."""
     page.section("Validation against the seed's measurements", "validation")
     for cmp in comparisons:
         note = cmp.note.strip().rstrip(".")
         note = (note[:1].upper() + note[1:] + ".") if note else ""
         who = f"Variant `{cmp.variant}`" if cmp.variant != "base" else "The study"
         page.para(f"{who} against {cmp.label} (seed section `{cmp.section}`). {note}")
+        if cmp.explanation:
+            page.para("What moves each output (first order, at the sources' expectations): "
+                      + " ".join(cmp.explanation))
+        if cmp.predictive:
+            level = f"{cmp.design.level:.0%}"
+            page.figure(
+                f"predictive_{slug(cmp.variant)}", lambda cmp=cmp: F.predictive_figure(cmp),
+                f"{who} ({cmp.experiment}): predictive distributions of the experiment's "
+                f"mean (top) and SD (bottom) of each joint error, from "
+                f"{cmp.design.replications:,} simulated repeats of the experiment as run "
+                f"({cmp.design.trials} trials x {cmp.design.targets} targets, each source "
+                f"drawn at its scope); shaded: the central {level} interval; red line: the "
+                "seed's measured value.", alt=f"predictive distributions, {cmp.variant}")
     rows = []
     several = len(comparisons) > 1
     for cmp in comparisons:
-        base = cmp.variant == "base"
         for name, row in cmp.rows.items():
-            lin = outputs[name].linear if base else None
-            rows.append(([f"{cmp.variant} ({cmp.experiment})"] if several else [])
-                        + [BY_NAME[name].symbol, BY_NAME[name].unit,
-                           fmt_pm(row.seed_mean, row.seed_sd),
-                           fmt_pm(row.errorlab_mean, row.errorlab_sd),
-                           fmt_pm(lin.mean, lin.sd) if lin is not None else "–",
-                           fmt(row.errorlab_mean - row.seed_mean, 3),
-                           fmt(row.errorlab_sd / row.seed_sd if row.seed_sd else None, 3)])
+            lead = [f"{cmp.variant} ({cmp.experiment})"] if several else []
+            if row.mean_check is None:
+                rows.append(lead + [BY_NAME[name].symbol, BY_NAME[name].unit,
+                                    fmt_pm(row.seed_mean, row.seed_sd),
+                                    fmt_pm(row.errorlab_mean, row.errorlab_sd),
+                                    "–", "–", "–", "–",
+                                    fmt((row.errorlab_sd / row.seed_sd) ** 2
+                                        if row.seed_sd else None, 3)])
+                continue
+            m, sd = row.mean_check, row.sd_check
+            rows.append(lead + [
+                BY_NAME[name].symbol, BY_NAME[name].unit, fmt_pm(row.seed_mean, row.seed_sd),
+                fmt_pm(row.errorlab_mean, row.errorlab_sd),
+                f"{fmt(m.interval[0], 3)} to {fmt(m.interval[1], 3)} ({m.verdict})",
+                fmt(m.p_two_sided, 2),
+                f"{fmt(sd.interval[0], 3)} to {fmt(sd.interval[1], 3)} ({sd.verdict})",
+                fmt(sd.p_two_sided, 2), fmt(row.variance_ratio, 3)])
     lead = ["variant (seed experiment)"] if several else []
+    level = next((f"{c.design.level:.0%}" for c in comparisons if c.design), "90%")
     page.table(TableBlock(
-        "Validation: predicted vs measured (mean ± SD)",
-        lead + ["output", "unit", "seed, measured", "errorlab, Monte Carlo",
-                "errorlab, linear", "Δ mean", "SD ratio"],
-        [""] * len(lead) + ["", "", "→ unit", "→ unit", "→ unit", "→ unit", "1"], rows,
-        [False] * len(lead) + [False, False, True, True, True, True, True],
-        note="errorlab's numbers are pooled over the study's targets; errors are planned "
-             "minus required (docs/model.md). Δ mean = errorlab mean − seed mean; SD ratio "
-             "= errorlab SD / seed SD. The seed's "
-             "numbers come from 4 targets × 4 repeats (or 4 trials), so its SDs are "
-             "themselves uncertain by roughly ±20-35 %."))
+        "Validation: the measured mean and SD in the experiment's predictive distribution",
+        lead + ["output", "unit", "seed, measured", "errorlab per point",
+                f"mean: {level} interval", "p (mean)", f"SD: {level} interval", "p (SD)",
+                "variance ratio"],
+        [""] * len(lead) + ["", "", "→ unit", "→ unit", "→ unit", "", "→ unit", "", "1"],
+        rows, [False] * len(lead) + [False, False, True, True, True, True, True, True, True],
+        note="errorlab per point: mean ± SD over all samples and targets. Intervals: the "
+             "central predictive interval of the experiment's mean and SD when the "
+             "experiment is simulated as it was run (trials x targets points, each source "
+             "drawn once per session, trial or target: its scope); p: two-sided tail "
+             "probability of the measured value in that distribution. Variance ratio = "
+             "E[predicted SD^2] / measured SD^2: the share of the measured variance the "
+             "modelled sources account for (the square of an SD ratio)."))
 
 
 def output_table(page: Page, outputs: Mapping, monte_carlo: bool) -> None:

@@ -16,6 +16,7 @@ class Measured(NamedTuple):
     theta4_error_deg: tuple[float, float] | None
     depth_error_mm: tuple[float, float] | None
     note: str
+    trials: int = 4  # repeats of the whole process, each at every target (seed-numbers.md)
 
 
 MEASURED = {

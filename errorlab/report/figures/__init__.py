@@ -17,6 +17,7 @@ _NAMES = {
     "convergence": ("convergence_figure", "plot_convergence"),
     "distributions": ("distributions_figure", "plot_histogram", "rebin_histogram"),
     "fundus": ("plot_fundus_map",),
+    "predictive": ("plot_predictive", "predictive_figure"),
     "sensitivity": ("plot_sobol", "plot_tornado", "select_sobol_sources", "sobol_figure",
                     "tornado_figure"),
     "style": ("COLUMN_WIDTH_IN", "DPI", "NOISE", "STYLE", "new_figure", "output_label",
