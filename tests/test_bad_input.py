@@ -496,6 +496,50 @@ STUDY_CASES = {
     "variant_unknown_source": C(MC, "[analysis]", "[variants.v.sources.trocar_rol_deg]\n"
                                 "sd = 1\n[analysis]", "variants.v.sources.trocar_rol_deg",
                                 "did you mean"),
+    # --- issue 12: belief options, scopes, the experiment design, findings by option ---
+    "belief_unknown_option": C(MC, "[analysis]", "[scenario.belief]\nrcm = \"trocar\"\n"
+                               "[analysis]", "scenario.belief.rcm", "'trocar'",
+                               "true_trocar / believed_trocar"),
+    "belief_unknown_key": C(MC, "[analysis]", "[scenario.belief]\ntrocar_positon = "
+                            "\"tracked\"\n[analysis]", "scenario.belief.trocar_positon",
+                            "did you mean 'trocar_position'"),
+    "belief_flag_not_bool": C(MC, "[analysis]", "[scenario.belief]\nplacement_known = 1\n"
+                              "[analysis]", "scenario.belief.placement_known", "1",
+                              "true or false"),
+    "belief_tracked_unknown_placement": C(MC, "[analysis]", "[scenario.belief]\n"
+                                          "trocar_position = \"tracked\"\n"
+                                          "placement_known = false\n[analysis]",
+                                          "scenario.belief.placement_known", "False",
+                                          "tracker sees the planted trocar"),
+    "scope_unknown": C(MC, "sd = 0.5\n", "sd = 0.5\nscope = \"experiment\"\n",
+                       "sources.joint_offset_theta2_deg.scope", "'experiment'",
+                       "session / trial / target"),
+    "scope_not_string": C(MC, "sd = 0.5\n", "sd = 0.5\nscope = 3\n",
+                          "sources.joint_offset_theta2_deg.scope", "3"),
+    "correlated_scopes_differ": C(MC, "[analysis]", "[correlation]\nsources = "
+                                  "[\"joint_offset_theta2_deg\", \"eye_tilt_x_deg\"]\n"
+                                  "matrix = [[1, 0.2], [0.2, 1]]\n[analysis]",
+                                  "correlation.sources[1]", "'eye_tilt_x_deg'",
+                                  "scope 'target'"),
+    "compare_trials_too_few": C(MC, "[analysis]", "[compare]\nexperiment = \"function5\"\n"
+                                "trials = 1\n[analysis]", "compare.trials", "1",
+                                "an integer in [2, 1000]"),
+    "compare_replications_float": C(MC, "[analysis]", "[compare]\nexperiment = "
+                                    "\"function5\"\nreplications = 10.5\n[analysis]",
+                                    "compare.replications", "10.5"),
+    "compare_interval_one": C(MC, "[analysis]", "[compare]\nexperiment = \"function5\"\n"
+                              "interval = 1.0\n[analysis]", "compare.interval", "1.0",
+                              "(0, 1)"),
+    "linear_compare_trials": C(MC.replace('kind = "montecarlo"', 'kind = "linear"').replace(
+        "[analysis]\nsamples = 2048\nseed = 4\n", "[analysis]\n"), "[analysis]",
+        "[compare]\nexperiment = \"function5\"\ntrials = 4\n[analysis]", "compare.trials"),
+    "findings_options_without_seed_sweep": C(SWEEP, "[sweep]", "[findings]\n"
+                                             "belief_options = true\n[sweep]",
+                                             "findings.belief_options", "True",
+                                             "sweeps every source"),
+    "findings_unknown_key": C(SWEEP, "[sweep]", "[findings]\nbelief = true\n[sweep]",
+                              "findings.belief", "did you mean 'belief_options'"),
+
 }
 
 

@@ -96,12 +96,16 @@ def _linear_outputs(rng, draws):
 
 
 def _comparison(outs, variant="base", experiment="function5"):
-    seed = {"theta2_error_deg": (0.23, 0.99), "theta4_error_deg": (-0.91, 1.07),
-            "depth_error_mm": (0.68, 0.87)}
-    return common.Comparison(
-        experiment, variant, f"{experiment} (test)", "exfunction3-5", "sources (1)-(3) only",
-        "", {k: common.ComparisonRow(m, s, outs[k].mean, outs[k].sd)
-             for k, (m, s) in seed.items()})
+    """A comparison with a simulated design: predictive draws of the experiment's mean
+    and SD (normal and chi-distributed, 500 replicates)."""
+    from errorlab.propagate.experiment import ExperimentDraws
+
+    rng = np.random.default_rng(3)
+    k = len(OUTPUTS)
+    draws = ExperimentDraws(4, 4, 500, rng.normal(0.0, 0.3, (500, k)),
+                            np.sqrt(rng.chisquare(15, (500, k)) / 15))
+    return common.comparison(experiment, outs, variant, draws, 0.9,
+                             ["θ2: no source of this study moves the mean."])
 
 
 def _header(study):
@@ -166,10 +170,13 @@ def test_montecarlo_report_with_comparison_convergence_and_variant(tmp_path):
                                           for o in OUTPUTS]),
               "convergence": pd.DataFrame(conv, columns=montecarlo.ConvergenceRow._fields)}
     files = _write(tmp_path, study, result, tables)
-    html, md = _check_report(tmp_path, files, n_figures=3)
-    for stem in ("distributions", "convergence", "distributions_phantom"):
+    html, md = _check_report(tmp_path, files, n_figures=5)
+    for stem in ("distributions", "convergence", "distributions_phantom", "predictive_base",
+                 "predictive_phantom"):
         assert f"figures/{stem}.png" in files["figures"]
     assert "Validation" in html and "0.23 ± 0.99" in html and "silicon_phantom" in html
+    assert "predictive intervals" in html and "variance ratio" in html
+    assert "no modelled source has a non-zero mean" not in html
     assert 'href="per_target.csv"' in html and "(per_target.csv)" in md
     assert "(deg)" in md  # units in the markdown headers
 
