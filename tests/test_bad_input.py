@@ -530,9 +530,9 @@ STUDY_CASES = {
     "compare_interval_one": C(MC, "[analysis]", "[compare]\nexperiment = \"function5\"\n"
                               "interval = 1.0\n[analysis]", "compare.interval", "1.0",
                               "(0, 1)"),
-    "linear_compare_trials": C(MC.replace('kind = "montecarlo"', 'kind = "linear"').replace(
-        "[analysis]\nsamples = 2048\nseed = 4\n", "[analysis]\n"), "[analysis]",
-        "[compare]\nexperiment = \"function5\"\ntrials = 4\n[analysis]", "compare.trials"),
+    "linear_compare_trials": C(MC.replace('kind = "montecarlo"', 'kind = "linear"').split(
+        "[analysis]")[0], "[sources.joint_offset_theta2_deg]", "[compare]\nexperiment = "
+        "\"function5\"\ntrials = 4\n[sources.joint_offset_theta2_deg]", "compare.trials"),
     "findings_options_without_seed_sweep": C(SWEEP, "[sweep]", "[findings]\n"
                                              "belief_options = true\n[sweep]",
                                              "findings.belief_options", "True",

@@ -203,15 +203,27 @@ def test_reports_command_with_no_studies(tmp_path, capsys):
     assert "no study files" in capsys.readouterr().err and not out.exists()
 
 
-def test_comparison_verdict_names_shares_and_biases():
-    from errorlab.analyses.common import ComparisonRow, comparison_verdict
+def test_comparison_verdict_is_computed_from_the_checks():
+    """The verdict names which measured statistics fall inside their predictive
+    intervals and which do not, with their tail probabilities; no fixed sentence."""
+    from errorlab.analyses.common import ComparisonRow, Design, comparison_verdict
+    from errorlab.propagate.experiment import predictive_check
 
-    rows = {"theta2_error_deg": ComparisonRow(0.1, 2.0, 0.0, 1.0),
-            "depth_error_mm": ComparisonRow(1.8, 1.5, 0.0, 0.02)}
-    v = comparison_verdict(rows)
-    assert "θ2 50%" in v and "Z 1%" in v
-    # 1.8 mm exceeds two standard errors (2 * 1.5 / 4) of the measured mean; 0.1 does not
-    assert "Z (+1.80)" in v and "θ2 (+0.10)" not in v
+    draws = np.linspace(-1.0, 1.0, 1001)
+    sd_draws = np.linspace(0.5, 1.5, 1001)
+    rows = {"theta2_error_deg": ComparisonRow(0.1, 1.0, 0.0, 1.0,
+                                              predictive_check(draws, 0.1, 0.9),
+                                              predictive_check(sd_draws, 1.0, 0.9), 1.0),
+            "depth_error_mm": ComparisonRow(1.8, 3.0, 0.0, 1.0,
+                                            predictive_check(draws, 1.8, 0.9),
+                                            predictive_check(sd_draws, 3.0, 0.9), 0.1)}
+    v = comparison_verdict(rows, Design(4, 4, 1001, 0.9))
+    assert "2 of the 4 measured statistics fall inside" in v
+    assert "θ2 mean, θ2 SD" in v and "Z mean (above the interval" in v
+    assert "non-zero mean" not in v
+    no_design = comparison_verdict({"theta2_error_deg": ComparisonRow(
+        0.1, 2.0, 0.0, 1.0, None, None, None)}, None)
+    assert "θ2 0.25" in no_design  # the variance ratio (1 / 2)^2
 
 
 def test_old_output_names_are_accepted_with_a_note(tmp_path):

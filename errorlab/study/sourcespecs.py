@@ -153,6 +153,11 @@ def parse_correlation(path: str, data: dict, sources: dict) -> Correlation | Non
         if n not in sources or not sources[n].distribution.random:
             raise reject(path, f"correlation.sources[{i}]", n,
                          "a source given a random distribution in [sources]")
+    corr = Correlation(tuple(ct["sources"]), np.asarray(ct["matrix"], dtype=float))
+    try:
+        check_correlation(corr)
+    except ValueError as exc:
+        raise InputError(f"{path}: correlation.matrix: {exc}") from None
     scopes = {sources[n].scope for n in ct["sources"]}
     if len(scopes) > 1:
         i = next(i for i, n in enumerate(ct["sources"]) if sources[n].scope != sources[
@@ -161,9 +166,4 @@ def parse_correlation(path: str, data: dict, sources: dict) -> Correlation | Non
                      f"a source of scope {sources[ct['sources'][0]].scope!r} like "
                      f"{ct['sources'][0]!r} (correlated sources are drawn together; set "
                      "[sources.NAME] scope)")
-    corr = Correlation(tuple(ct["sources"]), np.asarray(ct["matrix"], dtype=float))
-    try:
-        check_correlation(corr)
-    except ValueError as exc:
-        raise InputError(f"{path}: correlation.matrix: {exc}") from None
     return corr
