@@ -80,7 +80,12 @@ SD = dict(robot_alignment_z_deg=2.0, instrument_offset_x_mm=0.3, instrument_offs
           trocar_placement_meridian_mm=0.4, trocar_detection_ring_mm=0.2,
           trocar_detection_meridian_mm=0.2, eye_tilt_x_deg=2.0, eye_tilt_y_deg=2.0,
           eye_detection_x_deg=1.0, eye_detection_y_deg=1.0, kappa_deg=1.0, eye_radius_mm=0.4,
-          d_pixel_percent=2.0, microscope_level_x_deg=1.0, microscope_level_y_deg=1.0)
+          d_pixel_percent=2.0, microscope_level_x_deg=1.0, microscope_level_y_deg=1.0,
+          trocar_pitch_deg=3.0, eye_centre_x_mm=0.5, eye_centre_y_mm=0.5, eye_centre_z_mm=0.5,
+          eye_centre_detection_x_mm=0.3, eye_centre_detection_y_mm=0.3,
+          eye_centre_detection_z_mm=0.3, rcm_offset_axial_mm=0.5, rcm_offset_ring_mm=0.3,
+          rcm_offset_meridian_mm=0.3, instrument_attachment_mm=0.5, target_theta_deg=1.0,
+          target_phi_deg=2.0)
 SD_VEC = np.array([SD[f] for f in PERTURBATION_FIELDS])
 
 
