@@ -15,6 +15,8 @@ from importlib import import_module
 
 _NAMES = {
     "convergence": ("convergence_figure", "plot_convergence"),
+    "design": ("design_map_figure", "plot_design_path", "plot_design_points",
+               "plot_variable_path"),
     "distributions": ("distributions_figure", "plot_histogram", "rebin_histogram"),
     "fundus": ("plot_fundus_map",),
     "predictive": ("plot_predictive", "predictive_figure"),
