@@ -96,6 +96,24 @@ eye_radius_mm = "default"
 samples = 256
 """
 
+DESIGN = """\
+[study]
+kind = "design"
+[scenario]
+targets_deg = [[165, 90]]
+centre_deg = [180, 0]
+[sources]
+trocar_roll_deg = "default"
+[design]
+samples = 256
+[design.variables]
+trocars.ring_radius_mm = [8.3, 9.0]
+[design.objective]
+measure = "probability"
+outputs = ["tip_error_mm"]
+limits = [0.5]
+"""
+
 
 class Case(NamedTuple):
     base: str
@@ -539,7 +557,41 @@ STUDY_CASES = {
                                              "sweeps every source"),
     "findings_unknown_key": C(SWEEP, "[sweep]", "[findings]\nbelief = true\n[sweep]",
                               "findings.belief", "did you mean 'belief_options'"),
-
+    # --- the design kind (issue 15) ---------------------------------------------------------
+    "design_bounds_reversed": C(DESIGN, "ring_radius_mm = [8.3, 9.0]", "ring_radius_mm = "
+                                "[9.0, 8.3]", "design.variables.trocars.ring_radius_mm",
+                                "[9.0, 8.3]", "low < high"),
+    "design_bounds_miss_baseline": C(DESIGN, "ring_radius_mm = [8.3, 9.0]", "ring_radius_mm "
+                                     "= [8.3, 8.5]", "design.variables.trocars.ring_radius_mm",
+                                     "[8.3, 8.5]", "8.77141 mm"),
+    "design_bound_off_the_eye": C(DESIGN, "ring_radius_mm = [8.3, 9.0]", "ring_radius_mm = "
+                                  "[8.3, 12.5]", "design.variables.trocars.ring_radius_mm",
+                                  "12.5"),
+    "design_unknown_parameter": C(DESIGN, "trocars.ring_radius_mm", "trocars.radius_mm",
+                                  "design.variables.trocars.radius_mm",
+                                  "trocars.ring_radius_mm"),
+    "design_no_variables": C(DESIGN, "[design.variables]\ntrocars.ring_radius_mm = "
+                             "[8.3, 9.0]\n", "", "design.variables is missing",
+                             "trocars.ring_radius_mm"),
+    "design_missing_objective": Case(without(DESIGN, "design.objective"), (),
+                                     ("design.objective is missing", "probability")),
+    "design_objective_without_limits": C(DESIGN, "limits = [0.5]\n", "",
+                                         "design.objective.limits", "missing"),
+    "design_objective_unknown_output": C(DESIGN, '["tip_error_mm"]', '["tip_mm"]',
+                                         "design.objective.outputs", "tip_mm"),
+    "design_offset_boxes_overlap": C(DESIGN, "[design.objective]", "trocars.offsets_deg = "
+                                     "[[-40, -11], [-12, 10], [11, 40]]\n[design.objective]",
+                                     "design.variables.trocars.offsets_deg[1]",
+                                     "[-12.0, 10.0]"),
+    "design_temperatures_rising": C(DESIGN, "samples = 256", "samples = 256\n"
+                                    "temperatures = [0.05, 0.2]", "design.temperatures",
+                                    "[0.05, 0.2]", "decreasing"),
+    "design_constraint_unknown_flag": C(DESIGN, "[design.objective]", "[design.constraints]\n"
+                                        "tilt_limited = 0.1\n[design.objective]",
+                                        "design.constraints.tilt_limited", "0.1"),
+    "design_region_with_centre": C(DESIGN, "[design.objective]", "[design.region]\n"
+                                   "pole_angle_max_deg = 20\n[design.objective]",
+                                   "scenario.centre_deg", "[180, 0]"),
 }
 
 

@@ -131,7 +131,8 @@ def _better(problem: DesignProblem, a: SideResult, b: SideResult) -> bool:
     return a.hard_objective < b.hard_objective
 
 
-def _problem(study: Study, side: int, draws) -> DesignProblem:
+def design_problem(study: Study, side: int, draws) -> DesignProblem:
+    """The study's design problem on one o'clock side (the discrete variable)."""
     cfg, sc = study.config, study.scenario
     if side != sc.layout.side:
         sc = dataclasses.replace(sc, layout=dataclasses.replace(sc.layout, side=side))
@@ -145,7 +146,7 @@ def _optimise_sides(study: Study, draws, progress: bool) -> tuple[dict, int]:
     bar = _progress(len(cfg.sides) * len(cfg.temperatures) * cfg.iterations, progress)
     runs, best = {}, None
     for side in cfg.sides:
-        problem = _problem(study, side, draws)
+        problem = design_problem(study, side, draws)
         d = descend(problem, settings, bar.update)
         y, fl = problem.discrete(d.u, d.draws.x)
         value, rates = _hard(problem, y, fl)
@@ -233,8 +234,8 @@ def run(study: Study, progress: bool = False) -> Result:
     problem, d, res = runs[chosen]
     sens = sensitivity(problem, d)
     baseline_side = int(study.scenario.layout.side)
-    base = runs[baseline_side][0] if baseline_side in runs else _problem(study, baseline_side,
-                                                                         draws)
+    base = (runs[baseline_side][0] if baseline_side in runs
+            else design_problem(study, baseline_side, draws))
     eb, eo, diff, rates, points = _verify(study, base, problem, d.u, draws)
     constraints = {f: ConstraintResult(m, rates[f][0], rates[f][1],
                                        float(np.atleast_1d(d.aux["rates"])[i]),

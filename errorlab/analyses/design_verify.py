@@ -10,6 +10,13 @@ the changes only, and it is valid because the N perturbations are independent wh
 the two designs do with them. The unpaired interval (the two estimates as if from
 independent runs) is reported beside it to show how much the pairing gains.
 
+The normal interval needs many discordant draws (d_i != 0): with few, it covers the true
+difference less often than 95 % (tests/test_design.py: 4 changed draws in 2000, all for
+the better, give an interval above zero). The verdict "better" or "worse" therefore also
+needs the exact sign test of the discordant draws (how many d_i > 0 among the d_i != 0,
+binomial with p = 1/2 under "no difference"; McNemar's exact test where y_i is 0 or 1) to
+give a two-sided p below 0.05 in the same direction.
+
 P of one design: with one case and one target y_i is 0 or 1 and the Wilson score
 interval of k = sum y_i in N applies directly. Pooled over several targets with common
 draws, the y_i are fractions; the interval is Wilson's with the effective sample size
@@ -25,11 +32,13 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from scipy.stats import binomtest
 
 from ..propagate.smooth import weighted_quantile
 from .allocation import wilson
 
 Z95 = 1.959964
+ALPHA = 0.05  # the sign test's two-sided level
 BOOTSTRAP = {"quantile": 100, "mean_sd": 400}
 
 
@@ -53,8 +62,11 @@ class Difference(NamedTuple):
     method: str
     unpaired_ci_low: float | None
     unpaired_ci_high: float | None
-    improves: bool  # the interval excludes zero on the better side
+    improves: bool  # the interval excludes zero on the better side and the sign test agrees
     verdict: str  # "better" / "worse" / "not significant"
+    discordant_better: int | None = None  # draws where the optimum did better (sign test)
+    discordant_worse: int | None = None
+    sign_test_p: float | None = None  # two-sided exact sign test of the discordant draws
 
 
 def spec_pass(outputs: np.ndarray, limits) -> np.ndarray:
@@ -72,10 +84,11 @@ def proportion(per_sample: np.ndarray) -> Estimate:
     n = len(per_sample)
     p = float(np.mean(per_sample))
     var = float(np.var(per_sample))
-    n_eff = n * p * (1 - p) / var if var > 0 else float(n)
+    binary = bool(np.all((per_sample == 0) | (per_sample == 1)))
+    n_eff = float(n) if binary or var == 0 else n * p * (1 - p) / var
     low, high = wilson(p * n_eff, n_eff)
     return Estimate(p, max(0.0, low), min(1.0, high), n, n_eff,
-                    "Wilson, effective sample size" if n_eff != n else "Wilson")
+                    "Wilson" if binary else "Wilson, effective sample size")
 
 
 def paired_difference(optimum: np.ndarray, baseline: np.ndarray, maximise: bool) -> Difference:
@@ -85,8 +98,14 @@ def paired_difference(optimum: np.ndarray, baseline: np.ndarray, maximise: bool)
     mean = float(np.mean(d))
     se = float(np.std(d, ddof=1) / np.sqrt(n)) if n > 1 else float("inf")
     se_u = float(np.sqrt(np.var(optimum, ddof=1) / n + np.var(baseline, ddof=1) / n))
-    return _difference(mean, mean - Z95 * se, mean + Z95 * se, "paired on the common draws",
-                       mean - Z95 * se_u, mean + Z95 * se_u, maximise)
+    up, down = int(np.sum(d > 0)), int(np.sum(d < 0))
+    p = float(binomtest(up, up + down).pvalue) if up + down else 1.0
+    r = _difference(mean, mean - Z95 * se, mean + Z95 * se, "paired on the common draws, "
+                    "with the exact sign test", mean - Z95 * se_u, mean + Z95 * se_u, maximise)
+    if p >= ALPHA or (r.verdict == "better") != (up > down if maximise else up < down):
+        r = r._replace(improves=False, verdict="not significant")
+    return r._replace(discordant_better=up if maximise else down,
+                      discordant_worse=down if maximise else up, sign_test_p=p)
 
 
 def _difference(est, low, high, method, ulow, uhigh, maximise) -> Difference:
