@@ -282,6 +282,30 @@ def test_paired_difference_verdicts():
     assert r.verdict == "not significant" and not r.improves
 
 
+def test_pooled_differences_are_tested_on_their_mean_not_their_signs():
+    """Pooled over targets, a design can gain more where it gains than it loses where it
+    loses: as many draws better as worse, mean +0.002. The sign-flip test of the mean
+    finds it; a count of signs would not."""
+    rng = np.random.default_rng(5)
+    u = rng.random(40000)
+    d = np.where(u < 0.1, 0.04, np.where(u < 0.2, -0.02, 0.0))
+    base = np.full(40000, 0.5)
+    r = V.paired_difference(base + d, base, True)
+    assert abs(r.discordant_better - r.discordant_worse) < 300
+    assert r.sign_test_p < 0.001 and r.verdict == "better"
+    assert "sign-flip" in r.method
+
+
+@pytest.mark.slow
+def test_sign_flip_test_holds_its_level():
+    """Under "no difference" (d_i symmetric about 0) the test rejects at 0.05 about 5 % of
+    the time (400 replications, 3 binomial SD)."""
+    rng = np.random.default_rng(6)
+    rejected = sum(V.symmetry_test(rng.choice((-0.04, 0.0, 0.0, 0.04), 300) * rng.random(300),
+                                   flips=500, seed=i)[0] < 0.05 for i in range(400))
+    assert abs(rejected / 400 - 0.05) <= 3 * math.sqrt(0.05 * 0.95 / 400)
+
+
 @pytest.mark.slow
 def test_paired_difference_interval_covers_the_true_difference():
     """Coverage over 1000 replications of 2000 paired draws (P = 0.5; the optimum fixes

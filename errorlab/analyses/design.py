@@ -289,6 +289,13 @@ def _value_text(s: DesignSummary, e: V.Estimate) -> str:
     return f"{e.value:.4g} {u} (95 % CI {e.ci_low:.4g} to {e.ci_high:.4g} {u})"
 
 
+def _sign_text(dif: V.Difference) -> str:
+    if dif.sign_test_p is None:
+        return ""
+    return (f"; {dif.discordant_better} draws better, {dif.discordant_worse} worse, "
+            f"test p = {dif.sign_test_p:.2g}")
+
+
 def headline(s: DesignSummary) -> str:
     """One sentence from the verified numbers."""
     dif = s.difference
@@ -297,7 +304,7 @@ def headline(s: DesignSummary) -> str:
     text = (f"{s.objective['label']}: baseline {_value_text(s, s.baseline)}, optimum "
             f"{_value_text(s, s.optimum)}; difference {scale * dif.estimate:+.3g}{unit} "
             f"(95 % CI {scale * dif.ci_low:+.3g} to {scale * dif.ci_high:+.3g}{unit}, "
-            f"{dif.method}): ")
+            f"{dif.method}{_sign_text(dif)}): ")
     if dif.improves:
         return text + "the optimum is significantly better than the baseline."
     if dif.verdict == "worse":
@@ -333,7 +340,7 @@ def report(page, study: Study, r: Result) -> None:
 def run_rows(study: Study, r: Result) -> list:
     cfg = study.config
     return [("design variables", len(cfg.variables), ""),
-            ("sides evaluated", ", ".join(map(str, cfg.sides)), "o'clock"),
+            ("o'clock sides evaluated", ", ".join(map(str, cfg.sides)), ""),
             ("planning cases x targets", int(np.prod(cfg.cases.weights.shape)), ""),
             ("draws per stage", cfg.samples, ""), ("stages", len(cfg.temperatures), ""),
             ("Adam steps per stage", cfg.iterations, ""),

@@ -52,6 +52,10 @@ def _variables_table(page, s) -> None:
     note = (f"Objective verified on fresh draws with the discrete planner (95 % intervals: "
             f"{s.baseline.interval}). Optimum − baseline: "
             f"{_diff(s, d.ci_low, d.ci_high, d.estimate)}, {d.method}")
+    if d.sign_test_p is not None:
+        note += (f"; {d.discordant_better} draws better with the optimum, "
+                 f"{d.discordant_worse} worse, p = {fmt(d.sign_test_p)} "
+                 "(a verdict needs the interval and this test, at 0.05)")
     if d.unpaired_ci_low is not None:
         note += (f"; unpaired, as if the runs were independent: "
                  f"{_diff(s, d.unpaired_ci_low, d.unpaired_ci_high)}")
@@ -89,7 +93,10 @@ def _sensitivity(page, s) -> None:
         parts.append("At a bound: " + ", ".join(bound) + " (its gradient pushes against the "
                      "bound: the objective would improve beyond it).")
     if inert:
-        parts.append("No effect on the objective (gradient and curvature zero to rounding): "
+        parts.append("No effect on the smoothed objective on the last stage's draws "
+                     "(gradient and curvature zero to rounding; a variable that acts only "
+                     "through a limit that never binds on these draws, or only on a "
+                     "discrete choice the smooth planner replaces): "
                      + ", ".join(f"{n} (baseline {fmt(s.variables[n].start)}, optimum "
                                  f"{fmt(s.variables[n].optimum)})" for n in inert) + ".")
     if flat:

@@ -13,9 +13,11 @@ independent runs) is reported beside it to show how much the pairing gains.
 The normal interval needs many discordant draws (d_i != 0): with few, it covers the true
 difference less often than 95 % (tests/test_design.py: 4 changed draws in 2000, all for
 the better, give an interval above zero). The verdict "better" or "worse" therefore also
-needs the exact sign test of the discordant draws (how many d_i > 0 among the d_i != 0,
-binomial with p = 1/2 under "no difference"; McNemar's exact test where y_i is 0 or 1) to
-give a two-sided p below 0.05 in the same direction.
+needs a test that holds for few discordant draws to give a two-sided p below 0.05: the
+exact sign test where y_i is 0 or 1 (one target: McNemar's exact test, how many d_i = +1
+among the d_i != 0, binomial with p = 1/2 under "no difference"), else (pooled fractions,
+where a count of signs would test the median, not the mean) the sign-flip randomisation
+test of mean(d).
 
 P of one design: with one case and one target y_i is 0 or 1 and the Wilson score
 interval of k = sum y_i in N applies directly. Pooled over several targets with common
@@ -39,6 +41,7 @@ from .allocation import wilson
 
 Z95 = 1.959964
 ALPHA = 0.05  # the sign test's two-sided level
+SIGN_FLIPS = 2000
 BOOTSTRAP = {"quantile": 100, "mean_sd": 400}
 
 
@@ -99,13 +102,32 @@ def paired_difference(optimum: np.ndarray, baseline: np.ndarray, maximise: bool)
     se = float(np.std(d, ddof=1) / np.sqrt(n)) if n > 1 else float("inf")
     se_u = float(np.sqrt(np.var(optimum, ddof=1) / n + np.var(baseline, ddof=1) / n))
     up, down = int(np.sum(d > 0)), int(np.sum(d < 0))
-    p = float(binomtest(up, up + down).pvalue) if up + down else 1.0
-    r = _difference(mean, mean - Z95 * se, mean + Z95 * se, "paired on the common draws, "
-                    "with the exact sign test", mean - Z95 * se_u, mean + Z95 * se_u, maximise)
-    if p >= ALPHA or (r.verdict == "better") != (up > down if maximise else up < down):
+    p, test = symmetry_test(d)
+    r = _difference(mean, mean - Z95 * se, mean + Z95 * se, f"paired on the common draws, "
+                    f"with the {test}", mean - Z95 * se_u, mean + Z95 * se_u, maximise)
+    if p >= ALPHA:
         r = r._replace(improves=False, verdict="not significant")
     return r._replace(discordant_better=up if maximise else down,
                       discordant_worse=down if maximise else up, sign_test_p=p)
+
+
+def symmetry_test(d: np.ndarray, flips: int = SIGN_FLIPS, seed: int = 0) -> tuple[float, str]:
+    """(two-sided p, name) of "no difference" from paired differences d_i: the exact sign
+    test where every d_i is -1, 0 or 1 (McNemar's exact test), else the sign-flip
+    randomisation test of mean(d) (under the null each d_i is as likely as -d_i)."""
+    nonzero = d[d != 0]
+    if nonzero.size == 0:
+        return 1.0, "exact sign test"
+    if np.all(np.abs(nonzero) == 1):
+        return float(binomtest(int(np.sum(nonzero > 0)), nonzero.size).pvalue), \
+            "exact sign test"
+    rng = np.random.default_rng(seed)
+    observed = abs(float(np.sum(nonzero)))
+    count = 0
+    for start in range(0, flips, 256):  # blocks of sign vectors, bounded memory
+        signs = rng.choice((-1.0, 1.0), size=(min(256, flips - start), nonzero.size))
+        count += int(np.sum(np.abs(signs @ nonzero) >= observed * (1 - 1e-12)))
+    return (1 + count) / (1 + flips), f"sign-flip randomisation test ({flips} flips)"
 
 
 def _difference(est, low, high, method, ulow, uhigh, maximise) -> Difference:

@@ -34,11 +34,12 @@ def plot_design_path(path, *, label: str, baseline=None, optimum=None,
             label="hard, same draws (smooth planner)")
     for edge in _stage_edges(path):
         ax.axvline(edge - 0.5, color="0.6", lw=0.6, ls=":")
-    top = ax.get_ylim()[1]
+    low, top = ax.get_ylim()
     starts = [0] + _stage_edges(path)
-    for s0 in starts:
+    for i, s0 in enumerate(starts):  # staggered: a stage that converged at once is narrow
         t = next(p.temperature for p in path if p.iteration == s0)
-        ax.text(s0, top, f"t = {t:g}", fontsize=6, va="top", ha="left", color="0.35")
+        ax.text(s0, top - (i % 2) * 0.06 * (top - low), f"t = {t:g}", fontsize=6, va="top",
+                ha="left", color="0.35")
     x_end = it[-1] + max(2.0, 0.06 * it[-1])
     for est, colour, name in ((baseline, BLACK, "baseline"), (optimum, VERMILLION, "optimum")):
         if est is None:
@@ -66,8 +67,8 @@ def plot_variable_path(path, variables: dict, ax: Axes | None = None) -> Axes:
     values = np.array([p.values for p in path])
     for j, (name, v) in enumerate(variables.items()):
         pos = (values[:, j] - v.low) / (v.high - v.low)
-        ax.plot(it, pos, color=CYCLE[j % len(CYCLE)],
-                ls=LINESTYLES[(j // len(CYCLE)) % len(LINESTYLES)],
+        ax.plot(it, pos, color=CYCLE[j % len(CYCLE)],  # own dash: paths that coincide
+                ls=LINESTYLES[j % len(LINESTYLES)],
                 label=f"{name} [{v.low:g}, {v.high:g}] {v.unit}")
     for edge in _stage_edges(path):
         ax.axvline(edge - 0.5, color="0.6", lw=0.6, ls=":")
