@@ -426,3 +426,83 @@ def test_shipped_study_states_whether_its_improvement_is_significant(tmp_path):
     assert dif["improves"] == significant
     assert ("significantly better" in d["headline"]) == significant
     assert d["bias"]["within_bound"] and abs(d["bias"]["measured"]) <= d["bias"]["bound"]
+
+
+# --- the other measures, and the flags' margins -----------------------------------------------
+
+OTHER_MEASURES = {
+    "quantile": 'measure = "quantile"\noutputs = ["tip_error_mm"]\nlevel = 0.9\n',
+    "mean_sd": 'measure = "mean_sd"\noutputs = ["theta2_error_deg"]\nk = 2.0\n',
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("measure", sorted(OTHER_MEASURES))
+def test_gradient_of_the_other_measures_matches_finite_differences(measure):
+    """A smoothed quantile (implicit function theorem) and mean + k SD (delta method):
+    autodiff against central differences of the same objective on the same draws, and
+    the samples' shares (influence_gradients) average to the gradient."""
+    from errorlab.propagate.optimise import influence_gradients
+
+    text = SMALL.split("[design.objective]")[0] + "[design.objective]\n" + \
+        OTHER_MEASURES[measure]
+    if measure == "mean_sd":  # nothing to smooth: the kind refuses temperatures
+        text = text.replace("temperatures = [0.2, 0.05]\n", "")
+    study = parse_study(tomllib.loads(text), "m.toml")
+    problem = design_problem(study, int(study.scenario.layout.side),
+                             common.problem_of(study).draws)
+    x = problem.stage_draws(0).x
+    t, scale = (0.05, 1.0) if measure == "quantile" else (0.0, 1.0)
+    u0 = np.asarray(problem.start, dtype=float)
+    jac, aux = problem.gradient(jnp.asarray(u0), x, t, scale)
+    h = 1e-5
+    for j in range(len(u0)):
+        up, down = u0.copy(), u0.copy()
+        up[j] += h
+        down[j] -= h
+        fd = -(float(problem.gradient(jnp.asarray(up), x, t, scale)[1]["objective"])
+               - float(problem.gradient(jnp.asarray(down), x, t, scale)[1]["objective"])) / (
+            2 * h)
+        assert float(jac["score"][j]) == pytest.approx(fd, rel=1e-4, abs=1e-9)
+    shares, _ = influence_gradients(problem.objective, {k: np.asarray(v) for k, v in
+                                                        jac.items()},
+                                    {k: np.asarray(v) for k, v in aux.items()})
+    assert np.allclose(shares.mean(axis=0), jac["score"], rtol=1e-6, atol=1e-12)
+    assert np.max(np.abs(np.asarray(jac["score"]))) > 1e-6
+
+
+@pytest.mark.slow
+def test_a_flag_is_raised_exactly_when_one_of_its_margins_is_negative():
+    """The margins that smooth the constrained flags, against the model's own flags, on
+    perturbations large enough to raise them."""
+    from errorlab.model.scene import PERTURBATION_FIELDS, perturbation_from_vector
+    from errorlab.model.workflow import make_scenario, simulate
+    from errorlab.outputs import FLAG_NAMES
+    from errorlab.propagate.margins import MARGIN_COUNT, MARGIN_FLAGS, flag_margins
+    from errorlab.propagate.problem import trial_arrays
+    from errorlab.sources import REGISTRY
+
+    scenario = make_scenario([[150, 90], [140, 270], [175, 0]], [180.0, 0.0])
+    nominal = simulate(scenario).plan.trocar_index
+    names = list(PERTURBATION_FIELDS)
+
+    def sd(name):  # three times each source's default SD (a source not named stays 0)
+        spec = REGISTRY[name].default if name in REGISTRY else None
+        return 3.0 * spec.sd if spec is not None and spec.kind == "normal" else 0.0
+
+    scales = np.array([sd(n) for n in names])
+
+    def one(v):
+        p = perturbation_from_vector(v)
+        trial = simulate(scenario, p)
+        return trial_arrays(trial, nominal)[1], flag_margins(scenario, p, trial, MARGIN_FLAGS)
+
+    v = np.random.default_rng(7).standard_normal((400, len(names))) * scales
+    flags, margins = jax.jit(jax.vmap(one))(jnp.asarray(v))
+    flags, margins = np.asarray(flags), np.asarray(margins)
+    col = 0
+    for flag in MARGIN_FLAGS:
+        m = margins[..., col:col + MARGIN_COUNT[flag]]
+        col += MARGIN_COUNT[flag]
+        raised = flags[..., FLAG_NAMES.index(flag)].astype(bool)
+        assert np.array_equal(raised, np.any(m < 0, axis=-1)), flag
