@@ -87,11 +87,21 @@ def _sensitivity(page, s) -> None:
              if abs(v.gradient) * (v.high - v.low) <= 1e-12 * scale
              and abs(v.curvature) * (v.high - v.low) ** 2 <= 1e-12 * scale]
     flat = [n for n, v in s.variables.items() if v.slope_resolved is False and n not in inert]
-    bound = [f"{n} ({v.at_bound})" for n, v in s.variables.items() if v.at_bound]
+    up = 1.0 if s.objective["maximised"] else -1.0  # the direction that improves
+
+    def pushes(v) -> bool:  # the improving direction points out of the box
+        return up * v.gradient * (1.0 if v.at_bound == "high" else -1.0) > 0
+
+    bound = [f"{n} ({v.at_bound})" for n, v in s.variables.items() if v.at_bound and pushes(v)]
+    back = [f"{n} ({v.at_bound})" for n, v in s.variables.items()
+            if v.at_bound and not pushes(v)]
     parts = []
     if bound:
         parts.append("At a bound: " + ", ".join(bound) + " (its gradient pushes against the "
                      "bound: the objective would improve beyond it).")
+    if back:
+        parts.append("At a bound, with a gradient that points back inside at the end: "
+                     + ", ".join(back) + ".")
     if inert:
         parts.append("No effect on the smoothed objective on the last stage's draws "
                      "(gradient and curvature zero to rounding; a variable that acts only "

@@ -150,7 +150,7 @@ def _case_samples(scenario, targets, centre, x, columns, flags):
     return jax.vmap(one)(x)
 
 
-def weighted_quantile_jnp(values, weights, level):
+def weighted_quantile_jnp(values: jax.Array, weights: jax.Array, level: float) -> jax.Array:
     """The hard weighted quantile (the smallest y with F(y) >= level), on the device."""
     order = jnp.argsort(values)
     cum = jnp.cumsum(weights[order]) / jnp.sum(weights)
