@@ -228,6 +228,60 @@ def test_optimiser_stops_at_the_bound_beyond_which_the_optimum_lies():
     assert all(0.0 <= s.values[0] <= 4.0 for s in d.path)
 
 
+MAIN_TROCAR = """
+[study]
+kind = "design"
+[scenario]
+targets_deg = [[150, 120]]
+centre_deg = [180, 0]
+[sources]
+trocar_roll_deg = "default"
+instrument_offset_x_mm = "default"
+joint_offset_theta2_deg = "default"
+eye_tilt_x_deg = "default"
+[analysis]
+seed = 3
+[design]
+samples = 1024
+[design.variables]
+trocars.offsets_deg = [[-40, -11], [-10, 10], [11, 40]]
+[design.objective]
+measure = "probability"
+outputs = ["theta2_error_deg"]
+limits = [0.3]
+"""
+
+
+@pytest.mark.slow
+def test_optimiser_does_not_chase_the_noise_of_its_draws():
+    """On the model: P(|theta2 error| <= 0.3 deg) for a target at (150, 120) deg against
+    the main trocar's clock offset. On 1024 draws the smoothed objective has an interior
+    maximum (offset +4 deg, 0.295 against 0.288 at the baseline 0 deg), but its gradient
+    at the baseline is within 2 standard errors of zero, and on 4096 draws the slope
+    there is negative: the maximum of the 1024 is their noise. The optimiser holds the
+    variable (and the outer trocars, which this target never uses) at the baseline."""
+    from errorlab.propagate.descent import ascent_with_se
+
+    def gradient(samples, u1):
+        study = parse_study(tomllib.loads(MAIN_TROCAR.replace("samples = 1024",
+                                                              f"samples = {samples}")), "m.toml")
+        problem = design_problem(study, 3, common.problem_of(study).draws)
+        u = np.asarray(problem.start, dtype=float)
+        u[1] = u1
+        jac, aux = problem.gradient(jnp.asarray(u), problem.stage_draws(0).x, 0.2, 1.0)
+        g, se = ascent_with_se(problem, {k: np.asarray(v) for k, v in jac.items()},
+                               {k: np.asarray(v) for k, v in aux.items()})
+        return problem, g[1], se[1], float(aux["objective"])
+
+    problem, g, se, at_start = gradient(1024, 0.5)
+    _, _, _, at_peak = gradient(1024, 0.7)
+    assert at_peak > at_start + 0.005 and 0 < g < 2 * se
+    assert gradient(4096, 0.5)[1] < 0
+    d = descend(problem, Settings(learning_rate=0.05, iterations=60, temperatures=(0.2,)))
+    assert np.array_equal(d.u, problem.start)
+    assert all(all(step.held) for step in d.path)
+
+
 # --- the verification ------------------------------------------------------------------------
 
 def _wilson_textbook(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
