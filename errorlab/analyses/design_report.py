@@ -181,9 +181,11 @@ def design_report(page, study: Study, r) -> None:
                 lambda: F.plot_design_path(s.path, label=s.objective["label"],
                                            baseline=s.baseline, optimum=s.optimum).figure,
                 "The objective against the Adam iteration: smoothed on the stage's common "
-                "draws (line), and hard on the same draws with the smooth planner (dots); "
+                "draws (a line per stage: new draws, lower temperature), and hard on the "
+                "same draws with the smooth planner (dots); "
                 "dotted lines separate the temperature stages. At the right: baseline and "
-                "optimum verified on fresh draws with the discrete planner (95 % CIs); "
+                "optimum (side by side) verified on fresh draws with the discrete planner "
+                "(95 % CIs); "
                 f"their difference, paired on those draws, is {paired}.",
                 alt="objective against iteration")
     page.figure("design_variables",

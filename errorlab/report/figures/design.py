@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from .fundus import plot_fundus_map
 from .style import BLACK, BLUE, CYCLE, LINESTYLES, ORANGE, VERMILLION, axes_for, new_figure, styled
@@ -29,7 +30,12 @@ def plot_design_path(path, *, label: str, baseline=None, optimum=None,
     it = np.array([p.iteration for p in path])
     smooth = np.array([p.objective for p in path])
     hard = np.array([p.hard for p in path])
-    ax.plot(it, smooth, color=BLUE, lw=1.1, label="smoothed (stage draws)")
+    stage = np.array([p.stage for p in path])
+    for k, st in enumerate(np.unique(stage)):  # one line per stage: new draws, new t
+        on = stage == st
+        ax.plot(it[on], smooth[on], color=BLUE, lw=1.1,
+                marker="_" if on.sum() == 1 else None, ms=8,  # a one-step stage: a dash
+                label="smoothed (stage draws)" if k == 0 else None)
     ax.plot(it, hard, ls="none", marker="o", ms=1.8, color=ORANGE,
             label="hard, same draws (smooth planner)")
     for edge in _stage_edges(path):
@@ -41,10 +47,13 @@ def plot_design_path(path, *, label: str, baseline=None, optimum=None,
         ax.text(s0, top - (i % 2) * 0.06 * (top - low), f"t = {t:g}", fontsize=6, va="top",
                 ha="left", color="0.35")
     x_end = it[-1] + max(2.0, 0.06 * it[-1])
-    for est, colour, name in ((baseline, BLACK, "baseline"), (optimum, VERMILLION, "optimum")):
+    gap = 0.03 * max(1.0, float(it[-1]))  # side by side: equal estimates stay visible
+    for dx, (est, colour, name) in zip((-gap, gap), ((baseline, BLACK, "baseline"),
+                                                     (optimum, VERMILLION, "optimum")),
+                                       strict=True):
         if est is None:
             continue
-        ax.errorbar([x_end], [est.value], yerr=[[est.value - est.ci_low],
+        ax.errorbar([x_end + dx], [est.value], yerr=[[est.value - est.ci_low],
                                                 [est.ci_high - est.value]],
                     fmt="s", ms=3, color=colour, capsize=2, lw=0.8,
                     label=f"{name}, verified (95 % CI)")
@@ -92,6 +101,7 @@ def plot_design_points(points, column: str, *, label: str, cmap: str = "viridis"
     ax.set_theta_zero_location("N")
     ax.set_theta_direction(-1)
     ax.set_rlim(0, max(5.0, float(np.max(180.0 - points["theta_deg"])) * 1.2))
+    ax.yaxis.set_major_locator(MaxNLocator(3))  # few radius labels: they share one ray
     cb = ax.figure.colorbar(sc, ax=ax, shrink=0.75, pad=0.1)
     cb.set_label(label)
     cb.ax.tick_params(labelsize=7)
