@@ -58,6 +58,7 @@ def plot_design_path(path, *, label: str, baseline=None, optimum=None,
                     fmt="s", ms=3, color=colour, capsize=2, lw=0.8,
                     label=f"{name}, verified (95 % CI)")
     ax.set_xlabel("Adam iteration")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel(label.replace("<=", "≤"))
     ax.legend(loc="best", fontsize=6)
     return ax
@@ -83,6 +84,7 @@ def plot_variable_path(path, variables: dict, ax: Axes | None = None) -> Axes:
         ax.axvline(edge - 0.5, color="0.6", lw=0.6, ls=":")
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlabel("Adam iteration")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("position within bounds")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), fontsize=6, ncol=1)
     return ax
