@@ -560,3 +560,28 @@ def test_a_flag_is_raised_exactly_when_one_of_its_margins_is_negative():
         col += MARGIN_COUNT[flag]
         raised = flags[..., FLAG_NAMES.index(flag)].astype(bool)
         assert np.array_equal(raised, np.any(m < 0, axis=-1)), flag
+
+
+@pytest.mark.slow
+def test_both_sides_and_a_constraint_run_end_to_end(tmp_path):
+    """The discrete variable (the side) and a constraint: each side is optimised, the one
+    kept is the better on the discrete planner (constraints met first), and the verified
+    constraint rate is reported with its Wilson interval."""
+    text = SMALL.replace("samples = 256", "samples = 128").replace(
+        "planner.theta_ini_deg = [15, 31]\n", "planner.theta_ini_deg = [15, 31]\nside = [3, 9]\n"
+    ).replace("outside_working_angle = 0.0", "outside_working_angle = 0.5")
+    path = tmp_path / "sides.toml"
+    path.write_text(text)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 0
+    d = json.loads((tmp_path / "o" / "summary.json").read_text())["design"]
+    sides = {s["side"]: s for s in d["sides"]}
+    assert set(sides) == {3, 9}
+    others = [s for s in sides.values() if s["side"] != d["chosen_side"]]
+    met = {s["side"]: s["hard_rates"][0] <= 0.5 for s in sides.values()}
+    if met[d["chosen_side"]] == met[others[0]["side"]]:
+        assert sides[d["chosen_side"]]["hard_objective"] >= others[0]["hard_objective"]
+    else:
+        assert met[d["chosen_side"]]
+    c = d["constraints"]["outside_working_angle"]
+    assert c["max_rate"] == 0.5 and c["meets"] == (c["optimum"]["value"] <= 0.5)
+    assert c["optimum"]["ci_low"] <= c["optimum"]["value"] <= c["optimum"]["ci_high"]
