@@ -228,19 +228,7 @@ def test_optimiser_stops_at_the_bound_beyond_which_the_optimum_lies():
     assert all(0.0 <= s.values[0] <= 4.0 for s in d.path)
 
 
-MAIN_TROCAR = """
-[study]
-kind = "design"
-[scenario]
-targets_deg = [[150, 120]]
-centre_deg = [180, 0]
-[sources]
-trocar_roll_deg = "default"
-instrument_offset_x_mm = "default"
-joint_offset_theta2_deg = "default"
-eye_tilt_x_deg = "default"
-[analysis]
-seed = 3
+MAIN_TROCAR = SMALL.split("[design]")[0].replace("[[165, 90]]", "[[150, 120]]") + """\
 [design]
 samples = 1024
 [design.variables]
