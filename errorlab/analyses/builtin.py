@@ -3,6 +3,6 @@
 The order is stated here, not left to whichever module happens to be imported first (a
 test that imports ``analyses.map`` early would otherwise move it)."""
 
-from . import linear, map, montecarlo, sobol, sweep, tolerance  # noqa: F401
+from . import design, linear, map, montecarlo, sobol, sweep, tolerance  # noqa: F401
 
-ORDER = ("montecarlo", "linear", "map", "sobol", "sweep", "tolerance")
+ORDER = ("montecarlo", "linear", "map", "sobol", "sweep", "tolerance", "design")
