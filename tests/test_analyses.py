@@ -1,5 +1,5 @@
-"""Sweeps, tolerance allocation, fundus maps, Sobol' studies and the bench, each on a
-case whose answer is known by hand."""
+"""Sweeps, tolerance allocation, Sobol' studies and the bench, each on a case whose
+answer is known by hand (fundus maps: tests/test_map_page.py)."""
 
 import math
 
@@ -92,23 +92,7 @@ def test_tolerance_equal_allocation_by_hand(tolerance):
     assert a["joint_offset_theta2_deg"]["factor"] > 1 and not a["joint_offset_theta2_deg"]["meets"]
 
 
-def test_fundus_map_small_grid():
-    st = parse_study({
-        "study": {"kind": "map"},
-        "scenario": {"targets_deg": [[180, 0]]},
-        "sources": {"joint_offset_theta2_deg": {"sd": 0.5}},
-        "analysis": {"samples": 256, "seed": 0},
-        "map": {"theta_max_deg": 40, "theta_step_deg": 20, "phi_step_deg": 90,
-                "threshold_mm": 1.0},
-    })
-    done = compute(st)
-    summary, df = done.summary, done.tables["map"]
-    assert len(df) == 1 + 2 * 4
-    # at the pole the eye needs no tilt; 40 deg from the pole needs 20 deg > 10 deg limit
-    assert not df.iloc[0].tilt_limited and df[df.theta_deg == 140].tilt_limited.all()
-    # tip error of a pure theta2 offset ~ Z * |delta| with Z the insertion depth
-    assert np.all(df.tip_error_mean_mm > 0) and np.all(df.p_within <= 1)
-    assert 0 <= summary["map"]["reachable_fraction"] <= 1
+# The map kind on a small grid: tests/test_map_page.py.
 
 
 def test_sobol_study_runs_and_ranks():

@@ -354,6 +354,9 @@ STUDY_CASES = {
     "radius_negative": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
                          "[scenario.eye]\nradius_mm = -12.1\n", "scenario.eye.radius_mm",
                          "-12.1"),
+    "laterality_unknown": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
+                            "[scenario.eye]\nlaterality = \"lft\"\n",
+                            "scenario.eye.laterality", "'lft'", "did you mean 'left'"),
     "radius_zero": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"
                      "[scenario.eye]\nradius_mm = 0\n", "scenario.eye.radius_mm", "0"),
     "radius_inside_ring": C(MC, "centre_deg = [180, 0]\n", "centre_deg = [180, 0]\n"

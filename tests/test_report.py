@@ -301,28 +301,51 @@ def _map_table(theta_step=10.0, phi_step=30.0):
     a = 180.0 - df.theta_deg
     df["tip_error_mean_mm"] = 0.4 + 0.02 * a + 0.1 * np.cos(np.radians(df.phi_deg))
     df["tip_error_sd_mm"] = 0.2
+    df["tip_error_sem_mm"] = 0.2 / 8
+    df["tip_error_difference_se_mm"] = 0.002
     df["p_within"] = np.clip(1.2 - 0.02 * a, 0, 1)
+    for c in ("theta2_sd_deg", "theta4_sd_deg"):
+        df[c] = 0.5
+    df["landing_mean_right_mm"] = df["landing_mean_up_mm"] = 0.0
+    df["landing_sd_right_mm"] = df["linear_sd_right_mm"] = 0.6
+    df["landing_sd_up_mm"] = df["linear_sd_up_mm"] = 0.1
+    df["landing_corr"] = df["linear_corr"] = 0.2
+    for c in ("alpha_deg", "beta_deg", "theta2_deg", "theta4_deg"):
+        df[c] = 0.1 * a
+    df["theta_ini_deg"], df["depth_mm"] = 23.0, 20.0
     df["reachable"] = a <= 25
     df["tilt_limited"] = a >= 20
     df["outside_visible"] = a > 30
     df["outside_working_angle"] = a > 25
+    df["depth_out_of_range"] = df["theta_ini_limited"] = False
     df["trocar_index"] = 1
     return df
+
+
+def _map_summary(study, df):
+    from errorlab.anatomy import landmarks
+
+    ring = [[160.0, float(p)] for p in range(0, 361, 30)]  # a tilt limit 20 deg out
+    return map_kind.MapSummary(
+        1.0, 64, map_kind.Grid([0.0, 10.0], sorted(set(df.theta_deg)), sorted(set(df.phi_deg))),
+        float(df.reachable.mean()), float(df.tilt_limited.mean()),
+        map_kind.MapPoint(180.0, 0.0, 0.5), map_kind.MapPoint(140.0, 0.0, 1.3),
+        map_kind.MonteCarloError(0.025, 0.002, 0.9, 0.06, 0.8, False), "right",
+        landmarks(study.scenario), map_kind.Boundaries(1.0, [[[155.0, 0.0], [155.0, 90.0]]],
+                                                       [ring]),
+        map_kind.point_records(df))
 
 
 def test_map_report(tmp_path):
     study = _study("map", analysis={"samples": 64})
     df = _map_table()
-    s = map_kind.MapSummary(1.0, 64, map_kind.Grid([0.0, 10.0], sorted(set(df.theta_deg)),
-                                                     sorted(set(df.phi_deg))),
-                            float(df.reachable.mean()), float(df.tilt_limited.mean()),
-                            map_kind.MapPoint(180.0, 0.0, 0.5),
-                            map_kind.MapPoint(140.0, 0.0, 1.3))
-    files = _write(tmp_path, study, map_kind.Result(df, s), {"map": df})
-    html, _ = _check_report(tmp_path, files, n_figures=2)
-    assert "figures/map_tip_error.png" in files["figures"]
-    assert "figures/map_p_within.png" in files["figures"]
+    files = _write(tmp_path, study, map_kind.Result(df, _map_summary(study, df)), {"map": df})
+    html, _ = _check_report(tmp_path, files, n_figures=3)
+    for stem in ("map_tip_error", "map_landing_ellipses", "map_p_within"):
+        assert f"figures/{stem}.png" in files["figures"]
     assert "12 o&#x27;clock" in html and 'href="map.csv"' in html
+    assert files["pages"] == ["map.html"] and (tmp_path / "map.html").is_file()
+    assert "azimuthal equidistant" in html  # the projection is stated
 
 
 def test_a_failing_figure_is_reported_not_fatal(tmp_path, monkeypatch):

@@ -46,6 +46,7 @@ class Page:
         self.warnings: list[str] = []
         self.shown_tables: set[str] = set()
         self.sections: list[tuple[str, str]] = []
+        self.pages: list[str] = []
         self._n_fig = 0
 
     def add(self, *blocks) -> None:
@@ -64,6 +65,15 @@ class Page:
 
     def bullets(self, items) -> None:
         self.doc.add(Bullets([str(i) for i in items]))
+
+    def links(self, items) -> None:
+        """A list of links: [(text, href, note)]."""
+        self.doc.add(Links(list(items)))
+
+    def write_page(self, name: str, text: str) -> None:
+        """Write another page of the report (e.g. map.html) beside index.html."""
+        (self.out / name).write_text(text, encoding="utf-8")
+        self.pages.append(name)
 
     def table(self, block: TableBlock) -> None:
         self.doc.add(block)
@@ -106,6 +116,8 @@ class Page:
         (self.out / "index.html").write_text(render_html(self.doc), encoding="utf-8")
         (self.out / "index.md").write_text(render_markdown(self.doc), encoding="utf-8")
         written = {"figures": self.figures, "html": "index.html", "markdown": "index.md"}
+        if self.pages:
+            written["pages"] = self.pages
         if self.warnings:
             written["warnings"] = self.warnings
         return written

@@ -58,6 +58,7 @@ from .scenario import (
     FUNCTION1_SOURCES,
     MAX_TARGETS,
     SCENARIO,
+    laterality_of,
     parse_scenario,
     unused_without_image,
 )
@@ -120,6 +121,7 @@ class Study:
     config: Any
     raw: str  # the file's text, copied into the output
     notes: tuple = ()
+    laterality: str = "right"  # scenario.eye.laterality (the scenario is mirrored for left)
 
     def distributions(self) -> dict:
         return {n: s.distribution for n, s in self.sources.items()}
@@ -233,7 +235,8 @@ def parse_study(data: dict, path: str = "<study>", text: str = "",
     name = name or "study"
     study = Study(path=path, name=name, kind=kind.kind, description=st["description"],
                   scenario=scenario, sources=sources, correlation=correlation, analysis=analysis,
-                  config=config, raw=text, notes=tuple(notes))
+                  config=config, raw=text, notes=tuple(notes),
+                  laterality=laterality_of(data.get("scenario", {})))
     check_resources(study, kind.estimate(study), overrides, allow_long=allow_long)
     return study
 

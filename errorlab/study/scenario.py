@@ -39,6 +39,10 @@ SCENARIO: dict[str, dict[str, Field]] = {
         "kappa_deg": Number("angle kappa", 5.0, "deg", low=-15.0, high=15.0),
         "nodal_mm": Number("nodal point from the posterior pole (< 2 radius_mm: inside "
                            "the eye)", 16.4, "mm", low=0.0, high=32.0, low_open=True),
+        "laterality": Choice("which eye; left mirrors the study across the 12-6 o'clock "
+                             "meridian: kappa, every clock angle phi, the side and the "
+                             "trocar offsets (docs/model.md section 13)", "right",
+                             options=("right", "left")),
     },
     "scenario.image": {
         "d_pixel": Number("image disc diameter D_pixel", 1000.0, "px", low=10.0, high=1e5),
@@ -127,6 +131,25 @@ def _check_distinct_directions(path: str, targets, offsets) -> None:
         unit.append(v)
 
 
+def mirrored(targets, centre, side: int, offsets, kappa_deg: float):
+    """A left eye: the right eye's study mirrored across the 12-6 o'clock meridian
+    (the body frame's X-Z plane, Y -> -Y; docs/model.md section 13). Every clock angle
+    phi -> -phi (targets, centre), the side 3 <-> 9 o'clock, the trocar offsets
+    -> -offset (180 stays 180, the same azimuth as -180) and kappa -> -kappa."""
+    def phi(p):
+        return [p[0], -p[1] if p[1] != 0 else 0.0]
+
+    return ([phi(t) for t in targets], None if centre is None else phi(centre),
+            9 if side == 3 else 3, [-o if abs(o) != 180.0 else 180.0 for o in offsets],
+            -kappa_deg)
+
+
+def laterality_of(data: dict) -> str:
+    """The ``scenario.eye.laterality`` of a validated [scenario] table."""
+    eye = data.get("eye", {}) if isinstance(data, dict) else {}
+    return eye.get("laterality", "right") if isinstance(eye, dict) else "right"
+
+
 def parse_scenario(path: str, data: dict) -> Scenario:
     """The validated ``Scenario`` of a ``[scenario]`` table."""
     sc = check_table(path, "scenario", data, SCENARIO["scenario"], subtables=SUBTABLES)
@@ -141,7 +164,8 @@ def parse_scenario(path: str, data: dict) -> Scenario:
             if isinstance(data.get("eye"), dict) and k in data["eye"]]
         if given:
             raise unused_without_image(path, f"scenario.{given[0]}")
-    eye, tro, rob, ins = sub["eye"], sub["trocars"], sub["robot"], sub["instrument"]
+    eye, tro, rob, ins = dict(sub["eye"]), sub["trocars"], sub["robot"], sub["instrument"]
+    laterality = eye.pop("laterality")
     # Cross-key physical ranges (the single-key ones are in SCHEMA).
     if not eye["nodal_mm"] < 2 * eye["radius_mm"]:
         raise reject(path, "scenario.eye.nodal_mm", eye["nodal_mm"],
@@ -161,19 +185,24 @@ def parse_scenario(path: str, data: dict) -> Scenario:
         raise reject(path, "scenario.instrument.insert_mm", ins["insert_mm"],
                      f"< length_mm = {ins['length_mm']:g} mm")
     _check_distinct_directions(path, sc["targets_deg"], tro["offsets_deg"])
+    targets, centre, side = sc["targets_deg"], sc["centre_deg"], sc["side"]
+    offsets = tro["offsets_deg"]
+    if laterality == "left":
+        targets, centre, side, offsets, eye["kappa_deg"] = mirrored(
+            targets, centre, side, offsets, eye["kappa_deg"])
     planner = dict(sub["planner"])
     kw = dict(
         eye=EyeGeometry(**eye),
         image=FundusImage(d_pixel=sub["image"]["d_pixel"], fov_deg=sub["image"]["fov_deg"]),
         layout=TrocarLayout(ring_radius_mm=tro["ring_radius_mm"],
-                            offsets_deg=tuple(tro["offsets_deg"]), side=sc["side"]),
+                            offsets_deg=tuple(offsets), side=side),
         planner=PlannerConfig(compensate_kappa=sc["compensate_kappa"], **planner),
         robot=RobotModel(**rob),
         instrument=Instrument(**ins),
         through_image=sc["through_image"],
     )
     try:
-        return make_scenario(np.asarray(sc["targets_deg"]), sc["centre_deg"], **kw)
+        return make_scenario(np.asarray(targets), centre, **kw)
     except ValueError as exc:  # targets imaged outside the fundus image
         raise InputError(f"{path}: scenario.targets_deg: {' '.join(str(exc).split())}") \
             from None

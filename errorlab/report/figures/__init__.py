@@ -16,7 +16,7 @@ from importlib import import_module
 _NAMES = {
     "convergence": ("convergence_figure", "plot_convergence"),
     "distributions": ("distributions_figure", "plot_histogram", "rebin_histogram"),
-    "fundus": ("plot_fundus_map",),
+    "fundus": ("PROJECTION", "fundus_figure", "plot_fundus_map", "plot_landing_ellipses"),
     "sensitivity": ("plot_sobol", "plot_tornado", "select_sobol_sources", "sobol_figure",
                     "tornado_figure"),
     "style": ("COLUMN_WIDTH_IN", "DPI", "NOISE", "STYLE", "new_figure", "output_label",

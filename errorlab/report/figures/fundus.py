@@ -1,4 +1,7 @@
-"""Fundus maps: a quantity over the retina in a polar projection seen from the microscope."""
+"""Fundus maps: a quantity over the retina in the azimuthal equidistant projection about
+the posterior pole, seen from the microscope (angle = the clock angle phi, 0 at 12
+o'clock, clockwise; radius = the angle from the posterior pole about the eye centre), with
+the landmarks (fovea, optic disc, trocars) and the plan's boundaries."""
 
 from __future__ import annotations
 
@@ -8,7 +11,14 @@ from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from .style import BLACK, VERMILLION, axes_for, legend_below, styled
+from .style import BLACK, BLUE, VERMILLION, axes_for, legend_below, new_figure, styled
+
+FULL_WIDTH_IN = 6.8  # the report's composed fundus figures: map, then key and notes
+
+PROJECTION = ("azimuthal equidistant projection about the posterior pole, seen from the "
+              "microscope: the angle is the clock angle φ (0° at 12 o'clock, top; 90° at 3 "
+              "o'clock, right; clockwise), the radius is 180° − θ, the angle from the "
+              "posterior pole about the eye centre")
 
 
 def _grid(table, column: str):
@@ -29,15 +39,6 @@ def _grid(table, column: str):
     return r, phi, z
 
 
-def _wrap(phi, z):
-    """Close the circle: append the first phi column at +360 if the grid spans it."""
-    if phi.size > 2:
-        step = np.median(np.diff(phi))
-        if abs(phi[-1] + step - (phi[0] + 360.0)) < 0.5 * step:
-            return np.append(phi, phi[0] + 360.0), np.concatenate([z, z[:, :1]], axis=1)
-    return phi, z
-
-
 def _edges(c, lower=None):
     c = np.asarray(c, dtype=float)
     if c.size == 1:
@@ -50,79 +51,193 @@ def _edges(c, lower=None):
     return e
 
 
-def _boundary(ax, r, phi, z, **kw):
-    zz = np.nan_to_num(np.asarray(z, dtype=float), nan=0.0)
-    if zz.min() == zz.max() or r.size < 2 or phi.size < 2:
-        return False
-    p2, z2 = _wrap(phi, zz)
-    ax.contour(np.radians(p2), r, z2, levels=[0.5], **kw)
-    return True
+def polar_xy(points_deg):
+    """[theta, phi] rows -> (phi [rad], radius = 180 - theta [deg]) for a polar Axes."""
+    p = np.asarray(points_deg, dtype=float).reshape(-1, 2)
+    # unwrapped, so that a line crossing 12 o'clock does not go round the map
+    return np.unwrap(np.radians(p[:, 1])), 180.0 - p[:, 0]
+
+
+def _orient(ax, r_max: float) -> None:
+    ax.set_theta_zero_location("N")
+    ax.set_theta_direction(-1)
+    ax.set_thetagrids([0, 45, 90, 135, 180, 225, 270, 315],
+                      ["0°\n(12)", "45°", "90° (3)", "135°", "(6)\n180°", "225°",
+                       "(9) 270°", "315°"])
+    ax.set_rlim(0, r_max)
+    ax.yaxis.set_major_locator(MaxNLocator(4))
+    ax.yaxis.set_major_formatter(mpl.ticker.FuncFormatter(lambda v, _: f"{v:g}°"))
+    ax.set_rlabel_position(112.5)
+    ax.tick_params(axis="y", labelsize=7, colors="0.15")
+    ax.text(np.radians(112.5), r_max * 1.12, "180° − θ", fontsize=7, ha="left",
+            va="center", color="0.2")
+
+
+def _circle_on_sphere(centre_deg, radius_deg: float, n: int = 48):
+    """[theta, phi] points of a small circle of angular radius ``radius_deg`` about
+    ``centre_deg`` on the sphere."""
+    th, ph = np.radians(centre_deg)
+    c = np.array([-np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+    a = np.cross(c, [0.0, 0.0, 1.0] if abs(c[2]) < 0.9 else [1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(c, a)
+    t = np.linspace(0, 2 * np.pi, n)
+    rr = np.radians(radius_deg)
+    p = np.cos(rr) * c[None] + np.sin(rr) * (np.cos(t)[:, None] * a + np.sin(t)[:, None] * b)
+    theta = np.degrees(np.arctan2(np.hypot(p[:, 0], p[:, 1]), p[:, 2]))
+    return np.stack([theta, np.degrees(np.arctan2(p[:, 1], -p[:, 0])) % 360.0], -1)
+
+
+def draw_boundaries(ax, boundaries, halo=True) -> list:
+    """The visible-accessible (solid black) and tilt-limit (dashed vermillion) boundaries
+    (``analyses.map.Boundaries``: [theta, phi] polylines); returns legend handles."""
+    from matplotlib import patheffects
+
+    pe = [patheffects.withStroke(linewidth=2.2, foreground="white")] if halo else None
+    handles = []
+    for lines, style, label in ((boundaries.reachable, {"color": BLACK, "lw": 1.0},
+                                 "visible-accessible boundary"),
+                                (boundaries.tilt_limit, {"color": VERMILLION, "lw": 1.0,
+                                                         "ls": "--"}, "tilt-limit boundary")):
+        for line in lines:
+            t, r = polar_xy(line)
+            ax.plot(t, r, path_effects=pe, **style)
+        if lines:
+            handles.append(Line2D([], [], path_effects=pe, label=label, **style))
+    return handles
+
+
+def draw_landmarks(ax, marks, r_max: float) -> list:
+    """Fovea (star), optic disc (circle) and the trocars (triangles at the rim, the main
+    one filled); returns legend handles."""
+    handles = []
+    t, r = polar_xy([marks.fovea_deg])
+    if r[0] <= r_max:
+        ax.plot(t, r, marker="*", ms=7, mfc="white", mec=BLACK, mew=0.6, ls="none")
+        handles.append(Line2D([], [], marker="*", ms=7, mfc="white", mec=BLACK, mew=0.6,
+                              ls="none", label="fovea"))
+    if 180.0 - marks.disc_deg[0] <= r_max:
+        t, r = polar_xy(_circle_on_sphere(marks.disc_deg, marks.disc_radius_deg))
+        ax.plot(t, r, color="white", lw=1.6)
+        ax.plot(t, r, color=BLACK, lw=0.7)
+        handles.append(Line2D([], [], marker="o", ms=6, mfc="none", mec=BLACK, mew=0.7,
+                              ls="none", label="optic disc (schematic)"))
+    for i, (_, phi) in enumerate(marks.trocars_deg):
+        main = i == marks.main_trocar
+        ax.plot([np.radians(phi)], [r_max * 1.045], marker=(3, 0, -phi + 180), ms=6,
+                mfc=BLACK if main else "white", mec=BLACK, mew=0.7, ls="none",
+                clip_on=False, zorder=5)
+    if marks.trocars_deg:
+        handles.append(Line2D([], [], marker="v", ms=5, mfc="white", mec=BLACK, mew=0.7,
+                              ls="none", label=f"trocars (clock angle; main filled; robot "
+                              f"at {marks.side} o'clock)"))
+    return handles
 
 
 @styled
 def plot_fundus_map(table, column: str, *, label: str, cmap: str = "viridis",
                     vmin: float | None = None, vmax: float | None = None,
-                    boundaries: bool = True, ax: Axes | None = None) -> Axes:
-    """A fundus map of ``column`` in a polar projection: angle = the clock angle phi (0
-    at 12 o'clock, top; 90 deg at 3 o'clock, right; clockwise), radius = 180 - theta
-    (deg from the posterior pole). With ``boundaries`` the visible-accessible region
-    (``reachable``) and the tilt limit (``tilt_limited``) are drawn as contours.
+                    boundaries=None, landmarks=None, note: str | None = None,
+                    side: Axes | None = None, ax: Axes | None = None) -> Axes:
+    """A fundus map of ``column`` (cells of the grid) in the projection of ``PROJECTION``.
+    ``boundaries`` (``analyses.map.Boundaries``) and ``landmarks`` (``anatomy.Landmarks``)
+    are drawn when given; ``note`` (e.g. its Monte Carlo error) and the legend go in
+    ``side`` (an axes beside the map, ``fundus_figure``), or the legend below the map.
 
-    table: columns theta_deg, phi_deg, column (and reachable, tilt_limited).
+    table: columns theta_deg, phi_deg and column.
     """
-    ax = axes_for(ax, 3.2, polar=True)
+    ax = axes_for(ax, 3.6, polar=True)
     r, phi, z = _grid(table, column)
     finite = z[np.isfinite(z)]
-    if vmin is None:
-        vmin = float(finite.min()) if finite.size else 0.0
-    extend = "neither"
-    if vmax is None:
-        vmax = float(finite.max()) if finite.size else 1.0
-        if finite.size > 10:
-            p98 = float(np.percentile(finite, 98))
-            if vmax > 1.5 * p98 > vmin:
-                vmax, extend = p98, "max"
+    vmin = float(finite.min()) if vmin is None and finite.size else (vmin or 0.0)
+    vmax = float(finite.max()) if vmax is None and finite.size else (vmax or 1.0)
     if vmax <= vmin:
         vmax = vmin + 1.0
     re = _edges(r, lower=0.0)
     pe = _edges(phi) if phi.size > 1 else np.array([0.0, 360.0])
     mesh = ax.pcolormesh(np.radians(pe), re, np.ma.masked_invalid(z), cmap=cmap, vmin=vmin,
                          vmax=vmax, shading="flat", rasterized=True)
-    ax.set_theta_zero_location("N")
-    ax.set_theta_direction(-1)
-    ax.set_thetagrids([0, 45, 90, 135, 180, 225, 270, 315],
-                      ["0°\n(12)", "45°", "90° (3)", "135°", "(6)\n180°", "225°",
-                       "(9) 270°", "315°"])
-    ax.set_rlim(0, float(re[-1]))
-    ax.yaxis.set_major_locator(MaxNLocator(4))
-    ax.yaxis.set_major_formatter(mpl.ticker.FuncFormatter(lambda v, _: f"{v:g}°"))
-    ax.set_rlabel_position(112.5)
-    ax.tick_params(axis="y", labelsize=7, colors="0.15")
+    r_max = float(re[-1])
+    _orient(ax, r_max)
     ax.grid(color="white", alpha=0.5, lw=0.4)
-    fig = ax.figure
-    cb = fig.colorbar(mesh, ax=ax, shrink=0.75, pad=0.1, extend=extend)
+    if side is not None:
+        cax = side.inset_axes([0.04, 0.9, 0.8, 0.045])
+        cb = ax.figure.colorbar(mesh, cax=cax, orientation="horizontal")
+        cax.xaxis.set_label_position("top")
+    else:
+        cb = ax.figure.colorbar(mesh, ax=ax, shrink=0.75, pad=0.12)
     cb.set_label(label)
     cb.ax.tick_params(labelsize=7)
-    handles = []
-    if boundaries:
-        from matplotlib import patheffects
+    handles = draw_boundaries(ax, boundaries) if boundaries is not None else []
+    if landmarks is not None:
+        handles += draw_landmarks(ax, landmarks, r_max)
+    _key(ax, side, handles, note, top=0.78)
+    return ax
 
-        halo = [patheffects.withStroke(linewidth=2.2, foreground="white")]
-        if "reachable" in table and _boundary(
-                ax, r, phi, _grid(table, "reachable")[2], colors=BLACK, linewidths=1.0):
-            for c in ax.collections[-1:]:
-                c.set_path_effects(halo)
-            handles.append(Line2D([], [], color=BLACK, lw=1.0, path_effects=halo,
-                                  label="visible-accessible boundary"))
-        if "tilt_limited" in table and _boundary(
-                ax, r, phi, _grid(table, "tilt_limited")[2], colors=VERMILLION,
-                linewidths=1.0, linestyles="--"):
-            for c in ax.collections[-1:]:
-                c.set_path_effects(halo)
-            handles.append(Line2D([], [], color=VERMILLION, lw=1.0, ls="--",
-                                  path_effects=halo, label="tilt-limit boundary"))
-    ax.text(np.radians(112.5), float(re[-1]) * 1.12, "180° − θ", fontsize=7,
-            ha="left", va="center", color="0.2")
+
+def _key(ax, side, handles, note, top: float = 1.0) -> None:
+    """The legend and the note: in ``side`` (an axes beside the map) or below the map."""
+    import textwrap
+
+    if side is not None:
+        side.set_axis_off()
+        if handles:
+            side.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, top),
+                        ncol=1, handletextpad=0.5, borderaxespad=0.0)
+        if note:
+            side.text(0.0, 0.0, textwrap.fill(note, 58), transform=side.transAxes,
+                      ha="left", va="bottom", fontsize=6.5, color="0.2")
+        return
     if handles:
-        ax.legend(handles=handles, **legend_below(ax, 0.3), ncol=1)
+        ax.legend(handles=handles, **legend_below(ax, 0.3), ncol=2, columnspacing=1.0,
+                  handletextpad=0.4)
+
+
+def fundus_figure(height_in: float = 3.6):
+    """(figure, map axes, key axes): a full-width figure with the fundus map on the left
+    and its colour bar, legend and notes on the right."""
+    fig = new_figure(FULL_WIDTH_IN, height_in)
+    gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 0.78])
+    return fig, fig.add_subplot(gs[0], projection="polar"), fig.add_subplot(gs[1])
+
+
+@styled
+def plot_landing_ellipses(ellipses, *, r_max: float, deg_per_mm: float, boundaries=None,
+                          landmarks=None, note: str | None = None,
+                          side: Axes | None = None, ax: Axes | None = None) -> Axes:
+    """Landing-error ellipses at true scale on the fundus: Monte Carlo 1σ (filled) and
+    95 % (solid), linearised 1σ and 95 % (dashed), each a [theta, phi] polyline.
+
+    ellipses: [{"target": [theta, phi], "mc": [1σ, 95 %], "linear": [1σ, 95 %]}];
+    deg_per_mm: map degrees per mm on the retina (the scale bar).
+    """
+    ax = axes_for(ax, 3.6, polar=True)
+    _orient(ax, r_max)
+    ax.grid(color="0.85", lw=0.4)
+    for e in ellipses:
+        t, r = polar_xy(e["mc"][0])
+        ax.fill(t, r, color=BLUE, alpha=0.22, lw=0)
+        ax.plot(t, r, color=BLUE, lw=0.5)
+        t, r = polar_xy(e["mc"][1])
+        ax.plot(t, r, color=BLUE, lw=0.9)
+        for line, lw in zip(e["linear"], (0.5, 0.7), strict=True):
+            t, r = polar_xy(line)
+            ax.plot(t, r, color=BLACK, lw=lw, ls=(0, (2.5, 1.5)))
+        t, r = polar_xy([e["target"]])
+        ax.plot(t, r, marker="+", ms=3, color=BLACK, mew=0.6, ls="none")
+    handles = [Line2D([], [], color=BLUE, lw=0.9, label="Monte Carlo 95 % (fill: 1σ)"),
+               Line2D([], [], color=BLACK, lw=0.7, ls=(0, (2.5, 1.5)),
+                      label="linearised 1σ and 95 %"),
+               Line2D([], [], marker="+", color=BLACK, ls="none", label="target")]
+    if boundaries is not None:
+        handles += draw_boundaries(ax, boundaries)
+    if landmarks is not None:
+        handles += draw_landmarks(ax, landmarks, r_max)
+    # scale bar: 1 mm on the retina, along the 240° radius
+    a0 = 0.6 * r_max
+    ax.plot([np.radians(240.0)] * 2, [a0, a0 + deg_per_mm], color=BLACK, lw=1.8,
+            solid_capstyle="butt", zorder=6)
+    ax.text(np.radians(240.0) + 3.0 / (a0 + 0.5 * deg_per_mm), a0 + 0.5 * deg_per_mm,
+            "1 mm", fontsize=6.5, ha="center", va="center", zorder=6)
+    _key(ax, side, handles, note)
     return ax
