@@ -367,6 +367,56 @@ class Matrix(Field):
         return [[float(x) for x in row] for row in value]
 
 
+@dataclasses.dataclass(frozen=True)
+class Groups(Field):
+    """A list whose entries are a name or a list of names (a group); the names are
+    checked by the caller, which knows the allowed ones."""
+
+    max_length: int = 20
+    what: str = "names"
+
+    type_name = "a list"
+
+    def allowed(self) -> str:
+        return (f"a list of 1 to {self.max_length} entries, each one of the study's {self.what} "
+                f"or a list of them")
+
+    def check(self, path, key, value):
+        if not isinstance(value, list) or not 1 <= len(value) <= self.max_length:
+            raise reject(path, key, value, self.allowed())
+        out = []
+        for i, entry in enumerate(value):
+            names = [entry] if isinstance(entry, str) else entry
+            if not isinstance(names, list) or not names or not all(
+                    isinstance(n, str) for n in names) or len(set(names)) != len(names):
+                raise reject(path, f"{key}[{i}]", entry, f"one of the study's {self.what} or a "
+                             "list of distinct ones")
+            out.append(tuple(names))
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Records(Field):
+    """An array of tables (TOML ``[[section.key]]``), each checked against ``fields``
+    (a tuple of (name, Field) pairs)."""
+
+    fields: tuple = ()
+    max_length: int = 10
+
+    type_name = "an array of tables"
+
+    def allowed(self) -> str:
+        return (f"1 to {self.max_length} tables [[...]] with keys "
+                + ", ".join(n for n, _ in self.fields))
+
+    def check(self, path, key, value):
+        if not isinstance(value, list) or not 1 <= len(value) <= self.max_length or not all(
+                isinstance(t, dict) for t in value):
+            raise reject(path, key, value, self.allowed())
+        return [check_table(path, f"{key}[{i}]", t, dict(self.fields), fill=False)
+                for i, t in enumerate(value)]
+
+
 def as_table(path: str, key: str, value: Any, what: str = "a table") -> dict:
     """``value`` if it is a TOML table, else the one-line error naming ``key``."""
     if not isinstance(value, dict):
@@ -398,19 +448,21 @@ def markdown_rows(section: str, fields: Mapping[str, Field]) -> list[str]:
     """README rows: | `section.key` | type | default | unit / allowed | meaning |."""
     rows = []
     for key, f in fields.items():
-        default = "—" if f.default is None else f"`{_doc_value(f.default)}`"
+        default = "—" if f.default is None else f"`{doc_value(f.default)}`"
         cells = [f"`{section}.{key}`", f.type_name, default, f.doc_allowed(), f.meaning]
         rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+        if isinstance(f, Records):
+            rows += markdown_rows(f"{section}.{key}[]", dict(f.fields))
     return rows
 
 
-def _doc_value(v: Any) -> str:
+def doc_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
         return f"{v:g}"
     if isinstance(v, list | tuple):
-        return "[" + ", ".join(_doc_value(x) for x in v) + "]"
+        return "[" + ", ".join(doc_value(x) for x in v) + "]"
     if isinstance(v, str):
         return f'"{v}"'
     return str(v)

@@ -144,3 +144,79 @@ def test_two_host_devices_bench_and_sharded_reduction():
     done = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent)],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]
+
+
+# theta2 error = joint offset theta2 + arctan(instrument offset x / 15 mm): two normal
+# terms, 1 deg and 0.3 mm x 3.8197 deg/mm = 1.146 deg, so every answer is a normal CDF.
+BEND = np.degrees(1 / 15)  # deg per mm (Eq. (error2), small angles)
+HELD = {
+    **TOL,
+    "sources": {"joint_offset_theta2_deg": {"sd": 1.0, "floor": 0.45},
+                "instrument_offset_x_mm": {"sd": 0.3}},
+    "tolerance": {"output": "theta2_error_deg", "specs": [[1.0, 0.95], [3.0, 0.95]],
+                  "verify_samples": 8192,
+                  "conditional": ["joint_offset_theta2_deg", "instrument_offset_x_mm"],
+                  "combined": [{"outputs": ["theta2_error_deg", "tip_gap_mm"],
+                                "limits": [1.0, 100.0]}]},
+}
+
+
+@pytest.fixture(scope="module")
+def held():
+    return compute(parse_study(HELD)).summary["tolerance"]
+
+
+def test_conditional_tolerance_by_hand(held):
+    tight, loose, combined = held["specs"]
+    # |theta2| <= 1 at 95 % needs an SD of 1/1.96 = 0.51 deg; the other source alone
+    # already gives more (1.146 deg, or 1 deg), so no SD of either one is enough
+    by = {tuple(c["sources"]): c for c in tight["conditional"]}
+    c = by[("joint_offset_theta2_deg",)]
+    assert not c["feasible"] and [b["source"] for b in c["blocking"]] == [
+        "instrument_offset_x_mm"]
+    # ... and P at the floor (0.45 deg) is that of N(0, hypot(0.45, 1.146)) within 1 deg
+    s = math.hypot(0.45, 0.3 * BEND)
+    assert c["probability_at_floor"] == pytest.approx(2 * norm.cdf(1 / s) - 1, abs=0.012)
+    assert "no SD of joint_offset_theta2_deg is enough" in c["answer"]
+    c = by[("instrument_offset_x_mm",)]
+    assert not c["feasible"]
+    assert c["probability_at_floor"] == pytest.approx(2 * norm.cdf(1.0) - 1, abs=0.012)
+    # |theta2| <= 3 at 95 %: an SD of 3/1.96 = 1.531 deg; with the offset held at 1.146
+    # deg the joint may have sqrt(1.531^2 - 1.146^2) = 1.015 deg (the search keeps a
+    # 2-SE margin, so a little less)
+    c = {tuple(c["sources"]): c for c in loose["conditional"]}[("joint_offset_theta2_deg",)]
+    hand = math.sqrt((3 / Z95) ** 2 - (0.3 * BEND) ** 2)
+    assert c["feasible"] and c["allowed_sd"]["joint_offset_theta2_deg"] == pytest.approx(
+        hand, rel=0.06)
+    assert c["allowed_sd"]["joint_offset_theta2_deg"] < hand
+    assert c["verification"]["probability"] >= 0.95 - 0.006
+
+
+def test_allocation_respects_the_floor(held):
+    a = held["specs"][0]["allocation"]
+    # the equal share (0.51/sqrt(2) = 0.361 deg) is below the floor: the joint is held at
+    # 0.45 deg and the offset gets the rest, sqrt(0.51^2 - 0.45^2) deg / 3.8197 deg/mm
+    j = a["joint_offset_theta2_deg"]
+    assert j["at_floor"] and j["mc_sd"] == pytest.approx(0.45)
+    rest = math.sqrt((1 / Z95) ** 2 - 0.45**2) / BEND
+    assert a["instrument_offset_x_mm"]["linear_sd"] == pytest.approx(rest, rel=0.05)
+    assert not a["instrument_offset_x_mm"]["at_floor"]
+    assert held["specs"][0]["verification"]["ci_high"] > 0.95
+
+
+def test_combined_spec_and_curves(held):
+    tight, _, combined = held["specs"]
+    # the tip gap never exceeds 100 mm: the combined spec is the theta2 spec
+    assert combined["outputs"] == ["theta2_error_deg", "tip_gap_mm"]
+    assert combined["current"]["probability"] == pytest.approx(
+        tight["current"]["probability"], abs=1e-12)
+    curves = held["curves"]
+    i = curves["scales"].index(1.0)
+    for label in curves["probability"]:
+        per = curves["probability"][label]
+        # every curve passes through the current budget at 1 and rises as the SD falls
+        assert len({round(p[i], 12) for p in per.values()}) == 1
+        assert all(p[0] >= p[-1] for p in per.values())
+    # at 0 x the joint's SD the theta2 error is the offset's alone: P(|N(0, 1.146)| <= 1)
+    p0 = curves["probability"][tight["label"]]["joint_offset_theta2_deg"][0]
+    assert p0 == pytest.approx(2 * norm.cdf(1 / (0.3 * BEND)) - 1, abs=0.012)

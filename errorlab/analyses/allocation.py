@@ -93,15 +93,14 @@ class Evaluator:
         x[:, self.cols] = self.centre + scales * (x0[:, self.cols] - self.centre)
         return x
 
+    def outputs(self, scales, x0=None) -> np.ndarray:
+        """(n, T, K) outputs of the full model with the sources' spreads scaled."""
+        x0 = self.x0 if x0 is None else x0
+        return self.problem.evaluate_rows(self._x(np.asarray(scales), x0), self.chunk).outputs
+
     def mc_pass(self, spec: Spec, scales, x0=None):
         """(worst-target pass count, n) from the full model."""
-        x0 = self.x0 if x0 is None else x0
-        outs = self.problem.evaluate_rows(self._x(np.asarray(scales), x0), self.chunk).outputs
-        ok = np.ones(outs.shape[:2], dtype=bool)
-        for o, lim in zip(spec.outputs, spec.limits, strict=True):
-            ok &= np.abs(outs[:, :, index(o)]) <= lim
-        k = ok.sum(axis=0)
-        return int(k.min()), outs.shape[0]
+        return pass_count(spec, self.outputs(scales, x0))
 
     def linear_probability(self, spec: Spec, scales) -> float:
         """Worst-target P(spec) under the linear model with SDs base_sd * scales."""
@@ -135,6 +134,14 @@ class Evaluator:
                 y = lin.mean[None, :, k] + dx @ lin.jacobian[:, k, :].T
                 ok &= np.abs(y) <= lim
         return float(ok.mean(axis=0).min())
+
+
+def pass_count(spec: Spec, outs: np.ndarray) -> tuple[int, int]:
+    """(worst-target count of samples that meet the spec, n) of outputs (n, T, K)."""
+    ok = np.ones(outs.shape[:2], dtype=bool)
+    for o, lim in zip(spec.outputs, spec.limits, strict=True):
+        ok &= np.abs(outs[:, :, index(o)]) <= lim
+    return int(ok.sum(axis=0).min()), outs.shape[0]
 
 
 def bisect(pred, start: float = 1.0, iters: int = 40, rtol: float = 1e-4,
@@ -177,7 +184,9 @@ def allocation_weights(lin, spec: Spec, names, cols, costs, method: str) -> np.n
         else:
             j = lin.jacobian[:, index(o), :][:, cols]
             a += np.sum(j**2, axis=0) / lim**2
-    a = np.where(a > 0, a, np.nan)
+    # A source whose J is rounding noise (|J| ~ 1e-16, e.g. an eye tilt the detector
+    # reports) does not act: it is not allocated (its weight would be ~1e15).
+    a = np.where(a > 1e-18 * max(float(np.max(a)), 1e-300), a, np.nan)
     w = 1.0 / np.sqrt(a) if method == "equal" else (np.asarray(costs) / a) ** (1.0 / 3.0)
     return np.where(np.isfinite(w), w, np.inf)
 
@@ -203,6 +212,8 @@ class Allocated(NamedTuple):
     meets: bool
     cost: float
     unit: str
+    floor: float  # the smallest SD it can be made (0: none stated)
+    at_floor: bool  # the allocation holds it at its floor
 
 
 class Verification(NamedTuple):
@@ -231,17 +242,8 @@ class SpecResult(NamedTuple):
     mc_scale: float
     verification: Verification
     current: CurrentBudget
-
-
-class ToleranceCurves(NamedTuple):
-    """Allowed SD of each source alone against the limit (linear model)."""
-
-    output: str  # the outputs, joined by " and "
-    outputs: list
-    probability: float
-    limits: list
-    sources: dict  # {source: [allowed SD per limit]}
-    unit: dict  # {source: unit}
+    feasible: bool  # the allocation can meet the spec (False: not even at the floors)
+    conditional: list  # [conditional.Conditional]: one per group of tolerance.conditional
 
 
 class Search(NamedTuple):
@@ -251,6 +253,11 @@ class Search(NamedTuple):
     names: tuple
     costs: list
     units: dict
+    floors: np.ndarray  # per source, the smallest SD it can be made (0: none)
+
+    @property
+    def floor_scales(self) -> np.ndarray:
+        return np.asarray(self.floors, dtype=float) / self.ev.base_sd
 
 
 def mc_meets(ev: Evaluator, spec: Spec, scales) -> bool:
@@ -285,17 +292,42 @@ def single_source_sd(search: Search, spec: Spec, i: int) -> SourceTolerance:
 
 
 def allocate(search: Search, spec: Spec, method: str) -> tuple:
-    """(scales_lin, s_lin, c, finite): the allocation's per-source scales on the linear
-    model, its common scale, the Monte Carlo correction and which sources are bounded."""
-    ev = search.ev
+    """(scales_lin, scales_mc, s_lin, c, finite, fixed): the allocation's per-source
+    scales on the linear model and after the Monte Carlo correction, the common scale,
+    the correction, which sources are bounded and which are held at their floors.
+
+    Floors: a source whose share would fall below its floor is held there and the
+    common scale of the others is solved again (repeated until none falls below); the
+    Monte Carlo correction scales the free sources only. Without floors this is one
+    bisection on the linear model and one on Monte Carlo. A source the linear model
+    sees no effect of (``finite`` False) is not allocated: it stays at its current SD
+    (it may still act beyond first order, e.g. through a trocar switch, which the Monte
+    Carlo steps then see)."""
+    ev, p = search.ev, spec.probability
     w = allocation_weights(ev.lin, spec, search.names, ev.cols, search.costs, method)
     finite = np.isfinite(w)
     rel = np.where(finite, w, 0.0) / ev.base_sd  # scales per unit of common factor
-    s_lin = bisect(lambda s: ev.linear_probability(spec, s * rel) >= spec.probability)
-    scales_lin = s_lin * rel
-    c = bisect(lambda c: mc_meets(ev, spec, c * scales_lin), iters=10, rtol=5e-3,
-               factor=1.25)
-    return scales_lin, s_lin, c, finite
+    fl = search.floor_scales
+    fixed = np.zeros(len(rel), dtype=bool)
+    for _ in range(len(rel) + 1):
+        def lin_scales(s, fixed=fixed):
+            return np.where(fixed, fl, np.where(finite, s * rel, 1.0))
+        s_lin = bisect(lambda s, f=lin_scales: ev.linear_probability(spec, f(s)) >= p)
+        low = ~fixed & finite & (s_lin * rel < fl)
+        if not low.any():
+            break
+        fixed = fixed | low
+    scales_lin = lin_scales(s_lin)
+    for _ in range(len(rel) + 1):
+        def mc_scales(c, fixed=fixed):
+            return np.where(fixed, fl, np.where(finite, c * scales_lin, 1.0))
+        c = bisect(lambda c, f=mc_scales: mc_meets(ev, spec, f(c)), iters=10, rtol=5e-3,
+                   factor=1.25)
+        low = ~fixed & finite & (c * scales_lin < fl)
+        if not low.any():
+            break
+        fixed = fixed | low
+    return scales_lin, mc_scales(c), s_lin, c, finite, fixed
 
 
 def verify(search: Search, spec: Spec, scales, x_fresh) -> Verification:
@@ -305,7 +337,7 @@ def verify(search: Search, spec: Spec, scales, x_fresh) -> Verification:
     return Verification(n, k / n, lo, hi, bool(k / n >= spec.probability))
 
 
-def allocation_table(search: Search, scales_lin, scales_mc, finite) -> dict:
+def allocation_table(search: Search, scales_lin, scales_mc, finite, fixed) -> dict:
     """{source: Allocated} of an allocation."""
     ev, out = search.ev, {}
     for i, nm in enumerate(search.names):
@@ -313,50 +345,44 @@ def allocation_table(search: Search, scales_lin, scales_mc, finite) -> dict:
         mc_sd = scales_mc[i] * ev.base_sd[i] if finite[i] else float("inf")
         factor = ev.base_sd[i] / mc_sd if mc_sd > 0 else float("inf")
         out[nm] = Allocated(lin_sd, mc_sd, ev.base_sd[i], factor, bool(factor <= 1.0),
-                            search.costs[i], search.units[nm])
+                            search.costs[i], search.units[nm], float(search.floors[i]),
+                            bool(fixed[i]))
     return out
 
 
-def solve_spec(search: Search, spec: Spec, method: str, x_fresh) -> SpecResult:
-    """Everything the tolerance kind reports for one spec."""
+def solve_spec(search: Search, spec: Spec, method: str, x_fresh,
+               conditional=()) -> SpecResult:
+    """Everything the tolerance kind reports for one spec (``conditional``: the groups
+    of sources whose largest SD is searched with the others held, ``conditional``)."""
+    from .conditional import conditional_sd
+
     m = len(search.names)
     single = {nm: single_source_sd(search, spec, i) for i, nm in enumerate(search.names)}
-    scales_lin, s_lin, c, finite = allocate(search, spec, method)
-    scales_mc = c * scales_lin
+    scales_lin, scales_mc, s_lin, c, finite, fixed = allocate(search, spec, method)
     verification = verify(search, spec, scales_mc, x_fresh)
-    alloc = allocation_table(search, scales_lin, scales_mc, finite)
+    alloc = allocation_table(search, scales_lin, scales_mc, finite, fixed)
     k0, n0 = search.ev.mc_pass(spec, np.ones(m), x0=x_fresh)
     current = CurrentBudget(k0 / n0, list(wilson(k0, n0)), bool(k0 / n0 >= spec.probability))
+    feasible = bool(s_lin > 0 and c > 0)  # bisect gives 0 where nothing meets the spec
+    cond = [conditional_sd(search, spec, group, x_fresh) for group in conditional]
     return SpecResult(spec.label, list(spec.outputs), list(spec.limits), spec.probability,
-                      method, single, alloc, s_lin, c, verification, current)
+                      method, single, alloc, s_lin, c, verification, current,
+                      feasible, cond)
 
 
 def headline(r: SpecResult) -> str:
     must = [nm for nm, a in r.allocation.items() if not a.meets]
     v = r.verification
-    return (f"{r.label}: current budget gives {r.current.probability:.1%} "
-            f"({'meets' if r.current.meets else 'fails'}); allocation verified at "
-            f"{v.probability:.1%} [{v.ci_low:.1%}, {v.ci_high:.1%}]; must improve: "
-            + (", ".join(f"{nm} x{r.allocation[nm].factor:.2g}" for nm in must) or "none"))
-
-
-def tolerance_curves(search: Search, base: Spec) -> ToleranceCurves:
-    """Allowed SD of each source alone against the limit, from 1/4 to 4 times the
-    spec's limit (linear model)."""
-    ev, m = search.ev, len(search.names)
-    limits = list(np.round(np.geomspace(0.25, 4.0, 9) * base.limits[0], 6))
-    curves = {}
-    for i, nm in enumerate(search.names):
-        vals = []
-        for lim in limits:
-            sp = Spec(base.outputs, tuple([lim] * len(base.outputs)), base.probability)
-
-            def ok(s, i=i, sp=sp):
-                e = np.zeros(m)
-                e[i] = s
-                return ev.linear_probability(sp, e) >= sp.probability
-
-            vals.append(bisect(ok, rtol=1e-3) * ev.base_sd[i])
-        curves[nm] = vals
-    return ToleranceCurves(" and ".join(base.outputs), list(base.outputs), base.probability,
-                           limits, curves, dict(search.units))
+    floored = [nm for nm, a in r.allocation.items() if a.at_floor]
+    text = (f"{r.label}: current budget gives {r.current.probability:.1%} "
+            f"({'meets' if r.current.meets else 'fails'}); ")
+    if not r.feasible:
+        return text + ("no allocation meets it with these floors: with every source at its "
+                       f"floor (0 without one), P = {v.probability:.1%} [{v.ci_low:.1%}, "
+                       f"{v.ci_high:.1%}]")
+    text += (f"allocation verified at {v.probability:.1%} [{v.ci_low:.1%}, {v.ci_high:.1%}]; "
+             "must improve: "
+             + (", ".join(f"{nm} x{r.allocation[nm].factor:.2g}" for nm in must) or "none"))
+    if floored:
+        text += "; held at their floors: " + ", ".join(floored)
+    return text

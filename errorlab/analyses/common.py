@@ -16,7 +16,7 @@ import pandas as pd
 from .. import __version__
 from ..model.scene import PERTURBATION_FIELDS
 from ..model.workflow import nominal_plan
-from ..outputs import BY_NAME, FLAG_NAMES, JOINTS, OUTPUTS
+from ..outputs import BY_NAME, FLAG_NAMES, JOINTS, OUTPUT_NAMES, OUTPUTS
 from ..propagate.linear import LinearResult
 from ..propagate.montecarlo import MonteCarloResult
 from ..propagate.problem import Problem
@@ -25,6 +25,7 @@ from ..sources import REGISTRY
 from ..study import Study
 
 SCHEMA_VERSION = 2
+OUTPUT_INDEX = {n: i for i, n in enumerate(OUTPUT_NAMES)}
 
 
 class StudyInfo(NamedTuple):
@@ -42,6 +43,7 @@ class SourceInfo(NamedTuple):
     distribution: str
     sd_equivalent: float
     cost: float
+    floor: float  # the smallest SD the source can be made (0: none stated)
 
 
 class NominalTarget(NamedTuple):
@@ -112,7 +114,7 @@ def sources_summary(study: Study) -> dict:
         s = REGISTRY[n]
         out[n] = SourceInfo(s.unit, s.side, s.meaning, s.seed_error,
                             spec.distribution.describe(), spec.distribution.sd_equivalent,
-                            spec.cost)
+                            spec.cost, spec.floor)
     return out
 
 
@@ -321,3 +323,61 @@ def per_target_table(study: Study, mc: MonteCarloResult) -> pd.DataFrame:
                 row[f"q{q:g}"] = pt["quantiles"][i, j, k]
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+# --- variance budget -------------------------------------------------------------------------
+
+class VarianceBudget(NamedTuple):
+    """Shares of an output's Monte Carlo variance that add up to 1 (averaged over the
+    targets): the first-order term of each source, (J_i sigma_i)^2, the cross terms of
+    correlated sources, 2 J_i J_j Sigma_ij, and the residue, Monte Carlo minus linear
+    (nonlinearity and interactions). For a norm (the tip error) the mean square E[y^2]
+    is decomposed instead, which the landing vector's first-order terms add up to (its
+    variance does not decompose by source)."""
+
+    output: str
+    quantity: str  # "variance" or "mean square"
+    total: float  # what is decomposed, Monte Carlo (linear where there is no Monte Carlo)
+    sources: dict  # {source: share}
+    correlation: float  # share of the cross terms
+    nominal: float  # share of the nominal offset's square (norms; 0 at a perfect plan)
+    residue: float  # Monte Carlo minus linear, share (None without Monte Carlo)
+    monte_carlo: bool
+
+
+def variance_budget(lin: LinearResult, name: str, mc: OutputStats | None = None
+                    ) -> VarianceBudget:
+    """The ``VarianceBudget`` of output ``name`` from the linearisation ``lin`` and, when
+    given, the Monte Carlo statistics ``mc`` (per target)."""
+    from ..propagate.linear import NORMS
+
+    k = OUTPUT_INDEX[name]
+    sd, cov_x = lin.source_sd, lin.source_covariance
+    norm = name in NORMS
+    if norm:
+        jv = lin.vector_jacobian[NORMS.index(name)]  # (T, 3, 21)
+        per = np.sum(jv**2, axis=1) * sd**2  # (T, 21)
+        linear_total = np.einsum("tai,ij,taj->t", jv, cov_x, jv)
+        nominal = np.sum(lin.vector_nominal[NORMS.index(name)] ** 2, axis=-1)
+    else:
+        j = lin.jacobian[:, k, :]
+        per = (j * sd) ** 2
+        linear_total = np.einsum("ti,ij,tj->t", j, cov_x, j)
+        nominal = np.zeros(j.shape[0])
+    if mc is not None:
+        m = np.array([t.mean for t in mc.per_target])
+        s = np.array([t.sd for t in mc.per_target])
+        total = float(np.mean(m**2 + s**2) if norm else np.mean(s**2))
+    else:
+        total = float(np.mean(linear_total + nominal))
+    scale = 1.0 / total if total > 0 else 0.0
+    mean_per = per.mean(axis=0)
+    big = mean_per.max() if mean_per.size else 0.0
+    shares = {n: float(v * scale) for n, v in zip(PERTURBATION_FIELDS, mean_per, strict=True)
+              if v > 1e-12 * big and v > 0}
+    lin_mean = float(np.mean(linear_total))
+    cross = (lin_mean - float(mean_per.sum())) * scale
+    nom = float(np.mean(nominal)) * scale
+    residue = (total - lin_mean - float(np.mean(nominal))) * scale if mc is not None else None
+    return VarianceBudget(name, "mean square" if norm else "variance", total, shares,
+                          float(cross), nom, residue, mc is not None)

@@ -44,6 +44,7 @@ class Cost(NamedTuple):
     memory_what: str = "a chunk of samples is held in memory"
     memory_key: str = "analysis.chunk_size"
     time_key: str = "analysis.samples"
+    shapes: str = ""  # the compiled shapes, in words (errorlab check prints them)
 
 
 class Analysis(NamedTuple):

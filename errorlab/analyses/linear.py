@@ -35,7 +35,9 @@ def parse(ctx) -> Config:
 
 def estimate(study: Study) -> Cost:
     # one forward-mode Jacobian: about 2 x 21 evaluations per target
-    return Cost(43 * study.n_targets, 0)
+    return Cost(43 * study.n_targets, 0,
+                shapes=f"the model and its Jacobian (21 forward-mode tangents) at one point x "
+                       f"{study.n_targets} targets")
 
 
 def run(study: Study, progress: bool = False) -> Result:
@@ -61,7 +63,7 @@ def report(page, study: Study, r: Result) -> None:
         sections.validation(page, [r.comparison], r.outputs)
     page.section("Output errors", "outputs")
     sections.output_table(page, r.outputs, monte_carlo=False)
-    sections.sensitivities(page, r.outputs)
+    sections.sensitivities(page, r.outputs, r.linear, r.comparison)
 
 
 def lines(study: Study, r: Result) -> list:

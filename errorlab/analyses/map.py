@@ -138,10 +138,14 @@ def n_fine(cfg: Config) -> int:
 
 def estimate(study: Study) -> Cost:
     n = study.analysis["samples"]
+    d = sum(s.distribution.random for s in study.sources.values())
     return Cost(n * n_points(study.config) + n_fine(study.config),
                 POINTS_PER_CALL * n * BYTES_PER_ROW,
                 f"{POINTS_PER_CALL} grid points x samples are evaluated at once",
-                "analysis.samples")
+                "analysis.samples",
+                shapes=f"the model for {POINTS_PER_CALL} grid points x ({n:,} samples + "
+                       f"{2 * d} central differences); the nominal plan for "
+                       f"{n_fine(study.config):,} points of the boundaries' grid")
 
 
 def grid(theta_max_deg: float, theta_step_deg: float, phi_step_deg: float):

@@ -127,11 +127,16 @@ def estimate(study: Study) -> Cost:
         evaluations += (CONVERGENCE_REFERENCE + 3 * CONVERGENCE_REPEATS
                         * sum(CONVERGENCE_SAMPLES)) * t
     memory = min(analysis["chunk_size"], n) * t * BYTES_PER_ROW
+    c = min(analysis["chunk_size"], n)
+    shapes = (f"the model for chunks of {c:,} samples x {t} targets x 21 sources -> outputs "
+              f"({c:,}, {t}, 6) and flags ({c:,}, {t}, 8)"
+              + ("; its Jacobian at one point (the linearisation)"
+                 if analysis.get("compare_linear") else ""))
     if analysis["sampler"] == "lhs":
         # scipy builds the design with about four n x d float64 arrays alive at once
         return Cost(evaluations, memory + 4 * n * d * 8, "an lhs design is held in memory "
-                    "whole", "analysis.samples")
-    return Cost(evaluations, memory)
+                    "whole", "analysis.samples", shapes=shapes)
+    return Cost(evaluations, memory, shapes=shapes)
 
 
 # --- run -------------------------------------------------------------------------------------
@@ -220,12 +225,13 @@ def report(page, study: Study, r: Result) -> None:
     if r.comparisons:
         sections.validation(page, r.comparisons, r.outputs)
     sections.monte_carlo_outputs(page, study, r.mc, r.outputs, r.flags, r.comparison)
-    sections.sensitivities(page, r.outputs)
+    sections.sensitivities(page, r.outputs, r.linear, r.comparison, study.analysis["samples"])
     if r.variants:
         sections.variants(page, study, r.variants,
                           {c.variant: c for c in r.comparisons if c.variant != "base"})
     if r.convergence is not None:
-        sections.convergence(page, r.convergence)
+        sections.convergence(page, r.convergence, CONVERGENCE_REPEATS, CONVERGENCE_REFERENCE,
+                             study.n_targets)
 
 
 def run_rows(study: Study, r: Result) -> list:

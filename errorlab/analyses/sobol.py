@@ -18,9 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from ..model.scene import perturbation_from_vector
+from ..model.workflow import simulate
 from ..outputs import MAIN, index
 from ..propagate.chunks import map_chunks
-from ..propagate.problem import Draws, evaluate_scenario
+from ..propagate.landing import LANDING_COMPONENTS, landing_components
+from ..propagate.problem import Draws, trial_arrays
 from ..propagate.sobol import saltelli_design, sobol_indices
 from ..report import figures as F
 from ..report.html import TableBlock, fmt
@@ -58,14 +61,34 @@ def parse(ctx) -> None:
 def estimate(study: Study) -> Cost:
     n, t = study.analysis["samples"], study.n_targets
     d = sum(s.distribution.random for s in study.sources.values())
-    return Cost(n * (d + 2) * t, n * d * (d + 2) * 8 + n * (d + 2) * t * len(MAIN) * 8 * 2,
-                "the Saltelli design and its outputs are held in memory", "analysis.samples")
+    rows = min(CHUNK, n)
+    return Cost(n * (d + 2) * t, n * d * (d + 2) * 8 + n * (d + 2) * t * len(INDEXED) * 8 * 2,
+                "the Saltelli design and its outputs are held in memory", "analysis.samples",
+                shapes=f"the model for {rows:,} rows of the design x {t} targets x 21 sources "
+                       f"({d + 2} blocks of {n:,} rows)")
+
+
+# The signed components of the miss beside the outputs: the two tangent components of the
+# landing point on the retina (propagate.landing) and the depth, the tip gap.
+SIGNED = LANDING_COMPONENTS + ("tip_gap_mm",)
+INDEXED = MAIN + SIGNED
+JOINT_PANELS = ("theta2_error_deg", "theta4_error_deg", "depth_error_mm")
+LANDING_PANELS = ("lateral_right_mm", "lateral_up_mm", "tip_gap_mm", "tip_error_mm")
+TITLES = {"lateral_right_mm": "landing, toward 3 o'clock (signed)",
+          "lateral_up_mm": "landing, toward 12 o'clock (signed)",
+          "tip_gap_mm": "tip gap: depth (signed)", "tip_error_mm": "tip error (norm)"}
 
 
 @functools.partial(jax.jit, static_argnums=1)
 def _outputs_at(scenario, draws: Draws, nominal, u):
-    """The model's outputs at unit-cube points (one compiled function per Draws)."""
-    return evaluate_scenario(scenario, nominal, draws.from_unit(u)).outputs
+    """The model's outputs (T, K) and landing components (T, 2) at unit-cube points (one
+    compiled function per Draws)."""
+    def one(v):
+        p = perturbation_from_vector(v)
+        trial = simulate(scenario, p)
+        return trial_arrays(trial, nominal)[0], landing_components(scenario, trial, p)
+
+    return jax.vmap(one)(draws.from_unit(u))
 
 
 def run(study: Study, progress: bool = False) -> Result:
@@ -73,30 +96,32 @@ def run(study: Study, progress: bool = False) -> Result:
     problem = common.problem_of(study)
     n, seed, d = analysis["samples"], analysis["seed"], problem.dimension
     a, b, ab = saltelli_design(d, n, seed)
-    keep = [index(o) for o in MAIN]
+    keep = [index(o) for o in MAIN] + [index("tip_gap_mm")]
     draws, nominal = problem.draws, jnp.int32(problem.nominal_trocar)
 
     def f(u):
-        y = map_chunks(lambda part: _outputs_at(problem.scenario, draws, nominal,
-                                                jnp.asarray(part)), u, min(CHUNK, len(u)))
-        return y[:, :, keep].reshape(len(u), -1)  # (n, T * K')
+        y, land = map_chunks(lambda part: _outputs_at(problem.scenario, draws, nominal,
+                                                      jnp.asarray(part)), u,
+                             min(CHUNK, len(u)))
+        y = np.concatenate([y[:, :, keep[:len(MAIN)]], land, y[:, :, keep[len(MAIN):]]], -1)
+        return y.reshape(len(u), -1)  # (n, T * K'), K' in INDEXED order
 
     fa, fb = f(a), f(b)
     fab = np.stack([f(ab[i]) for i in range(d)])
     res = sobol_indices(fa, fb, fab, n_bootstrap=analysis["bootstrap"], confidence=CONFIDENCE,
                         seed=seed)
-    t = fa.shape[1] // len(keep)
-    shape = (d, t, len(keep))
+    t = fa.shape[1] // len(INDEXED)
+    shape = (d, t, len(INDEXED))
     first, total = res.first.reshape(shape), res.total.reshape(shape)
     fci, tci = res.first_ci.reshape((2,) + shape), res.total_ci.reshape((2,) + shape)
-    var = np.asarray(res.variance).reshape(t, len(keep))
+    var = np.asarray(res.variance).reshape(t, len(INDEXED))
     w = var / np.where(var.sum(0) > 0, var.sum(0), 1.0)
 
     def pool(x):
         return np.einsum("...tk,tk->...k", np.nan_to_num(x), w)
 
     rows, indices = [], {}
-    for k, o in enumerate(MAIN):
+    for k, o in enumerate(INDEXED):
         indices[o] = {}
         for i, name in enumerate(problem.random_names):
             indices[o][name] = SobolIndex(float(pool(first)[i, k]), pool(fci)[:, i, k].tolist(),
@@ -120,13 +145,24 @@ def tables(study: Study, r: Result) -> dict:
 
 def report(page, study: Study, r: Result) -> None:
     page.section("Sobol' sensitivity indices", "sobol")
+    how = (f"with {r.confidence:.0%} bootstrap intervals (error bars), from {r.base_samples} "
+           f"base samples ({r.model_runs} model runs, {study.n_targets} targets); pooled over "
+           "targets by variance weights. Only sources with a total index above 0.005 are "
+           "shown (at most 10).")
     page.figure(
-        "sobol", lambda: F.sobol_figure(r.indices),
-        f"First-order (light) and total (dark) Sobol' indices of the error sources for the "
-        f"θ2, θ4, Z and tip errors, with {r.confidence:.0%} bootstrap intervals (error bars), "
-        f"from {r.base_samples} base samples ({r.model_runs} model runs); pooled over "
-        "targets by variance weights. Only sources with a total index above 0.005 are shown "
-        "(at most 10).", alt="bar chart of Sobol' indices")
+        "sobol", lambda: F.sobol_figure(r.indices, JOINT_PANELS, ncol=3),
+        "First-order (light) and total (dark) Sobol' indices of the error sources for the "
+        "θ2, θ4 and Z errors, " + how, alt="bar chart of Sobol' indices of the joint errors")
+    page.figure(
+        "sobol_landing", lambda: F.sobol_figure(r.indices, LANDING_PANELS, ncol=2,
+                                                titles=TITLES),
+        "Sobol' indices of where the tip lands: the signed components of the miss on the "
+        "retina toward 3 and 12 o'clock (docs/model.md section 14) and its depth (the tip "
+        "gap, along the instrument), beside those of the tip-error norm, "
+        + how + " The norm √(right² + up²) couples every source that moves the tip: its "
+        "first-order indices are small and its total indices large by construction (its "
+        "variance is mostly interaction), so its ranking is read from the signed components, "
+        "whose indices add up to about 1.", alt="Sobol' indices of the landing components")
     rows = []
     for out, per in r.indices.items():
         for s in sorted(per, key=lambda s: -per[s].total):

@@ -61,7 +61,9 @@ def parse(ctx) -> Config:
 
 
 def estimate(study: Study) -> Cost:
-    return Cost(sum(len(v) for v in study.config.sweeps.values()) * study.n_targets, 0)
+    n = sum(len(v) for v in study.config.sweeps.values())
+    return Cost(n * study.n_targets, 0,
+                shapes=f"the model for one batch of {n} runs x {study.n_targets} targets")
 
 
 def run(study: Study, progress: bool = False) -> Result:
@@ -79,26 +81,70 @@ def tables(study: Study, r: Result) -> dict:
     return {"sweep": r.table, "fits": r.fits}
 
 
+def effect_groups(table, tol: float = 1e-9) -> dict:
+    """{"joints": [...], "depth": [...], "visible_only": [...], "none": [...]}: the swept
+    sources that move a joint angle, the depth, only the visible-area centre, nothing."""
+    out = {"joints": [], "depth": [], "visible_only": [], "none": []}
+    for s, g in table.groupby("source", sort=False):
+        moves = {o: float(np.nanmax(np.abs(g[o].to_numpy(dtype=float))))
+                 for o in ("theta2_error_deg", "theta4_error_deg", "depth_error_mm")
+                 if o in g}
+        vis = float(np.nanmax(np.abs(g["visible_centre_error_mm"].to_numpy(dtype=float)))) \
+            if "visible_centre_error_mm" in g else 0.0
+        if max(moves.get("theta2_error_deg", 0), moves.get("theta4_error_deg", 0)) > tol:
+            out["joints"].append(s)
+        if moves.get("depth_error_mm", 0) > tol:
+            out["depth"].append(s)
+        if max(moves.values(), default=0.0) <= tol:
+            out["visible_only" if vis > tol else "none"].append(s)
+    return out
+
+
+
 def report(page, study: Study, r: Result) -> None:
-    sources = list(study.config.sweeps)
+    groups = effect_groups(r.table)
+    runs = len(r.table) // max(study.n_targets, 1)
+    where = (f"at {study.n_targets} targets ({targets_text(study.scenario.targets_deg)}; "
+             f"{runs} model runs, each at every target)")
     page.section("Error-source sweeps (the seed's Fig. errorsourse)", "sweep")
     page.figure(
-        "sweep_joints", lambda: F.sweep_figure(r.table, r.fits, sources),
-        f"Each error source alone, swept over its values (all others zero), against the "
-        f"resulting θ2 (t2) and θ4 (t4) errors at {study.n_targets} targets "
-        f"({targets_text(study.scenario.targets_deg)}), as in the seed's Fig. errorsourse: "
-        "points are computed, lines are the least-squares fits, one line style per target.",
+        "sweep_joints", lambda: F.sweep_figure(r.table, r.fits, groups["joints"]),
+        "Each error source alone, swept over its values (all others zero), against the "
+        f"resulting θ2 (t2) and θ4 (t4) errors {where}, as in the seed's Fig. errorsourse: "
+        "points are computed, lines are the least-squares fits, one line style per target. "
+        "Panels of one input unit share their y axis, so their slopes compare by eye.",
         alt="input error vs joint error per source")
+    page.figure(
+        "sweep_slopes",
+        lambda: F.slopes_figure(r.fits, list(dict.fromkeys(groups["joints"] + groups["depth"]))),
+        "|slope| of the least-squares lines, mean over the targets (bars; the black line "
+        f"spans the targets' range), per source and joint {where}; one row of panels per "
+        "input unit (deg, mm, %), θ2 and θ4 (left, deg per input unit) and Z (right, mm per "
+        "input unit).", alt="slopes per source and joint")
     depth = np.abs(r.table["depth_error_mm"].to_numpy(dtype=float))
     if depth.max() > 1e-9:
         page.figure(
             "sweep_depth",
-            lambda: F.sweep_figure(r.table, r.fits, sources, outputs=("depth_error_mm",)),
-            "The same sweeps against the depth (Z) error, with the least-squares lines.",
-            alt="input error vs depth error per source")
-    else:
+            lambda: F.sweep_figure(r.table, r.fits, groups["depth"],
+                                   outputs=("depth_error_mm",)),
+            f"The same sweeps against the depth (Z) error {where}, with the least-squares "
+            "lines, for the sources that change it.", alt="input error vs depth error")
+    if groups["visible_only"]:
+        page.figure(
+            "sweep_visible_centre",
+            lambda: F.visible_sweep_figure(r.table, groups["visible_only"]),
+            "The sources that move neither joint nor the depth, against the error of the "
+            f"visible-area centre (a distance, so V-shaped) {where}: they act only on the "
+            "view (a correct detector reports the achieved eye pose, docs/model.md section "
+            "9).", alt="input error vs visible-centre error")
+    if groups["none"]:
+        page.para("No effect on any output (|error| < 1e-9 everywhere): "
+                  + ", ".join(f"`{s}`" for s in groups["none"]) + ". A source that moves "
+                  "the world and the planner's belief together (a trocar planted off its "
+                  "layout position is detected where it is) has no effect on its own.")
+    if depth.max() <= 1e-9:
         page.para(f"The Z (depth) error stays below 1e-9 mm ({depth.max():.1e} mm at most) "
-                  "for every swept source, so it has no panel: none of them changes the "
+                  "for every swept source, so it has no figure: none of them changes the "
                   "distance from the RCM to the target, which sets Z.")
     if r.findings:
         n_ok = sum(f.agrees for f in r.findings)
@@ -117,7 +163,8 @@ def report(page, study: Study, r: Result) -> None:
 
 
 def run_rows(study: Study, r: Result) -> list:
-    return [("sweep model runs", len(r.table) // max(study.n_targets, 1), "")]
+    return [("error sources swept", len(study.config.sweeps), "one at a time, the others 0"),
+            ("sweep model runs", len(r.table) // max(study.n_targets, 1), "")]
 
 
 def lines(study: Study, r: Result) -> list:

@@ -2,9 +2,12 @@
 
 It runs the study as the Monte Carlo kind does (composition: ``montecarlo.parse`` and
 ``montecarlo.run``), then, for each spec, the largest SD of every source alone, an
-allocation across all sources (equal or cost-weighted) from the linear model corrected
-and verified by Monte Carlo, and the allowed SD of each source against the limit
-(``allocation`` has the method).
+allocation across all sources (equal or cost-weighted, each source at least at its
+floor) from the linear model corrected and verified by Monte Carlo (``allocation`` has
+the method), the largest SD of the ``conditional`` groups with the other sources held
+at their current SDs, and P(spec) against each source's SD, the others held
+(``conditional``). A spec bounds one output, or several together
+(``[[tolerance.combined]]``: e.g. the lateral tip error and the tip gap, the depth).
 """
 
 from __future__ import annotations
@@ -12,20 +15,42 @@ from __future__ import annotations
 import dataclasses
 from typing import NamedTuple
 
+import numpy as np
 import pandas as pd
 
 from ..errors import InputError
-from ..outputs import BY_NAME, OUTPUT_NAMES, canonical
+from ..outputs import OUTPUT_NAMES, canonical
 from ..propagate.linear import linearise
 from ..propagate.montecarlo import BLOCK, perturbation_samples
-from ..report import figures as F
-from ..report.html import TableBlock, fmt, unit_of_source
-from ..schema import Choice, Integer, Names, Number, Numbers, Pairs, as_table, check_table, reject
+from ..schema import (
+    Choice,
+    Groups,
+    Integer,
+    Names,
+    Number,
+    Numbers,
+    Pairs,
+    Records,
+    as_table,
+    check_table,
+    reject,
+    suggest,
+)
 from ..sources import REGISTRY
 from ..study import Study
 from . import allocation as A
-from . import common, montecarlo
+from . import common, montecarlo, tolreport
+from .conditional import probability_curves
 from .interface import Analysis, Cost, register
+
+COMBINED = (
+    ("outputs", Names("outputs bounded together (all must hold)", options=OUTPUT_NAMES,
+                      max_length=len(OUTPUT_NAMES))),
+    ("limits", Numbers("one limit per output, in its unit", low=0.0, low_open=True,
+                       max_length=len(OUTPUT_NAMES))),
+    ("probability", Number("with at least this probability (default: tolerance.probability)",
+                           low=0.0, high=1.0, low_open=True, high_open=True)),
+)
 
 TOLERANCE = {
     "output": Choice("the output the spec bounds", "tip_error_mm", options=OUTPUT_NAMES),
@@ -46,6 +71,13 @@ TOLERANCE = {
                    second=Number("probability", low=0.0, high=1.0, low_open=True,
                                  high_open=True),
                    pair_text="[limit, probability]", max_length=10),
+    "combined": Records("specs on several outputs at once, allocated beside the others: "
+                        "[[tolerance.combined]] outputs = [...], limits = [...], probability "
+                        "(e.g. tip_error_mm, lateral, and tip_gap_mm, depth)",
+                        fields=COMBINED, max_length=10),
+    "conditional": Groups("sources whose largest SD is searched with every other source held "
+                          "at its current SD: a name, or a list of names scaled together",
+                          what="random sources"),
 }
 
 
@@ -54,13 +86,14 @@ class Config(NamedTuple):
     specs: tuple  # (allocation.Spec, ...)
     allocation: str
     verify_samples: int
+    conditional: tuple = ()  # ((source, ...), ...)
 
 
 class Result(NamedTuple):
     mc: montecarlo.Result
     specs: list  # [allocation.SpecResult]
     headline: list  # [str]
-    curves: A.ToleranceCurves
+    curves: object  # conditional.ProbabilityCurves
 
 
 def _old_names(path: str, given: dict, notes: list) -> dict:
@@ -92,18 +125,56 @@ def _exclusive(path: str, given: dict) -> None:
                                  "them)")
 
 
+def _combined(path: str, tol: dict) -> list:
+    out = []
+    for i, rec in enumerate(tol["combined"] or []):
+        key = f"tolerance.combined[{i}]"
+        for k in ("outputs", "limits"):
+            if k not in rec:
+                raise InputError(f"{path}: {key}.{k} is missing (allowed: "
+                                 f"{dict(COMBINED)[k].allowed()})")
+        if len(rec["limits"]) != len(rec["outputs"]):
+            raise reject(path, f"{key}.limits", rec["limits"],
+                         f"one limit per output of {rec['outputs']} ({len(rec['outputs'])} "
+                         "numbers > 0)")
+        out.append(A.Spec(tuple(rec["outputs"]), tuple(rec["limits"]),
+                          rec.get("probability", tol["probability"])))
+    return out
+
+
 def _specs(path: str, given: dict, tol: dict) -> tuple:
     outputs = tuple(tol["outputs"] or [tol["output"]])
     if "limits" in given and len(tol["limits"]) != len(outputs):
         raise reject(path, "tolerance.limits", given["limits"],
                      f"one limit per output of {list(outputs)} ({len(outputs)} numbers > 0)")
+    combined = _combined(path, tol)
     if "specs" in given:
         if len(outputs) > 1:
             raise reject(path, "tolerance.specs", given["specs"],
-                         "specs with a single output (use limits and probability for several)")
-        return tuple(A.Spec(outputs, (lim,), p) for lim, p in tol["specs"])
-    limits = tuple(tol["limits"] or [tol["limit"]] * len(outputs))
-    return (A.Spec(outputs, limits, tol["probability"]),)
+                         "specs with a single output (use limits and probability for several, "
+                         "or [[tolerance.combined]])")
+        specs = [A.Spec(outputs, (lim,), p) for lim, p in tol["specs"]]
+    elif combined and not any(k in given for k in ("output", "outputs", "limit", "limits")):
+        specs = []  # only the combined specs: no default spec beside them
+    else:
+        specs = [A.Spec(outputs, tuple(tol["limits"] or [tol["limit"]] * len(outputs)),
+                        tol["probability"])]
+    return tuple(specs + combined)
+
+
+def _conditional(path: str, tol: dict, sources: dict) -> tuple:
+    random = [n for n, s in sources.items() if s.distribution.random]
+    for i, group in enumerate(tol["conditional"] or []):
+        for j, name in enumerate(group):
+            if name not in random:
+                key = f"tolerance.conditional[{i}]" + (f"[{j}]" if len(group) > 1 else "")
+                raise reject(path, key, name, suggest(name, random) + "a random source of "
+                             "the study: " + ", ".join(random))
+        if len(group) == len(random) > 1:
+            raise reject(path, f"tolerance.conditional[{i}]", list(group),
+                         "a group that leaves some source held (all of them together: see "
+                         "the allocation)")
+    return tuple(tol["conditional"] or ())
 
 
 def parse(ctx) -> Config:
@@ -120,15 +191,18 @@ def parse(ctx) -> Config:
         raise InputError(f"{path}: sources.{costed[0]}.cost = {ctx.sources[costed[0]].cost:g} "
                          f"is not used with tolerance.allocation = {tol['allocation']!r} "
                          "(allowed: only with allocation = 'cost'; remove it)")
-    return Config(montecarlo.parse(ctx), specs, tol["allocation"], tol["verify_samples"])
+    return Config(montecarlo.parse(ctx), specs, tol["allocation"], tol["verify_samples"],
+                  _conditional(path, tol, ctx.sources))
 
 
 def estimate(study: Study) -> Cost:
     cfg = study.config
     mc = montecarlo.estimate(dataclasses.replace(study, config=cfg.mc))
     d = sum(s.distribution.random for s in study.sources.values())
-    # the single-source searches and the allocation's bisection, per spec
-    search = cfg.verify_samples * study.n_targets * (12 * d + 40) * len(cfg.specs)
+    # the single-source searches, the allocation's bisection and the conditional searches
+    # per spec, and the curves (8 scales per source, shared by the specs)
+    search = cfg.verify_samples * study.n_targets * (
+        (12 * d + 40 + 30 * len(cfg.conditional)) * len(cfg.specs) + 8 * d)
     time_key = "tolerance.verify_samples" if search > mc.evaluations else mc.time_key
     return mc._replace(evaluations=mc.evaluations + search, time_key=time_key)
 
@@ -142,11 +216,14 @@ def run(study: Study, progress: bool = False) -> Result:
     seed, n = int(analysis["seed"]), int(cfg.verify_samples)
     ev = A.Evaluator(problem, n, seed, lin, chunk)
     search = A.Search(ev, ev.names, [study.sources[nm].cost for nm in ev.names],
-                      {nm: REGISTRY[nm].unit for nm in ev.names})
+                      {nm: REGISTRY[nm].unit for nm in ev.names},
+                      np.array([study.sources[nm].floor for nm in ev.names]))
     x_fresh = perturbation_samples(problem, n, seed + 1_000_003)
-    specs = [A.solve_spec(search, spec, cfg.allocation, x_fresh) for spec in cfg.specs]
-    curves = A.tolerance_curves(search, cfg.specs[0])
-    return Result(mc, specs, [A.headline(s) for s in specs], curves)
+    specs = [A.solve_spec(search, spec, cfg.allocation, x_fresh, cfg.conditional)
+             for spec in cfg.specs]
+    curves = probability_curves(search, cfg.specs)
+    lines = [A.headline(s) for s in specs] + [c.answer for s in specs for c in s.conditional]
+    return Result(mc, specs, lines, curves)
 
 
 def summary(study: Study, r: Result) -> dict:
@@ -166,69 +243,8 @@ def tables(study: Study, r: Result) -> dict:
     return out
 
 
-def _spec_outputs(outputs) -> str:
-    return " and ".join(f"|{BY_NAME[o].label}|" for o in outputs)
-
-
-def _current_sd(study: Study) -> dict:
-    return {s: spec.distribution.sd_equivalent for s, spec in study.sources.items()}
-
-
-def _spec_text(s: A.SpecResult) -> str:
-    outs = ", ".join(f"|{o}| ≤ {fmt(lim)} {BY_NAME[o].unit}"
-                     for o, lim in zip(s.outputs, s.limits, strict=True))
-    v = s.verification
-    text = (f"Requirement: {outs} with probability ≥ {s.probability}. Verified by Monte Carlo "
-            f"({v.samples} samples): P = {fmt(v.probability)} (95 % CI {fmt(v.ci_low)} to "
-            f"{fmt(v.ci_high)}), " + ("meets the spec." if v.meets else
-                                      "does NOT meet the spec."))
-    text += (f" With the current SDs: P = {fmt(s.current.probability)}, "
-             + ("meets." if s.current.meets else "fails."))
-    return text + (f" The linear allocation was scaled by {fmt(s.mc_scale)} to meet the spec "
-                   "under Monte Carlo.")
-
-
-def _spec_tables(page, s: A.SpecResult) -> None:
-    rows = [[nm, a.unit or unit_of_source(nm), fmt(a.current_sd), fmt(a.linear_sd),
-             fmt(a.mc_sd), fmt(a.factor), fmt(a.meets), fmt(a.cost)]
-            for nm, a in s.allocation.items()]
-    page.table(TableBlock(f"Allocation for {s.label}",
-                          ["source", "unit", "current SD", "allocated SD (linear)",
-                           "allocated SD (Monte Carlo)", "factor current/allocated",
-                           "meets now", "cost"],
-                          ["", "", "→ unit", "→ unit", "→ unit", "1", "", "1"], rows,
-                          [False, False, True, True, True, True, False, True]))
-    rows = [[nm, a.unit, fmt(a.current_sd), fmt(a.linear_sd), fmt(a.mc_sd)]
-            for nm, a in s.single_source.items()]
-    page.table(TableBlock(f"Each source alone for {s.label}",
-                          ["source", "unit", "current SD", "allowed SD (linear)",
-                           "allowed SD (Monte Carlo)"],
-                          ["", "", "→ unit", "→ unit", "→ unit"], rows,
-                          [False, False, True, True, True],
-                          note="∞ or –: the source alone cannot break the spec."))
-
-
 def report(page, study: Study, r: Result) -> None:
-    page.section("Tolerance allocation", "tolerance")
-    page.bullets(r.headline)
-    c = r.curves
-    page.figure(
-        "tolerance_curves", lambda: F.plot_tolerance_curves(c, _current_sd(study)).figure,
-        f"Largest SD each source may have, alone, for P({_spec_outputs(c.outputs)} ≤ "
-        f"limit) ≥ {c.probability}, against the limit, divided by the source's current SD. "
-        "The sources have different units (deg, mm, %); the ratio puts them on one axis and "
-        "reads directly: below the dashed line at 1 the source alone already breaks the spec "
-        "and must be made more precise by that factor.", alt="tolerance curves")
-    page.figure(
-        "tolerance_allocation", lambda: F.plot_allocation(r.specs).figure,
-        "Allocation of the error budget: for each source, its current SD divided by the SD "
-        "allocated to it so that all sources together meet the spec; beyond the line at 1 "
-        "the source must improve by that factor, below it the source has margin.",
-        alt="allocation factors per source")
-    for s in r.specs:
-        page.heading(f"Spec: {s.label}", 3)
-        page.para(_spec_text(s))
-        _spec_tables(page, s)
+    tolreport.report(page, study, r)
     montecarlo.report(page, study, r.mc)
 
 
@@ -244,7 +260,7 @@ ANALYSIS = register(Analysis(
     kind="tolerance",
     summary_line="the largest SD of each source, alone and allocated, that meets a spec",
     tables={"tolerance": TOLERANCE},
-    shared=frozenset({"sources", "correlation", "compare", "sources.cost"}),
+    shared=frozenset({"sources", "correlation", "compare", "sources.cost", "sources.floor"}),
     analysis_keys=montecarlo.ANALYSIS_KEYS,
     parse=parse, estimate=estimate, run=run, summary=summary, tables_of=tables,
     report=report, run_rows=run_rows, lines=lines))

@@ -232,11 +232,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
 
-    from . import characterise
+    from . import characterise, check, new
     from . import locate as image_cli
 
     image_cli.add_parser(sub)
     characterise.add_parser(sub)
+    check.add_parser(sub)
+    new.add_parser(sub)
     return p
 
 

@@ -48,6 +48,7 @@ class LinearResult(NamedTuple):
     first_order_mean: np.ndarray  # (T, K) = mean, except norm outputs: E|d| under N(d0, S_d)
     vector_jacobian: np.ndarray  # (2, T, 3, 21) d vector / d source for NORMS
     vector_nominal: np.ndarray  # (2, T, 3) the vectors at x0
+    source_covariance: np.ndarray  # (21, 21) Sigma_x
 
 
 def source_covariance(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -144,4 +145,5 @@ def linearise(problem: Problem) -> LinearResult:
         jacobian=jac, covariance=cov, sd=out_sd, contribution_sd=contribution,
         first_order_mean=first_mean,
         vector_jacobian=np.moveaxis(jac_v, 1, 0), vector_nominal=np.moveaxis(vec0, 1, 0),
+        source_covariance=cov_x,
     )

@@ -31,7 +31,8 @@ def _header(page: Page, study, header, result, command: str | None) -> None:
     rows = [("targets", study.n_targets, ""),
             ("target directions (θ, φ)", targets_text(study.scenario.targets_deg), "deg")]
     if "sources" in kind.uses:
-        rows.append(("error sources named", len(study.sources), ""))
+        random = sum(s.distribution.random for s in study.sources.values())
+        rows.append(("error sources named", len(study.sources), f"{random} random"))
     rows += list(kind.run_rows(study, result))
     page.table(key_value_table("Run", rows))
 
@@ -86,7 +87,7 @@ def write_report(out_dir: Path, study, header, result, tables: dict,
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    page = Page(out, f"errorlab: {study.name}", tables)
+    page = Page(out, f"errorlab: {study.name}", tables, study=study.name)
     _header(page, study, header, result, command)
     contents_at = len(page.doc.blocks)
     study.analysis_kind.report(page, study, result)

@@ -240,15 +240,15 @@ pre { background: #f3f3f3; padding: .5rem .7rem; white-space: pre-wrap;
       word-break: break-all; border-left: 3px solid #0072B2; }
 figure { margin: 1.2rem 0 1.6rem; }
 figure img { display: block; max-width: 100%; height: auto; }
-figcaption { font-size: .9rem; color: #333; max-width: 46rem; margin-top: .3rem; }
+figcaption { font-size: .9rem; color: #333; margin-top: .3rem; }
 .scroll { overflow-x: auto; margin: .4rem 0 1.2rem; }
 table { border-collapse: collapse; font-size: .82rem; }
+th { white-space: nowrap; }
 p.tt { font-weight: bold; font-size: .88rem; margin: 1rem 0 .2rem; }
 th, td { padding: .18rem .55rem; border-bottom: 1px solid #e2e2e2; text-align: left;
          vertical-align: top; }
 thead th { border-bottom: none; background: #f6f6f6; }
-thead tr.units th { font-weight: normal; font-style: italic; color: #555;
-                    border-bottom: 2px solid #888; }
+thead th { border-bottom: 2px solid #888; }
 td.n, th.n { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 tbody tr:nth-child(even) { background: #fafafa; }
 p.note { font-size: .82rem; color: #555; margin-top: -.8rem; max-width: 46rem; }
@@ -256,6 +256,15 @@ p.note { font-size: .82rem; color: #555; margin-top: -.8rem; max-width: 46rem; }
 .differs { color: #b30000; font-weight: bold; }
 .warn { color: #b30000; }
 ul.links li { margin: .1rem 0; }
+@media print {
+  body { max-width: none; margin: 0; font-size: 10pt; }
+  .scroll { overflow: visible; }
+  table { font-size: 7pt; }
+  th, td { padding: .1rem .3rem; }
+  th { white-space: normal; }
+  figure { break-inside: avoid; }
+  a { color: inherit; text-decoration: none; }
+}
 """
 
 
@@ -272,6 +281,13 @@ def _cell(c) -> tuple[str, str | None]:
     return str(c), None
 
 
+def header_cells(t: TableBlock) -> list:
+    """Column headers with their unit: 'SD (deg)'; no unit where it is in the row's unit
+    column ('→ unit') or where the quantity is a plain number ('1')."""
+    return [f"{c} ({u})" if u and u != "1" and not u.startswith("→") else c
+            for c, u in zip(t.columns, t.units, strict=True)]
+
+
 def _html_table(t: TableBlock) -> str:
     out = []
     if t.title:
@@ -279,12 +295,8 @@ def _html_table(t: TableBlock) -> str:
     out.append('<div class="scroll"><table>')
     num = t.numeric
     out.append("<thead><tr>" + "".join(
-        f'<th{" class=n" if n else ""}>{html.escape(c)}</th>'
-        for c, n in zip(t.columns, num, strict=True)) + "</tr>")
-    if any(t.units):
-        out.append('<tr class="units">' + "".join(
-            f'<th{" class=n" if n else ""}>{html.escape(u)}</th>'
-            for u, n in zip(t.units, num, strict=True)) + "</tr>")
+        f'<th{" class=n" if n else ""}>{html.escape(h)}</th>'
+        for h, n in zip(header_cells(t), num, strict=True)) + "</tr>")
     out.append("</thead><tbody>")
     for row in t.rows:
         cells = []
@@ -353,9 +365,8 @@ def _md_table(t: TableBlock) -> str:
     out = []
     if t.title:
         out.append(f"**{t.title}**\n")
-    # "→ unit" (the unit is in that column of the row) needs no header note in markdown.
-    head = [f"{c} ({u})" if u and not u.startswith("→") else c
-            for c, u in zip(t.columns, t.units, strict=True)]
+    # "→ unit" (the unit is in that column of the row) needs no header note.
+    head = header_cells(t)
     out.append("| " + " | ".join(_md_escape(h) for h in head) + " |")
     out.append("|" + "|".join("---:" if n else "---" for n in t.numeric) + "|")
     for row in t.rows:

@@ -38,8 +38,10 @@ class Page:
     by name, so a section can show one (``data_table``) and the rest are listed at the end.
     """
 
-    def __init__(self, out: Path, title: str, tables: Mapping | None = None):
+    def __init__(self, out: Path, title: str, tables: Mapping | None = None,
+                 study: str | None = None):
         self.out = Path(out)
+        self.study = study
         self.tables = dict(tables or {})
         self.doc = Document(title)
         self.figures: list[str] = []
@@ -80,7 +82,9 @@ class Page:
 
     def figure(self, stem: str, build: Callable, caption: str, alt: str = "") -> None:
         """Draw ``build()``, save it as figures/<stem>.png and .pdf, and add it with its
-        caption."""
+        caption (which names the study)."""
+        if self.study:
+            caption = f"{caption.rstrip()} Study `{self.study}`."
         try:
             fig = build()
             F.save_figure(fig, self.out / "figures" / stem)

@@ -117,18 +117,41 @@ def monte_carlo_outputs(page: Page, study, mc, outputs: Mapping, flags: Mapping,
                           [False, True]))
 
 
-def sensitivities(page: Page, outputs: Mapping) -> None:
-    """Tornado chart and table of the linearised contributions |J| sigma."""
+def _measured_sd(comparison) -> dict:
+    """{output: measured SD} of a seed experiment set beside the study (or {})."""
+    rows = getattr(comparison, "rows", None) or {}
+    return {k: float(r.seed_sd) for k, r in rows.items() if getattr(r, "seed_sd", None)}
+
+
+def sensitivities(page: Page, outputs: Mapping, linear=None, comparison=None,
+                  samples: int | None = None) -> None:
+    """Variance shares that add up (with ``linear``, the LinearResult) and the table of
+    the linearised sensitivities and contributions |J| sigma."""
     if not any(o.sensitivities for o in outputs.values()):
         return
+    from ..analyses.common import variance_budget
+
     page.section("Linearised contributions", "sensitivities")
-    page.figure(
-        "tornado", lambda: F.tornado_figure(outputs),
-        "Contribution |J|σ of each error source to the SD of the θ2, θ4, Z and tip errors "
-        "(first-order, from the autodiff Jacobian J at the sources' expectations and the "
-        "sources' SDs σ; RMS over the targets; the 10 largest per output). For independent "
-        "sources the squares add up to the linear variance.",
-        alt="tornado chart of linearised contributions")
+    if linear is not None:
+        mc = samples is not None
+        budgets = [variance_budget(linear, n, outputs[n] if mc else None) for n in MAIN]
+        measured = _measured_sd(comparison)
+        what = (f"the Monte Carlo variance ({samples:,} samples per target)" if mc
+                else "the linearised variance")
+        ref = (" Vermillion dashed line: the seed's measured SD² in the same units, "
+               f"({comparison.label}); an arrow where it is off the scale."
+               if measured else "")
+        page.figure(
+            "variance_shares", lambda: F.variance_figure(budgets, measured),
+            f"Shares of {what} of the θ2, θ4 and Z errors, and of the mean square E[tip²] "
+            "of the tip error (a norm, whose variance does not split by source), averaged "
+            "over the targets: each source's first-order term (J_i σ_i)² (blue; J the "
+            "autodiff Jacobian at the sources' expectations), the cross terms of correlated "
+            "sources (purple)"
+            + (", and the residue Monte Carlo minus linear: nonlinearity and interactions "
+               "(orange, negative where the linear model overestimates)" if mc else "")
+            + ". The bars add up to 100 % (the grey line)." + ref,
+            alt="variance shares per source")
     rows = []
     for name in MAIN:
         sens = outputs[name].sensitivities or {}
@@ -188,14 +211,20 @@ def variants(page: Page, study, results: Mapping, comparisons: Mapping) -> None:
                               [False, False] + [True] * (len(cols) - 3) + [False]))
 
 
-def convergence(page: Page, rows: Sequence) -> None:
+def convergence(page: Page, rows: Sequence, repeats: int = 16, reference_n: int = 2**16,
+                targets: int | None = None) -> None:
     page.section("Convergence of the mean", "convergence")
+    ref = f"a {reference_n:,}-point scrambled Sobol' reference (another seed)"
     page.figure(
-        "convergence", lambda: F.convergence_figure(rows),
-        "RMS error of the Monte Carlo mean of the θ2, θ4, Z and tip errors against the "
-        "number of samples N for random, scrambled Sobol' and Latin-hypercube sampling (16 "
-        "repeats each, against a 2^16-point Sobol' reference); the dotted line falls as "
-        "N^-1/2, the rate of random sampling.", alt="log-log convergence of the mean")
+        "convergence",
+        lambda: F.convergence_figure(rows, repeats=repeats, reference=ref),
+        "RMS error of the Monte Carlo mean of the θ2, θ4, Z and tip errors (pooled over "
+        f"{'the ' + str(targets) + ' ' if targets else 'the '}targets) against the number of "
+        "samples N for random, scrambled Sobol' and Latin-hypercube sampling: each point is "
+        f"the RMS over {repeats} replications (independent seeds) of the mean's error "
+        f"against {ref}; the dotted line falls as N^-1/2, the rate of random sampling. "
+        "The reference's own error bounds what the lowest points can show.",
+        alt="log-log convergence of the mean")
     page.data_table("convergence", "RMS error of the mean (per sampler and N)")
 
 

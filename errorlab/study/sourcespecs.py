@@ -45,6 +45,7 @@ class SourceSpec:
     distribution: Distribution
     cost: float = 1.0  # relative cost of tightening (tolerance.allocation = "cost")
     cost_given: bool = False
+    floor: float = 0.0  # the smallest SD the source can be made (tolerance allocations)
 
 
 def parse_sources(path: str, section: str, table, scenario: Scenario, kind) -> dict:
@@ -67,7 +68,7 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
         raise unknown_source(path, key, name)
     if name in FUNCTION1_SOURCES and not scenario.through_image:
         raise unused_without_image(path, key)
-    cost = None
+    cost = floor = None
     if table == "default":
         dist = REGISTRY[name].default
     else:
@@ -77,6 +78,15 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
         if not isinstance(dkind, str) or dkind not in DISTRIBUTION_KEYS:
             raise reject(path, f"{key}.distribution", dkind, " / ".join(DISTRIBUTION_KEYS))
         cost = given.pop("cost", None)
+        floor = given.pop("floor", None)
+        if floor is not None:
+            if "sources.floor" not in kind.shared:
+                raise InputError(f"{path}: {key}.floor = {shown(floor)} is not used by kind = "
+                                 f"{kind.kind} (allowed: only with a kind that allocates "
+                                 "tolerances, e.g. tolerance; remove it)")
+            if not is_number(floor) or floor < 0:
+                raise reject(path, f"{key}.floor", floor,
+                             f"a finite number >= 0 (an SD in {REGISTRY[name].unit})")
         if cost is not None:
             if "sources.cost" not in kind.shared:
                 raise InputError(f"{path}: {key}.cost = {shown(cost)} is not used by kind = "
@@ -87,7 +97,7 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
         keys = DISTRIBUTION_KEYS[dkind]
         for k, v in given.items():
             if k not in keys:
-                allowed = ", ".join(("distribution",) + keys + ("cost",))
+                allowed = ", ".join(("distribution",) + keys + ("cost", "floor"))
                 raise InputError(f"{path}: {key}.{k} = {shown(v)} is not used by a {dkind} "
                                  f"distribution (allowed for {dkind}: {allowed})")
             if not is_number(v):
@@ -109,7 +119,12 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
                          f"within [low, high] = [{given['low']:g}, {given['high']:g}]")
         dist = Distribution(dkind, **{k: float(v) for k, v in given.items()})
     check_reach(path, key, name, dist, scenario)
-    return SourceSpec(dist, 1.0 if cost is None else float(cost), cost is not None)
+    if floor is not None and floor > dist.sd_equivalent + 1e-12:
+        raise reject(path, f"{key}.floor", floor, f"<= the source's SD "
+                     f"{dist.sd_equivalent:g} {REGISTRY[name].unit} (the floor is the best "
+                     "the source can be made)")
+    return SourceSpec(dist, 1.0 if cost is None else float(cost), cost is not None,
+                      0.0 if floor is None else float(floor))
 
 
 def unknown_source(path: str, key: str, name: str) -> InputError:

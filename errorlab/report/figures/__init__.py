@@ -17,12 +17,15 @@ _NAMES = {
     "convergence": ("convergence_figure", "plot_convergence"),
     "distributions": ("distributions_figure", "plot_histogram", "rebin_histogram"),
     "fundus": ("PROJECTION", "fundus_figure", "plot_fundus_map", "plot_landing_ellipses"),
-    "sensitivity": ("plot_sobol", "plot_tornado", "select_sobol_sources", "sobol_figure",
-                    "tornado_figure"),
+    "sensitivity": ("plot_sobol", "plot_tornado", "plot_variance_shares",
+                    "select_sobol_sources", "sobol_figure", "tornado_figure",
+                    "variance_figure"),
     "style": ("COLUMN_WIDTH_IN", "DPI", "NOISE", "STYLE", "new_figure", "output_label",
               "png_width_px", "save_figure", "source_label"),
-    "sweep": ("plot_sweep", "sweep_figure", "sweep_legend_handles"),
-    "tolerance": ("plot_allocation", "plot_tolerance_curves"),
+    "sweep": ("plot_slopes", "plot_sweep", "plot_visible_sweep",
+              "slopes_figure", "sweep_figure", "sweep_legend_handles", "visible_sweep_figure"),
+    "tolerance": ("SPEC_COLOURS", "allocation_figure", "plot_allocation", "plot_probability",
+                  "probability_figure", "spec_colour"),
 }
 _MODULE_OF = {name: module for module, names in _NAMES.items() for name in names}
 

@@ -11,7 +11,6 @@ from matplotlib.figure import Figure
 
 from ...outputs import MAIN
 from .style import (
-    COLUMN_WIDTH_IN,
     CYCLE,
     LINESTYLES,
     MARKERS,
@@ -20,7 +19,7 @@ from .style import (
     new_figure,
     output_label,
     output_unit,
-    power_of_ten,
+    plain_log_ticks,
     styled,
 )
 
@@ -55,7 +54,11 @@ def plot_convergence(rows: Sequence, *, output: str, ax: Axes | None = None) -> 
         ns = sorted({int(r.samples) for r in rows})
         ax.set_xticks(ns, [f"{n:g}" for n in ns], rotation=45)
         ax.minorticks_off()
-        ax.yaxis.set_major_formatter(mpl.ticker.FuncFormatter(power_of_ten))
+        vals = [getattr(r, key) for r in rows if getattr(r, key) and getattr(r, key) > 0]
+        if ref_line is not None:
+            vals += list(ref_line[1])
+        # 1, 2, 5 x 10^k as plain numbers: at least two labelled ticks on every panel
+        plain_log_ticks(ax.yaxis, min(vals), max(vals))
         ax.yaxis.set_minor_locator(mpl.ticker.LogLocator(subs="auto"))
         ax.yaxis.set_minor_formatter(mpl.ticker.NullFormatter())
     else:
@@ -68,12 +71,23 @@ def plot_convergence(rows: Sequence, *, output: str, ax: Axes | None = None) -> 
 
 
 @styled
-def convergence_figure(rows: Sequence, names: Sequence[str] = MAIN) -> Figure:
-    fig = new_figure(COLUMN_WIDTH_IN, 3.6)
-    axs = fig.subplots(2, 2).ravel()
+def convergence_figure(rows: Sequence, names: Sequence[str] = MAIN, repeats: int | None = None,
+                       reference: str | None = None) -> Figure:
+    """plot_convergence for each output in one row at full width; ``repeats`` (the
+    replications behind each RMS error) and ``reference`` (what the error is measured
+    against) are stated on the figure."""
+    fig = new_figure(6.8, 2.3)
+    axs = fig.subplots(1, len(names)).ravel()
     for ax, name in zip(axs, names, strict=False):
         plot_convergence(rows, output=name, ax=ax)
-    for ax in axs[len(names):]:
-        ax.set_axis_off()
+    for ax in axs[1:]:
+        ax.set_ylabel("")
+    axs[0].set_ylabel("RMS error of the mean (unit\nof the panel: deg or mm)")
+    for ax, name in zip(axs, names, strict=False):
+        ax.set_title(f"{output_label(name, unit=False)} ({output_unit(name)})", loc="left")
     legend_from(fig, axs, ncol=4)
+    if repeats or reference:
+        text = "; ".join(t for t in (f"{repeats} replications per point" if repeats else "",
+                                     f"error against {reference}" if reference else "") if t)
+        fig.text(0.5, 0.0, text, ha="center", va="top", fontsize=6.5, color="0.25")
     return fig

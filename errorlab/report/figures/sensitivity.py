@@ -14,7 +14,10 @@ from .style import (
     BLUE,
     COLUMN_WIDTH_IN,
     NOISE,
+    ORANGE,
+    PURPLE,
     SKY,
+    VERMILLION,
     axes_for,
     legend_from,
     new_figure,
@@ -106,7 +109,7 @@ def select_sobol_sources(indices: Mapping[str, Mapping], min_total: float = 0.00
 
 @styled
 def plot_sobol(indices: Mapping[str, Mapping], *, output: str, min_total: float = 0.005,
-               top: int = 10, ax: Axes | None = None) -> Axes:
+               top: int = 10, title: str | None = None, ax: Axes | None = None) -> Axes:
     """First-order and total Sobol' indices with their bootstrap intervals, one pair of
     bars per source (sources as in select_sobol_sources).
 
@@ -136,7 +139,8 @@ def plot_sobol(indices: Mapping[str, Mapping], *, output: str, min_total: float 
     ax.set_xlim(min(-0.05, lo_all - 0.02), max(1.05, hi_all + 0.02))
     ax.axvline(0, color="0.5", lw=0.5)
     ax.set_xlabel("Sobol' index (fraction of variance)")
-    ax.set_title(output_label(output, unit=False) + ("\n" if left else ""), loc="left")
+    ax.set_title((title or output_label(output, unit=False)) + ("\n" if left else ""),
+                 loc="left")
     if left:
         ax.set_title(f"{left} more with total ≤ {min_total:g}", loc="right", fontsize=7,
                      color="0.3")
@@ -147,13 +151,108 @@ def plot_sobol(indices: Mapping[str, Mapping], *, output: str, min_total: float 
 
 @styled
 def sobol_figure(indices: Mapping[str, Mapping], names: Sequence[str] | None = None,
-                 min_total: float = 0.005, top: int = 10) -> Figure:
+                 min_total: float = 0.005, top: int = 10, ncol: int = 1,
+                 titles: Mapping[str, str] | None = None) -> Figure:
+    """plot_sobol for each output in ``names``, in ``ncol`` columns (full width for
+    more than one), with one legend."""
     names = [n for n in (names or indices) if n in indices]
     counts = [max(len(select_sobol_sources(indices[n], min_total, top)[0]), 1) for n in names]
-    heights = [0.55 + 0.2 * c for c in counts]
-    fig = new_figure(COLUMN_WIDTH_IN, sum(heights) + 0.3)
-    axs = np.atleast_1d(fig.subplots(len(names), 1, height_ratios=heights))
-    for ax, n in zip(axs, names, strict=True):
-        plot_sobol(indices[n], output=n, min_total=min_total, top=top, ax=ax)
+    ncol = max(1, min(ncol, len(names)))
+    nrow = int(np.ceil(len(names) / ncol))
+    heights = [0.55 + 0.2 * max(counts[r * ncol:(r + 1) * ncol]) for r in range(nrow)]
+    fig = new_figure(COLUMN_WIDTH_IN if ncol == 1 else 6.8, sum(heights) + 0.3)
+    axs = np.atleast_1d(fig.subplots(nrow, ncol, height_ratios=heights, squeeze=False)).ravel()
+    for ax, n in zip(axs, names, strict=False):
+        plot_sobol(indices[n], output=n, min_total=min_total, top=top,
+                   title=(titles or {}).get(n), ax=ax)
+    for ax in axs[len(names):]:
+        ax.set_axis_off()
     legend_from(fig, axs[:1], ncol=2)
+    return fig
+
+
+def _share_bars(budget, top: int) -> list:
+    """(label, share, colour) of a VarianceBudget: the largest sources, the rest as one
+    bar, the cross terms, the nominal offset and the Monte Carlo residue."""
+    items = sorted(budget.sources.items(), key=lambda kv: -kv[1])
+    bars = [(k, v, BLUE) for k, v in items[:top]]
+    rest = items[top:]
+    if rest:
+        bars.append((f"{len(rest)} other sources", sum(v for _, v in rest), SKY))
+    if abs(budget.correlation) > 1e-3:
+        bars.append(("correlation (cross terms)", budget.correlation, PURPLE))
+    if abs(budget.nominal) > 1e-3:
+        bars.append(("nominal offset²", budget.nominal, "0.5"))
+    if budget.residue is not None:
+        bars.append(("nonlinearity and interactions (Monte Carlo − linear)", budget.residue,
+                     ORANGE))
+    return bars
+
+
+@styled
+def plot_variance_shares(budget, *, top: int = 8, measured_sd: float | None = None,
+                         ax: Axes | None = None) -> Axes:
+    """Horizontal bars that add up to 100 %: each source's first-order share of an
+    output's Monte Carlo variance (mean square for a norm), the cross terms, and the
+    residue Monte Carlo minus linear. ``measured_sd``: a measured SD drawn as the
+    reference line measured SD² / model variance (an arrow when it is off the scale).
+
+    budget: ``analyses.common.VarianceBudget``.
+    """
+    bars = _share_bars(budget, top)
+    ax = axes_for(ax, 0.5 + 0.14 * max(len(bars), 2))
+    y = np.arange(len(bars))[::-1]
+    vals = np.array([100.0 * v for _, v, _ in bars])
+    ax.barh(y, vals, height=0.7, color=[c for *_, c in bars])
+    ax.set_yticks(y, [lab for lab, *_ in bars])
+    hi = max(100.0, float(vals.max()) if vals.size else 100.0)
+    lo = min(0.0, float(vals.min()) if vals.size else 0.0)
+    for yi, v in zip(y, vals, strict=True):
+        ax.text(v + 0.01 * hi if v >= 0 else v - 0.01 * hi, yi, f"{v:.2g} %", va="center",
+                ha="left" if v >= 0 else "right", fontsize=6.5)
+    unit = output_unit(budget.output)
+    root = np.sqrt(budget.total)
+    what = "root mean square" if budget.quantity == "mean square" else "SD"
+    src = "Monte Carlo" if budget.monte_carlo else "linear"
+    title = f"{src} {what} {root:.3g} {unit}"
+    right = 1.22 * hi
+    if measured_sd is not None and budget.total > 0:
+        ratio = 100.0 * measured_sd**2 / budget.total
+        title += f"; measured SD {measured_sd:.3g} {unit}"
+        if ratio <= 4 * hi:
+            right = max(right, 1.12 * ratio)
+            ax.axvline(ratio, color=VERMILLION, lw=0.9, ls="--")
+            ax.text(ratio, 1.0, " measured SD²", color=VERMILLION, fontsize=6.5,
+                    transform=ax.get_xaxis_transform(), ha="left", va="bottom")
+        else:
+            ax.annotate(f"measured SD² = {ratio / 100:.3g} × this total →",
+                        xy=(1.0, 1.0), xycoords="axes fraction", ha="right", va="bottom",
+                        fontsize=6.5, color=VERMILLION)
+    ax.axvline(100.0, color="0.3", lw=0.7)
+    ax.axvline(0.0, color="0.5", lw=0.5)
+    ax.set_xlim(lo * 1.25 if lo < 0 else 0.0, right)
+    ax.set_ylim(-0.6, len(bars) - 0.4)
+    ax.set_title(output_label(budget.output, unit=False) + "\n", loc="left")
+    ax.set_title(title, loc="right", fontsize=6.5, color="0.3")
+    ax.set_xlabel(f"share of the {src} {budget.quantity} (%)")
+    ax.xaxis.set_major_locator(MaxNLocator(6))
+    return ax
+
+
+@styled
+def variance_figure(budgets: Sequence, measured: Mapping | None = None,
+                    top: int = 8) -> Figure:
+    """plot_variance_shares for each output, in two columns at full width. measured:
+    {output: measured SD} (a seed experiment's), drawn as reference lines."""
+    n = len(budgets)
+    counts = [len(_share_bars(b, top)) for b in budgets]
+    ncol = 2 if n > 1 else 1
+    nrow = int(np.ceil(n / ncol))
+    heights = [0.62 + 0.14 * max(counts[r * ncol:(r + 1) * ncol]) for r in range(nrow)]
+    fig = new_figure(6.8 if ncol == 2 else COLUMN_WIDTH_IN, sum(heights) + 0.1)
+    axs = np.atleast_1d(fig.subplots(nrow, ncol, height_ratios=heights, squeeze=False)).ravel()
+    for ax, b in zip(axs, budgets, strict=False):
+        plot_variance_shares(b, top=top, measured_sd=(measured or {}).get(b.output), ax=ax)
+    for ax in axs[n:]:
+        ax.set_axis_off()
     return fig

@@ -1,81 +1,107 @@
-"""Tolerance figures: allowed SD of each source against the limit, and the allocation."""
+"""Tolerance figures: P(spec) against each source's SD (the others held), and the
+allocation. One colour per spec throughout (``spec_colour``)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from .style import (
     BLACK,
     BLUE,
-    CYCLE,
-    LINESTYLES,
-    MARKERS,
-    VERMILLION,
+    GREEN,
+    ORANGE,
+    PURPLE,
+    SKY,
+    YELLOW,
     axes_for,
     finite_or_none,
     legend_below,
-    output_label,
-    output_unit,
+    legend_from,
+    new_figure,
     plain_log_ticks,
     styled,
 )
 
+SPEC_COLOURS = (BLUE, ORANGE, GREEN, PURPLE, SKY, "#999999", BLACK, YELLOW)
+
+
+def spec_colour(k: int) -> str:
+    """The colour of the k-th spec, the same in every tolerance figure."""
+    return SPEC_COLOURS[k % len(SPEC_COLOURS)]
+
 
 @styled
-def plot_tolerance_curves(curves, current_sd: Mapping[str, float], *,
-                          ax: Axes | None = None) -> Axes:
-    """Allowed SD of each source (alone) vs the spec limit, normalised by the source's
-    current SD, so that sources of different units share one axis and the line at 1
-    reads directly: below it the source must be made more precise than it is now.
+def plot_probability(curves, source: str, *, marks=None, ax: Axes | None = None) -> Axes:
+    """P(spec) against the SD of ``source`` (as a multiple of its current SD), the
+    others held, one line per spec with its probability as a dashed line of the same
+    colour.
 
-    curves: ``ToleranceCurves`` (outputs, probability, limits, sources {source: [allowed
-    sd per limit]}, unit); current_sd {source: current SD}. Sources
-    without a current SD, or whose allowed SD is unbounded at every limit, are left out.
+    curves: ``ProbabilityCurves`` (scales, current_sd, unit, floor, specs [{label,
+    probability}], probability {spec: {source: [P per scale]}}); marks: {spec label:
+    Conditional} of this source alone (drawn as circles where a tolerance exists).
     """
-    ax = axes_for(ax, 4.0)
-    limits = np.asarray(curves.limits, dtype=float)
-    ratios = {}
-    for i, (s, vals) in enumerate(curves.sources.items()):
-        cur = finite_or_none(current_sd.get(s))
-        if not cur or cur <= 0:
-            continue
-        allowed = [finite_or_none(v) for v in vals]
-        r = np.array([np.nan if v is None else v for v in allowed]) / cur
-        if np.any(np.isfinite(r) & (r > 0)):
-            ratios[s] = (i, r)
-    order = sorted(ratios, key=lambda s: np.nanmin(ratios[s][1]))
-    for j, s in enumerate(order):
-        _, r = ratios[s]
-        ok = np.isfinite(r) & (r > 0)
-        ax.plot(limits[ok], r[ok], color=CYCLE[j % len(CYCLE)],
-                ls=LINESTYLES[(j // len(CYCLE)) % len(LINESTYLES)],
-                marker=MARKERS[j % len(MARKERS)], ms=2.5, label=s)
-    ax.axhline(1.0, color="0.3", lw=0.8, ls="--", label="allowed = current SD")
-    vals = np.concatenate([r[np.isfinite(r) & (r > 0)] for _, r in ratios.values()]) \
-        if ratios else np.array([1.0])
-    if vals.max() / max(vals.min(), 1e-300) > 10:
-        ax.set_yscale("log")
-        plain_log_ticks(ax.yaxis, min(vals.min(), 1.0), max(vals.max(), 1.0))
-    if limits.size > 1 and limits.min() > 0 and limits.max() / limits.min() > 4:
-        ax.set_xscale("log")
-        plain_log_ticks(ax.xaxis, limits.min(), limits.max())
-    parts = list(curves.outputs)
-    names = " and ".join(f"|{output_label(o, unit=False)}|" for o in parts)
-    unit = "/".join(dict.fromkeys(output_unit(o) for o in parts))
-    ax.set_xlabel(f"spec limit on {names} ({unit})")
-    ax.set_ylabel("allowed SD / current SD")
-    ax.set_title(f"each source alone, P(within limit) ≥ {curves.probability:g}", loc="left")
-    if order:
-        ax.legend(**legend_below(ax, 0.36), ncol=2, handlelength=2.4, columnspacing=1.0)
+    ax = axes_for(ax, 2.2)
+    x = np.asarray(curves.scales, dtype=float)
+    for k, sp in enumerate(curves.specs):
+        colour = spec_colour(k)
+        ax.plot(x, curves.probability[sp["label"]][source], color=colour, marker="o", ms=2.0,
+                lw=1.0, label=sp["label"])
+        ax.axhline(sp["probability"], color=colour, lw=0.7, ls="--")
+        m = (marks or {}).get(sp["label"])
+        if m is not None and m.feasible and np.isfinite(m.scale) and m.scale <= x.max():
+            ax.plot([m.scale], [sp["probability"]], marker="o", ms=4, mfc="white",
+                    mec=colour, mew=1.0, ls="none", zorder=5)
+    ax.axvline(1.0, color="0.4", lw=0.6, ls=":")
+    floor = finite_or_none(curves.floor.get(source)) or 0.0
+    cur = curves.current_sd[source]
+    if floor > 0:
+        ax.axvspan(0.0, floor / cur, color="0.85", lw=0, zorder=0)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlim(0.0, x.max())
+    ax.set_title(f"{source}\n(current SD {cur:.3g} {curves.unit.get(source, '')})", loc="left",
+                 fontsize=6.5)
+    ax.set_xlabel("SD / current SD")
+    ax.set_ylabel("P(spec)")
     return ax
 
 
 @styled
-def plot_allocation(specs: Sequence, *, ax: Axes | None = None) -> Axes:
+def probability_figure(curves, marks=None, ncol: int = 4) -> Figure:
+    """plot_probability for every source (a grid of panels sharing the P axis), the
+    sources ordered by how much P(spec) falls between 0 and 3 x their current SD; the
+    specs' legend on top. marks: {spec label: {(source,): Conditional}}."""
+    first = curves.specs[0]["label"]
+
+    def drop(s):
+        p = curves.probability[first][s]
+        return p[0] - p[-1]
+
+    sources = sorted(curves.current_sd, key=lambda s: -drop(s))
+    nrow = int(np.ceil(len(sources) / ncol))
+    fig = new_figure(6.8, 0.5 + 1.45 * nrow)
+    axs = np.atleast_1d(fig.subplots(nrow, ncol, sharey=True, squeeze=False)).ravel()
+    for ax, s in zip(axs, sources, strict=False):
+        m = {label: per.get((s,)) for label, per in (marks or {}).items()}
+        plot_probability(curves, s, marks=m, ax=ax)
+    for i, ax in enumerate(axs):
+        if i >= len(sources):
+            ax.set_axis_off()
+        elif i % ncol:
+            ax.set_ylabel("")
+        if i < len(sources) and i < len(sources) - ncol:
+            ax.set_xlabel("")
+    legend_from(fig, axs[:1], ncol=1)
+    return fig
+
+
+@styled
+def plot_allocation(specs: Sequence, *, colours: Sequence | None = None,
+                    ax: Axes | None = None) -> Axes:
     """Factor current SD / allocated SD per source for each spec (log scale, one bar
     per spec and source); beyond the line at 1 the source must be made more precise.
 
@@ -106,14 +132,15 @@ def plot_allocation(specs: Sequence, *, ax: Axes | None = None) -> Axes:
                          for s in sources], dtype=float)
         vals_all.extend(v for v in vals if np.isfinite(v) and v > 0)
         off = (n_spec - 1) / 2 * h - k * h
-        if n_spec == 1:
-            colours = [VERMILLION if v > 1 else BLUE for v in np.nan_to_num(vals)]
-        else:
-            colours = CYCLE[k % len(CYCLE)]
         # Bars grow from the line at 1: right of it the source must improve by the factor.
         v = np.where(np.isfinite(vals) & (vals > 0), vals, 1.0)
-        ax.barh(y + off, v - 1.0, height=h * 0.9, left=1.0, color=colours,
-                label=sp.label)
+        colour = colours[k] if colours is not None else spec_colour(k)
+        bars = ax.barh(y + off, v - 1.0, height=h * 0.9, left=1.0, color=colour,
+                       label=sp.label)
+        for bar, s in zip(bars, sources, strict=True):
+            if s in alloc and getattr(alloc[s], "at_floor", False):
+                bar.set_hatch("////")
+                bar.set_edgecolor("white")
     ax.set_xscale("log")
     if vals_all:
         lo, hi = min(vals_all + [1.0]), max(vals_all + [1.0])
@@ -124,14 +151,32 @@ def plot_allocation(specs: Sequence, *, ax: Axes | None = None) -> Axes:
     if len(sources):
         ax.set_ylim(-0.6, len(sources) - 0.4)
     ax.set_xlabel("current SD / allocated SD")
+    # (in grey: the colours mean the specs, as in the P(spec) figure)
     ax.text(1.0, 1.0, "  must improve →", transform=ax.get_xaxis_transform(), ha="left",
-            va="bottom", fontsize=7, color=VERMILLION)
+            va="bottom", fontsize=7, color="0.25")
     ax.text(1.0, 1.0, "← has margin  ", transform=ax.get_xaxis_transform(), ha="right",
-            va="bottom", fontsize=7, color=BLUE)
-    below = legend_below(ax, 0.32)
-    if n_spec > 1:
-        ax.legend(**below)
-    else:
-        ax.legend(handles=[Patch(color=VERMILLION, label="must improve (> 1)"),
-                           Patch(color=BLUE, label="meets now (≤ 1)")], **below)
+            va="bottom", fontsize=7, color="0.25")
+    handles = [Patch(color=colours[k] if colours is not None else spec_colour(k),
+                     label=sp.label) for k, sp in enumerate(specs)]
+    if any(getattr(a, "at_floor", False) for sp in specs for a in sp.allocation.values()):
+        handles.append(Patch(facecolor="0.6", edgecolor="white", hatch="////",
+                             label="held at its floor"))
+    ax.legend(handles=handles, **legend_below(ax, 0.32))
     return ax
+
+
+@styled
+def allocation_figure(specs: Sequence) -> Figure:
+    """plot_allocation at full width; specs no allocation can meet (``feasible`` False)
+    are left out and named under the chart."""
+    shown = [s for s in specs if getattr(s, "feasible", True)]
+    left = [s for s in specs if not getattr(s, "feasible", True)]
+    n = len({nm for s in shown for nm in s.allocation})
+    fig = new_figure(6.8, 1.0 + 0.12 * max(len(shown), 1) * max(n, 2) + 0.18 * len(specs))
+    ax = fig.add_subplot()
+    plot_allocation(shown, ax=ax, colours=[spec_colour(specs.index(s)) for s in shown])
+    if left:
+        fig.text(0.01, 0.0, "Not shown (no allocation meets it with the floors stated): "
+                 + "; ".join(s.label for s in left), fontsize=6.5, color="0.25", ha="left",
+                 va="bottom")
+    return fig
