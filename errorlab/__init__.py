@@ -46,7 +46,7 @@ _PUBLIC = {
     "Problem": "errorlab.propagate.problem", "run_montecarlo": "errorlab.propagate.montecarlo",
     "linearise": "errorlab.propagate.linear",
     "load_study": "errorlab.study", "parse_study": "errorlab.study",
-    "run_study": "errorlab.runner",
+    "run_study": "errorlab.runner", "load_result": "errorlab.tables",
     "InputError": "errorlab.errors", "GeometryError": "errorlab.errors",
 }
 _ALIASES = {"SOURCES": "REGISTRY"}

@@ -107,6 +107,11 @@ def C(base, old, new, *expect):
     return Case(base, ((old, new),), expect)
 
 
+def TOL_ADD(text, *expect):  # noqa: N802 (a case constructor, like C)
+    """The tolerance study with ``text`` added after its [tolerance] probability."""
+    return C(TOL, "probability = 0.95\n", "probability = 0.95\n" + text, *expect)
+
+
 def without(text, section):
     """``text`` without the TOML table ``[section]`` (up to the next table)."""
     head, _, rest = text.partition(f"[{section}]\n")
@@ -335,6 +340,42 @@ STUDY_CASES = {
     "tol_probability_one": C(TOL, "probability = 0.95", "probability = 1.0",
                              "tolerance.probability", "1.0"),
     "tol_limit_negative": C(TOL, "limit = 1.0", "limit = -1.0", "tolerance.limit", "-1.0"),
+    "tol_combined_limits": TOL_ADD("[[tolerance.combined]]\noutputs = [\"tip_error_mm\", "
+                                   "\"tip_gap_mm\"]\nlimits = [0.5]\n",
+                                   "tolerance.combined[0].limits", "[0.5]",
+                                   "one limit per output"),
+    "tol_combined_unknown_output": TOL_ADD("[[tolerance.combined]]\noutputs = [\"tip_gap\"]\n"
+                                           "limits = [0.5]\n",
+                                           "tolerance.combined[0].outputs[0]", "'tip_gap'",
+                                           "did you mean 'tip_gap_mm'"),
+    "tol_combined_missing_limits": TOL_ADD("[[tolerance.combined]]\noutputs = [\"tip_gap_mm\"]\n",
+                                           "tolerance.combined[0].limits", "missing"),
+    "tol_combined_not_tables": TOL_ADD("combined = [1, 2]\n", "tolerance.combined", "[1, 2]"),
+    "tol_combined_unknown_key": TOL_ADD("[[tolerance.combined]]\noutputs = [\"tip_gap_mm\"]\n"
+                                        "limits = [0.5]\nlimt = 1\n",
+                                        "tolerance.combined[0].limt", "did you mean 'limits'"),
+    "tol_conditional_unknown": C(TOL, "probability = 0.95", "probability = 0.95\n"
+                                 "conditional = [\"joint_offset_theta2\"]",
+                                 "tolerance.conditional[0]", "'joint_offset_theta2'",
+                                 "did you mean 'joint_offset_theta2_deg'"),
+    "tol_conditional_not_random": C(TOL, "probability = 0.95", "probability = 0.95\n"
+                                    "conditional = [\"trocar_roll_deg\"]",
+                                    "tolerance.conditional[0]", "'trocar_roll_deg'",
+                                    "a random source of the study"),
+    "tol_conditional_group_of_all": C(TOL, "probability = 0.95", "probability = 0.95\n"
+                                      "conditional = [[\"joint_offset_theta2_deg\", "
+                                      "\"instrument_offset_x_mm\"]]",
+                                      "tolerance.conditional[0]", "leaves some source held"),
+    "tol_conditional_number": C(TOL, "probability = 0.95", "probability = 0.95\n"
+                                "conditional = [3]", "tolerance.conditional[0]", "3"),
+    "tol_floor_above_sd": C(TOL, "sd = 0.3", "sd = 0.3\nfloor = 0.5",
+                            "sources.instrument_offset_x_mm.floor", "0.5", "<= the source's SD"),
+    "tol_floor_negative": C(TOL, "sd = 0.3", "sd = 0.3\nfloor = -0.1",
+                            "sources.instrument_offset_x_mm.floor", "-0.1"),
+    "floor_in_montecarlo": C(MC, "sd = 0.5\n", "sd = 0.5\nfloor = 0.1\n",
+                             "sources.joint_offset_theta2_deg.floor", "kind = montecarlo"),
+    "landing_not_a_flag": C(MC, "seed = 4\n", "seed = 4\nlanding = 1\n", "analysis.landing",
+                            "true or false"),
     "tol_in_montecarlo": C(MC, "[analysis]", "[tolerance]\nlimit = 1.0\n[analysis]",
                            "tolerance", "kind = tolerance"),
     # --- 2. sweeps, at parse time ----------------------------------------------------------
@@ -598,6 +639,13 @@ CLI_CASES = {
     "samples_override_not_power_of_two": (["run", "{sobol}", "--samples", "300", "--out", "o"],
                                           ("--samples", "300", "power of two")),
     "study_missing": (["run", "missing.toml"], ("missing.toml", "no such study file")),
+    "new_unknown_kind": (["new", "sweeep"], ("KIND", "'sweeep'", "did you mean 'sweep'")),
+    "new_over_a_file": (["new", "sweep", "--out", "notes.txt"],
+                        ("--out notes.txt", "already exists")),
+    "new_in_a_missing_folder": (["new", "sweep", "--out", "nowhere/s.toml"],
+                                ("--out nowhere/s.toml", "does not exist")),
+    "check_missing": (["check", "missing.toml"], ("missing.toml", "no such study file")),
+    "check_bad_key": (["check", "{tol_typo}"], ("tolerance.limt", "did you mean 'limit'")),
     "study_is_folder": (["run", "results"], ("results", "folder")),
     "study_binary": (["run", "{binary}"], ("binary.toml", "UTF-8")),
     "study_bad_toml": (["run", "{badtoml}"], ("bad.toml", "not valid TOML")),
@@ -666,6 +714,7 @@ def test_bad_cli_call(name, sandbox, no_compute, capsys):
     (sandbox / "deep.toml").write_text("[scenario]\ntargets_deg = " + "[" * 600 + "]" * 600)
     (sandbox / "huge.toml").write_text(MC + "# " + "x" * 2**20 + "\n")
     (sandbox / "sweep.toml").write_text(SWEEP)
+    (sandbox / "tol_typo.toml").write_text(TOL.replace("limit = 1.0", "limt = 1.0"))
     (sandbox / "named.toml").write_text(MC.replace("[study]", "[study]\nname = \"old\""))
     (sandbox / "out" / "old").mkdir(parents=True)
     (sandbox / "out" / "old" / "mine.txt").write_text("mine")
@@ -681,7 +730,8 @@ def test_bad_cli_call(name, sandbox, no_compute, capsys):
     argv = [a.format(good=good, sobol=sobol, binary=binary, badtoml=bad,
                      fifo=sandbox / "fifo.toml", deep=sandbox / "deep.toml",
                      huge=sandbox / "huge.toml", sweep=sandbox / "sweep.toml",
-                     named_results=sandbox / "named.toml") for a in argv]
+                     named_results=sandbox / "named.toml",
+                     tol_typo=sandbox / "tol_typo.toml") for a in argv]
     before = _tree(sandbox.parent)
     rc = _run(argv)
     line = _one_line(capsys.readouterr().err)

@@ -152,3 +152,35 @@ def test_map_page_in_headless_chromium(ran, tmp_path):
         assert len(browser.find_elements(By.CSS_SELECTOR, "#ellipses path")) == 4
     finally:
         browser.quit()
+
+
+def test_landing_at_the_study_targets_matches_the_map(ran):
+    """analysis.landing's two code paths against the map's: the Monte Carlo ellipse at the
+    study's target (the pole) from the same draws, and the linear one from linearise's
+    jacfwd projected on the tangent basis against the map's central differences."""
+    from errorlab.analyses import common
+    from errorlab.analyses.landingtargets import landing_at_targets
+    from errorlab.propagate.linear import linearise
+
+    _, done, _ = ran
+    study = parse_study(STUDY)
+    got = landing_at_targets(study, linearise(common.problem_of(study))).targets[0]
+    pole = done.tables["map"].iloc[0]
+    for field, col in (("sd_right_mm", "landing_sd_right_mm"), ("sd_up_mm", "landing_sd_up_mm"),
+                       ("corr", "landing_corr")):
+        assert getattr(got.monte_carlo, field) == pytest.approx(pole[col], rel=1e-9, abs=1e-12)
+    for field, col in (("sd_right_mm", "linear_sd_right_mm"), ("sd_up_mm", "linear_sd_up_mm")):
+        assert getattr(got.linear, field) == pytest.approx(pole[col], rel=1e-6)
+
+
+def test_load_result_gives_the_tables(ran):
+    import errorlab
+
+    out, done, summary = ran
+    r = errorlab.load_result(out)
+    assert "map" in r and list(r.map.columns) == list(done.tables["map"].columns)
+    np.testing.assert_allclose(r.map.tip_error_mean_mm, done.tables["map"].tip_error_mean_mm)
+    with pytest.raises(KeyError, match="no such table"):
+        r["sweep"]
+    with pytest.raises(errorlab.InputError, match="not an errorlab result"):
+        errorlab.load_result(out / "figures")

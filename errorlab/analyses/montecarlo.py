@@ -25,11 +25,14 @@ from ..seed import MEASURED
 from ..study import BYTES_PER_ROW, NAME_TEXT, Study, analysis_key, source_specs, valid_name
 from . import common
 from .interface import Analysis, Cost, register
+from .landingtargets import landing_at_targets
+from .landingtargets import section as landing_section
 
 EXPERIMENTS = tuple(MEASURED)
 COMPARE = {"experiment": Choice("seed experiment to set beside", options=EXPERIMENTS)}
 ANALYSIS_KEYS = frozenset({"samples", "seed", "sampler", "chunk_size", "quantiles",
-                           "keep_samples", "compare_linear", "convergence", "thresholds"})
+                           "keep_samples", "compare_linear", "convergence", "thresholds",
+                           "landing"})
 MAX_VARIANTS = 20
 
 
@@ -66,6 +69,7 @@ class Result(NamedTuple):
     variants: dict  # {name: VariantResult}
     comparisons: list  # [Comparison]: the study's and its variants'
     convergence: list | None  # [ConvergenceRow]
+    landing: object = None  # landingtargets.Landing (analysis.landing)
 
 
 # --- parse -----------------------------------------------------------------------------------
@@ -126,6 +130,8 @@ def estimate(study: Study) -> Cost:
     if analysis["convergence"]:
         evaluations += (CONVERGENCE_REFERENCE + 3 * CONVERGENCE_REPEATS
                         * sum(CONVERGENCE_SAMPLES)) * t
+    if analysis.get("landing"):
+        evaluations += min(n, 65536) * t
     memory = min(analysis["chunk_size"], n) * t * BYTES_PER_ROW
     c = min(analysis["chunk_size"], n)
     shapes = (f"the model for chunks of {c:,} samples x {t} targets x 21 sources -> outputs "
@@ -167,8 +173,9 @@ def run(study: Study, progress: bool = False) -> Result:
         if vcmp is not None:
             comparisons.append(vcmp)
     conv = convergence_study(study) if analysis["convergence"] else None
+    landing = landing_at_targets(study, lin) if analysis.get("landing") else None
     return Result(mc, lin, outputs, common.flag_fractions(mc), cmp, variants, comparisons,
-                  conv)
+                  conv, landing)
 
 
 def convergence_study(study: Study) -> list:
@@ -207,6 +214,8 @@ def summary(study: Study, r: Result) -> dict:
         out["comparisons"] = r.comparisons
     if r.convergence is not None:
         out["convergence"] = r.convergence
+    if r.landing is not None:
+        out["landing"] = r.landing
     return out
 
 
@@ -229,6 +238,8 @@ def report(page, study: Study, r: Result) -> None:
     if r.variants:
         sections.variants(page, study, r.variants,
                           {c.variant: c for c in r.comparisons if c.variant != "base"})
+    if r.landing is not None:
+        landing_section(page, study, r.landing)
     if r.convergence is not None:
         sections.convergence(page, r.convergence, CONVERGENCE_REPEATS, CONVERGENCE_REFERENCE,
                              study.n_targets)

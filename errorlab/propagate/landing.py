@@ -161,3 +161,23 @@ def covariance_of(sd_right, sd_up, corr) -> np.ndarray:
     """2x2 covariance from the SDs along right and up and their correlation."""
     c = float(corr) * float(sd_right) * float(sd_up)
     return np.array([[float(sd_right) ** 2, c], [c, float(sd_up) ** 2]])
+
+
+LANDING_SAMPLES = 65536
+
+
+def linear_covariance(lin, scenario: Scenario, alpha_deg: float, beta_deg: float
+                      ) -> np.ndarray:
+    """(T, 2, 2) first-order covariance of the landing components from a linearisation
+    ``lin`` (``propagate.linear.LinearResult``: the world-frame landing offset's Jacobian)
+    and the nominal tilt: J = B R0^T J_d. Exact to first order where the nominal landing
+    offset is 0, as it is with the sources at zero mean (the tilt's own derivative then
+    multiplies a zero offset)."""
+    jd = lin.vector_jacobian[0]  # (T, 3, 21), landing offset (propagate.linear.NORMS[0])
+    a, b = np.radians(alpha_deg), np.radians(beta_deg)
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    body = np.einsum("ba,tbi->tai", ry @ rx, jd)  # R0^T J_d
+    right, up = (np.asarray(v) for v in tangent_basis(np.asarray(scenario.targets_deg)))
+    j = np.stack([np.einsum("ta,tai->ti", right, body), np.einsum("ta,tai->ti", up, body)], 1)
+    return np.einsum("tai,ij,tbj->tab", j, lin.source_covariance, j)

@@ -49,6 +49,8 @@ ANALYSIS: dict[str, dict[str, Field]] = {
         "bootstrap": Integer("bootstrap resamples (sobol; 0: no intervals)", 200, low=0,
                              high=10_000),
         "convergence": Flag("error of the mean vs N for random/sobol/lhs", False),
+        "landing": Flag("landing-error ellipses at the targets (a second Monte Carlo pass of "
+                        "up to 65536 samples; linearised with compare_linear)", False),
     },
     "analysis.thresholds": {
         name: Numbers(f"P(|{name}| <= t), t in the output's unit", low=0.0, low_open=True,
