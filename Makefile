@@ -1,0 +1,34 @@
+# The two commands of a fresh machine:
+#   make run    sets up .venv (when missing) and runs the main job
+#   make test   sets up .venv (when missing) and runs ruff and the tests
+# errorlab is installed into a virtual environment, so this works where the system
+# Python refuses `pip install` (PEP 668, as on Debian). Where Python's venv module is
+# missing (Debian without python3-venv) and we are root with apt-get, it is installed
+# first; otherwise the command says what to install.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: run test setup
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	@$(PYTHON) -c "import ensurepip, venv" 2>/dev/null || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-venv; \
+	  else \
+	    echo "make: Python's venv module is missing: install python3-venv (Debian, Ubuntu) and run make again" >&2; \
+	    exit 1; \
+	  fi; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	@touch $@
+
+run: setup
+	$(BIN)/errorlab run studies/paper_validation.toml --out out/paper_validation
+
+test: setup
+	$(BIN)/ruff check errorlab tests
+	$(BIN)/python -m pytest
