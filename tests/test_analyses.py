@@ -45,11 +45,34 @@ def test_seed_findings_are_computed_from_the_slopes():
             + rows("instrument_offset_y_mm", 0, 3.8) + rows("trocar_roll_deg", 0.0, 1.0)
             + rows("trocar_yaw_deg", 0.4, 0.04) + rows("eye_detection_x_deg", 0.0, 2.0)
             + rows("eye_detection_y_deg", 1.0, 0.0))
-    v = {f.finding: f.agrees for f in seed_findings(pd.DataFrame(base))}
-    assert v == {"1": True, "2": True, "4a": True, "4b": True, "5": True}
+    v = {f.finding: f.verdict for f in seed_findings(pd.DataFrame(base))}
+    assert v == {"1": "agrees", "2": "agrees", "4a": "agrees", "4b": "agrees", "5": "agrees"}
     flipped = (rows("robot_alignment_z_deg", 0.4, 0.3) + base[3:])
-    v = {f.finding: f.agrees for f in seed_findings(pd.DataFrame(flipped))}
-    assert v["1"] is False
+    v = {f.finding: f.verdict for f in seed_findings(pd.DataFrame(flipped))}
+    assert v["1"] == "differs"
+    # equal slopes are a tie, not a difference: theta2 and theta4 alike for the alignment,
+    # and the eye pose exactly as large as the trocar roll (errorlab's default belief)
+    tied = (rows("robot_alignment_z_deg", 0.4, 0.4) + base[3:15]
+            + rows("eye_detection_x_deg", 0.0, 1.0) + rows("eye_detection_y_deg", 0.9, 0.0))
+    v = {f.finding: f.verdict for f in seed_findings(pd.DataFrame(tied))}
+    assert v["1"] == "tie" and v["5"] == "tie"
+    smaller = base[:15] + rows("eye_detection_x_deg", 0.0, 0.5) + rows("eye_detection_y_deg",
+                                                                         0.5, 0.0)
+    assert {f.finding: f.verdict for f in seed_findings(pd.DataFrame(smaller))}["5"] == \
+        "differs"
+
+
+def test_option_alternatives_change_one_option_at_a_time():
+    from errorlab.model.scene import BeliefModel
+    from errorlab.seed.findings import option_alternatives
+
+    alts = option_alternatives(BeliefModel())
+    assert alts == [("trocar_position", "tracked"), ("placement_known", False),
+                    ("rcm", "believed_trocar"), ("eye_reference", "limbus"),
+                    ("trocar_angles", "placement")]
+    # from a tracked trocar, 'placement unknown' is refused by the model: left out
+    alts = option_alternatives(BeliefModel(trocar_position="tracked"))
+    assert ("placement_known", False) not in alts and ("trocar_position", "eye_pose") in alts
 
 
 TOL = {
@@ -109,6 +132,7 @@ def test_sobol_study_runs_and_ranks():
     assert idx["joint_offset_theta4_deg"]["total"] == pytest.approx(0.0, abs=0.02)
 
 
+@pytest.mark.slow  # a fresh process compiling for two devices
 def test_two_host_devices_bench_and_sharded_reduction():
     """As the command line runs: one XLA host device per core (here two, in a fresh
     process). The bench's keys are there, and the Monte Carlo chunk reduction, which
@@ -124,10 +148,13 @@ def test_two_host_devices_bench_and_sharded_reduction():
         from errorlab.devices import configure_host_devices
         configure_host_devices(2)
         import jax
-        jax.config.update("jax_enable_x64", True)
+        import errorlab
+        from errorlab.cache import enable_compilation_cache
+        errorlab.enable_x64()
+        enable_compilation_cache()  # the test run's cache (ERRORLAB_CACHE_DIR, conftest)
         assert len(jax.devices()) == 2
         from errorlab.bench.throughput import run_bench
-        r = run_bench(samples=65536, loop_samples=20, image=False)
+        r = run_bench(samples=65536, loop_samples=20, image=False, study=False)
         for k in ("samples_per_s", "montecarlo_samples_per_s", "draws_us_per_sample",
                   "model_us_per_sample",
                   "reference_loop_samples_per_s", "reference_vectorised_samples_per_s",

@@ -16,7 +16,9 @@ from errorlab.study import parse_study
 # docs/model.md section 13: how each source maps under the mirror M = diag(1, -1, 1).
 FLIPPED = {"robot_alignment_z_deg", "instrument_offset_x_mm", "joint_offset_theta2_deg",
            "trocar_yaw_deg", "trocar_placement_ring_mm", "trocar_detection_ring_mm",
-           "eye_tilt_x_deg", "eye_detection_x_deg", "kappa_deg", "microscope_level_x_deg"}
+           "eye_tilt_x_deg", "eye_detection_x_deg", "kappa_deg", "microscope_level_x_deg",
+           "trocar_pitch_deg", "eye_centre_y_mm", "eye_centre_detection_y_mm",
+           "rcm_offset_ring_mm", "target_phi_deg"}
 SIGNS = np.array([-1.0 if n in FLIPPED else 1.0 for n in reference.PERTURBATION_FIELDS])
 SD = {"robot_alignment_z_deg": 2.0, "instrument_offset_x_mm": 0.4,
       "instrument_offset_y_mm": 0.4, "joint_offset_theta2_deg": 1.0,
@@ -26,7 +28,11 @@ SD = {"robot_alignment_z_deg": 2.0, "instrument_offset_x_mm": 0.4,
       "trocar_detection_meridian_mm": 0.5, "eye_tilt_x_deg": 1.0, "eye_tilt_y_deg": 1.0,
       "eye_detection_x_deg": 1.0, "eye_detection_y_deg": 1.0, "kappa_deg": 2.0,
       "eye_radius_mm": 0.5, "d_pixel_percent": 1.0, "microscope_level_x_deg": 1.0,
-      "microscope_level_y_deg": 1.0}
+      "microscope_level_y_deg": 1.0, "trocar_pitch_deg": 3.0, "eye_centre_x_mm": 0.3,
+      "eye_centre_y_mm": 0.3, "eye_centre_z_mm": 0.3, "eye_centre_detection_x_mm": 0.3,
+      "eye_centre_detection_y_mm": 0.3, "eye_centre_detection_z_mm": 0.3,
+      "rcm_offset_axial_mm": 0.3, "rcm_offset_ring_mm": 0.2, "rcm_offset_meridian_mm": 0.2,
+      "instrument_attachment_mm": 0.5, "target_theta_deg": 0.5, "target_phi_deg": 1.5}
 SAME = ("theta4_error_deg", "depth_error_mm", "tip_error_mm", "tip_gap_mm",
         "visible_centre_error_mm", "theta4_deg", "depth_mm", "theta_ini_deg", "beta_deg")
 NEGATED = ("theta2_error_deg", "theta2_deg", "gamma_deg", "alpha_deg")

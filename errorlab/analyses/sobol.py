@@ -18,10 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from ..model.scene import perturbation_from_vector
+from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import simulate
 from ..outputs import MAIN, index
-from ..propagate.chunks import map_chunks
+from ..propagate.executor import map_rows
 from ..propagate.landing import LANDING_COMPONENTS, landing_components
 from ..propagate.problem import Draws, trial_arrays
 from ..propagate.sobol import saltelli_design, sobol_indices
@@ -64,7 +64,8 @@ def estimate(study: Study) -> Cost:
     rows = min(CHUNK, n)
     return Cost(n * (d + 2) * t, n * d * (d + 2) * 8 + n * (d + 2) * t * len(INDEXED) * 8 * 2,
                 "the Saltelli design and its outputs are held in memory", "analysis.samples",
-                shapes=f"the model for {rows:,} rows of the design x {t} targets x 21 sources "
+                shapes=f"the model for {rows:,} rows of the design x {t} targets x "
+                       f"{len(PERTURBATION_FIELDS)} sources "
                        f"({d + 2} blocks of {n:,} rows)")
 
 
@@ -91,6 +92,12 @@ def _outputs_at(scenario, draws: Draws, nominal, u):
     return jax.vmap(one)(draws.from_unit(u))
 
 
+def outputs_task(scenario, draws: Draws, nominal, u):
+    """The outputs and landing components at unit-cube points u: the unit of work the
+    design is mapped over (here or on a cluster, ``executor.map_rows``)."""
+    return _outputs_at(scenario, draws, nominal, jnp.asarray(u))
+
+
 def run(study: Study, progress: bool = False) -> Result:
     analysis = study.analysis
     problem = common.problem_of(study)
@@ -100,9 +107,8 @@ def run(study: Study, progress: bool = False) -> Result:
     draws, nominal = problem.draws, jnp.int32(problem.nominal_trocar)
 
     def f(u):
-        y, land = map_chunks(lambda part: _outputs_at(problem.scenario, draws, nominal,
-                                                      jnp.asarray(part)), u,
-                             min(CHUNK, len(u)))
+        y, land = map_rows(outputs_task, (problem.scenario, draws, nominal), u,
+                           min(CHUNK, len(u)))
         y = np.concatenate([y[:, :, keep[:len(MAIN)]], land, y[:, :, keep[len(MAIN):]]], -1)
         return y.reshape(len(u), -1)  # (n, T * K'), K' in INDEXED order
 

@@ -80,7 +80,7 @@ def landing_components(scenario: Scenario, trial, perturbation):
 
 
 def components_at(scenario: Scenario, x):
-    """(T, 2) landing components for one perturbation vector x (21,)."""
+    """(T, 2) landing components for one perturbation vector x (S,)."""
     p = perturbation_from_vector(x)
     return landing_components(scenario, simulate(scenario, p), p)
 
@@ -96,13 +96,13 @@ def _jacobian(scenario, x0):
 
 
 def landing_samples(scenario: Scenario, x, chunk: int = 16384) -> np.ndarray:
-    """(n, T, 2) landing components for the perturbation vectors x (n, 21)."""
+    """(n, T, 2) landing components for the perturbation vectors x (n, S)."""
     return map_chunks(lambda part: _samples(scenario, jnp.asarray(part)), x,
                       min(chunk, len(x)))
 
 
 def landing_jacobian(scenario: Scenario, x0) -> np.ndarray:
-    """(T, 2, 21) d (lateral_right, lateral_up) / d sources at x0 [mm per source unit]."""
+    """(T, 2, S) d (lateral_right, lateral_up) / d sources at x0 [mm per source unit]."""
     return np.asarray(_jacobian(scenario, jnp.asarray(x0)))
 
 
@@ -173,7 +173,7 @@ def linear_covariance(lin, scenario: Scenario, alpha_deg: float, beta_deg: float
     and the nominal tilt: J = B R0^T J_d. Exact to first order where the nominal landing
     offset is 0, as it is with the sources at zero mean (the tilt's own derivative then
     multiplies a zero offset)."""
-    jd = lin.vector_jacobian[0]  # (T, 3, 21), landing offset (propagate.linear.NORMS[0])
+    jd = lin.vector_jacobian[0]  # (T, 3, S), landing offset (propagate.linear.NORMS[0])
     a, b = np.radians(alpha_deg), np.radians(beta_deg)
     rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
     ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])

@@ -17,6 +17,7 @@ _NAMES = {
     "convergence": ("convergence_figure", "plot_convergence"),
     "distributions": ("distributions_figure", "plot_histogram", "rebin_histogram"),
     "fundus": ("PROJECTION", "fundus_figure", "plot_fundus_map", "plot_landing_ellipses"),
+    "predictive": ("plot_predictive", "predictive_figure"),
     "sensitivity": ("plot_sobol", "plot_tornado", "plot_variance_shares",
                     "select_sobol_sources", "sobol_figure", "tornado_figure",
                     "variance_figure"),
