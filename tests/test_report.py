@@ -213,22 +213,32 @@ def test_sweep_report(tmp_path):
     findings = seed_findings(fits)
     files = _write(tmp_path, study, sweep.Result(table, fits, findings),
                    {"sweep": table, "fits": fits})
-    html, _ = _check_report(tmp_path, files, n_figures=1)  # Z is flat: no Z figure
+    html, _ = _check_report(tmp_path, files, n_figures=2)  # Z is flat: no Z figure
     assert "figures/sweep_joints.png" in files["figures"]
+    assert "figures/sweep_slopes.png" in files["figures"]
     assert "Z (depth) error stays below" in html
     assert (html.count('class="agrees"') + html.count('class="tie"')
             + html.count('class="differs"')) == len(findings) == 5
     assert 'href="fits.csv"' in html and 'href="sweep.csv"' in html
 
 
-def test_linear_report(tmp_path):
-    rng = np.random.default_rng(2)
+@pytest.fixture(scope="module")
+def linear_study():
+    """The linear study and its linearisation (the variance shares need the Jacobian)."""
+    from errorlab.propagate.linear import linearise
+
     study = _study("linear")
+    return study, linearise(common.problem_of(study))
+
+
+def test_linear_report(tmp_path, linear_study):
+    rng = np.random.default_rng(2)
+    study, lin = linear_study
     _, draws = _histograms(rng)
-    result = linear_kind.Result(None, _linear_outputs(rng, draws), None)
+    result = linear_kind.Result(lin, _linear_outputs(rng, draws), None)
     files = _write(tmp_path, study, result, {})
     html, _ = _check_report(tmp_path, files, n_figures=1)
-    assert "figures/tornado.png" in files["figures"] and "linearised" in html
+    assert "figures/variance_shares.png" in files["figures"] and "linearised" in html
     assert "trocar_roll_deg" in html  # listed as a source, ...
     sens = html.split('id="sensitivities"')[1].split("<h2")[0]
     assert "trocar_roll_deg" not in sens  # ... but its 1e-17 contribution (noise) is left out
@@ -252,33 +262,47 @@ def test_sobol_report(tmp_path):
                            "total": v.total} for o, per in idx.items() for s, v in per.items()])
     files = _write(tmp_path, study, sobol.Result(256, 256 * 7, 0.95, idx, table),
                    {"sobol": table})
-    html, _ = _check_report(tmp_path, files, n_figures=1)
+    html, _ = _check_report(tmp_path, files, n_figures=2)
     assert "figures/sobol.png" in files["figures"] and 'href="sobol.csv"' in html
+    assert "figures/sobol_landing.png" in files["figures"]  # the signed landing components
 
 
 def _tolerance_result():
+    from errorlab.analyses import conditional as C
+
     srcs = {"robot_alignment_z_deg": "deg", "instrument_offset_x_mm": "mm",
             "d_pixel_percent": "%"}
-    limits = [0.25, 0.5, 1.0, 2.0, 4.0]
+    current = {s: 0.5 * (i + 1) for i, s in enumerate(srcs)}
 
     def spec(lim, k):
+        label = f"tip_error_mm <= {lim} mm with probability >= 95%"
         single = {s: A.SourceTolerance(lim * (i + 1), lim * (i + 1.1), 1.0, u)
                   for i, (s, u) in enumerate(srcs.items())}
         alloc = {s: A.Allocated(lim * 0.5 * (i + 1), lim * 0.45 * (i + 1), 1.0,
                                 1.0 / (lim * 0.45 * (i + 1)), lim * 0.45 * (i + 1) >= 1.0,
-                                1.0, u)
+                                1.0, u, 0.1 if i == 0 else 0.0, i == 0 and k == 1)
                  for i, (s, u) in enumerate(srcs.items())}
-        return A.SpecResult(f"tip_error_mm <= {lim} mm with probability >= 95%",
-                            ["tip_error_mm"], [lim], 0.95, "equal", single, alloc, 1.0,
+        feasible = k == 0  # the second spec: no SD of the source is enough
+        cond = C.Conditional(label, ["robot_alignment_z_deg"], {"robot_alignment_z_deg": 0.5},
+                             {"robot_alignment_z_deg": 0.0}, 1.4 if feasible else 0.0,
+                             {"robot_alignment_z_deg": 0.7 if feasible else 0.0}, feasible,
+                             0.97 if feasible else 0.286, [0.96, 0.98] if feasible
+                             else [0.27, 0.30], [] if feasible
+                             else [C.Blocking("instrument_offset_x_mm", 0.62)], False,
+                             A.Verification(4096, 0.951, 0.944, 0.957, True) if feasible
+                             else None, "the answer sentence")
+        return A.SpecResult(label, ["tip_error_mm"], [lim], 0.95, "equal", single, alloc, 1.0,
                             0.9 + 0.01 * k, A.Verification(8192, 0.953, 0.948, 0.957, True),
-                            A.CurrentBudget(0.6, [0.59, 0.61], False))
+                            A.CurrentBudget(0.6, [0.59, 0.61], False), True, [cond])
 
-    curves = A.ToleranceCurves("tip_error_mm", ["tip_error_mm"], 0.95, limits,
-                               {"robot_alignment_z_deg": [0.1 * x for x in limits],
-                                "instrument_offset_x_mm": [0.02 * x for x in limits],
-                                "d_pixel_percent": [float("inf")] * len(limits)},  # unbounded
-                               srcs)
-    return [spec(1.0, 0), spec(0.5, 1)], curves
+    specs = [spec(1.0, 0), spec(0.5, 1)]
+    scales = list(C.CURVE_SCALES)
+    curves = C.ProbabilityCurves(
+        scales, 4096, current, srcs, {s: 0.0 for s in srcs},
+        [{"label": sp.label, "probability": 0.95} for sp in specs],
+        {sp.label: {s: [max(0.0, 1.0 - (0.1 + 0.2 * k) * x * (i + 1)) for x in scales]
+                    for i, s in enumerate(srcs)} for k, sp in enumerate(specs)})
+    return specs, curves
 
 
 def test_tolerance_report(tmp_path):
@@ -297,7 +321,7 @@ def test_tolerance_report(tmp_path):
                                                      "current_sd": 0.2, "factor": 2.2}])}
     files = _write(tmp_path, study, result, tables)
     html, _ = _check_report(tmp_path, files, n_figures=3)  # and the distributions
-    assert "figures/tolerance_curves.png" in files["figures"]
+    assert "figures/tolerance_probability.png" in files["figures"]
     assert "figures/tolerance_allocation.png" in files["figures"]
     assert "must improve" in html and "0.953" in html
 
@@ -356,16 +380,16 @@ def test_map_report(tmp_path):
     assert "azimuthal equidistant" in html  # the projection is stated
 
 
-def test_a_failing_figure_is_reported_not_fatal(tmp_path, monkeypatch):
+def test_a_failing_figure_is_reported_not_fatal(tmp_path, monkeypatch, linear_study):
     rng = np.random.default_rng(4)
-    study = _study("linear")
+    study, lin = linear_study
     _, draws = _histograms(rng)
-    result = linear_kind.Result(None, _linear_outputs(rng, draws), None)
+    result = linear_kind.Result(lin, _linear_outputs(rng, draws), None)
 
     def boom(*a, **k):
         raise RuntimeError("no luck")
 
-    monkeypatch.setattr(F, "tornado_figure", boom)
+    monkeypatch.setattr(F, "variance_figure", boom)
     files = _write(tmp_path, study, result, {})
     assert files["figures"] == [] and "no luck" in files["warnings"][0]
     assert "no luck" in (tmp_path / "index.html").read_text()
@@ -407,8 +431,8 @@ def _plot_calls():
         "convergence": (lambda ax: F.plot_convergence(conv, output=t2, ax=ax), False),
         "sweep": (lambda ax: F.plot_sweep(sweep, fits, "robot_alignment_z_deg", ax=ax), False),
         "sobol": (lambda ax: F.plot_sobol(_sobol_indices(rng)[t2], output=t2, ax=ax), False),
-        "tolerance": (lambda ax: F.plot_tolerance_curves(
-            curves, {s: 1.0 for s in curves.sources}, ax=ax), False),
+        "tolerance": (lambda ax: F.plot_probability(curves, "robot_alignment_z_deg", ax=ax),
+                      False),
         "allocation": (lambda ax: F.plot_allocation(specs, ax=ax), False),
         "fundus": (lambda ax: F.plot_fundus_map(_map_table(), "p_within", label="P", ax=ax),
                    True),
