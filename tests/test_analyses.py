@@ -247,3 +247,21 @@ def test_combined_spec_and_curves(held):
     # at 0 x the joint's SD the theta2 error is the offset's alone: P(|N(0, 1.146)| <= 1)
     p0 = curves["probability"][tight["label"]]["joint_offset_theta2_deg"][0]
     assert p0 == pytest.approx(2 * norm.cdf(1 / (0.3 * BEND)) - 1, abs=0.012)
+
+
+def test_load_result_conditional_table(held, tmp_path):
+    """errorlab.load_result's conditional table: one row per source of each group, the
+    blocking sources in the kind's order, no allowed SD where none suffices."""
+    from errorlab.tables import Result
+
+    r = Result(tmp_path, {"schema_version": 2, "files": [], "tolerance": held})
+    df = r.conditional
+    groups = [(s["label"], c) for s in held["specs"] for c in s["conditional"]]
+    assert len(df) == sum(len(c["sources"]) for _, c in groups)
+    tight = held["specs"][0]
+    row = df[(df.spec == tight["label"]) & (df.group == "joint_offset_theta2_deg")].iloc[0]
+    assert not row.feasible and np.isnan(row.allowed_sd)  # missing: none suffices
+    assert row.blocking == "instrument_offset_x_mm"
+    c = {tuple(c["sources"]): c for c in tight["conditional"]}[("joint_offset_theta2_deg",)]
+    assert row.probability_at_floor == c["probability_at_floor"]
+    assert "conditional" in list(r) and "outputs" not in list(r)  # no outputs block given
