@@ -498,3 +498,21 @@ def test_number_formatting():
     assert fmt_pm(0.0168, 1.329) == "0.02 ± 1.33"
     assert fmt_pm(-3e-17, 0.1006) == "0.00 ± 0.10"
     assert fmt_pm(-0.0003, 0.0186) == "0.000 ± 0.019"
+
+
+def test_probability_figure_names_the_flat_sources_instead_of_drawing_them():
+    from errorlab.analyses import conditional as C
+    from errorlab.analyses.tolreport import _flat_text
+
+    scales = list(C.CURVE_SCALES)
+    step = {"a_deg": 0.0, "b_deg": 0.009, "c_deg": 0.011, "d_deg": 0.3}  # largest change
+    p = {s: [0.5 + d * (x == 0.0) for x in scales] for s, d in step.items()}
+    curves = C.ProbabilityCurves(scales, 1024, dict.fromkeys(step, 1.0), dict.fromkeys(step, "deg"),
+                                 dict.fromkeys(step, 0.0), [{"label": "L", "probability": 0.9}],
+                                 {"L": p})
+    assert F.flat_sources(curves) == ["a_deg", "b_deg"]
+    fig = F.probability_figure(curves, ncol=4)
+    drawn = [ax.get_title(loc="left") for ax in fig.axes if ax.axison]
+    assert len(drawn) == 2 and drawn[0].startswith("d_deg")  # ordered by the fall
+    assert "Not drawn: the 2 sources" in _flat_text(curves) and "a_deg, b_deg" in _flat_text(
+        curves)

@@ -107,7 +107,17 @@ def _probability_figure(page, r) -> None:
         "throughout, so every curve passes through the current budget's P at 1, the "
         "dotted line). Where a curve stays below its dashed line even at 0, no SD of that "
         "source alone is enough: other sources block it. Circles: the conditional "
-        "tolerances of single sources.", alt="P(spec) against the SD of each source")
+        "tolerances of single sources." + _flat_text(c),
+        alt="P(spec) against the SD of each source")
+
+
+def _flat_text(curves) -> str:
+    flat = F.flat_sources(curves)
+    if not flat or len(flat) == len(curves.current_sd):
+        return ""
+    return (f" Not drawn: the {len(flat)} sources whose P(spec) moves by less than "
+            f"{100 * F.FLAT_P:g} percentage point at every SD from 0 to "
+            f"{max(curves.scales):g} x the current one: {', '.join(flat)}.")
 
 
 def report(page, study, r) -> None:

@@ -70,18 +70,38 @@ def plot_probability(curves, source: str, *, marks=None, ax: Axes | None = None)
     return ax
 
 
+FLAT_P = 0.01  # a P(spec) curve that moves less than this is not drawn (listed instead)
+
+
+def flat_sources(curves, min_change: float = FLAT_P) -> list:
+    """The sources whose P(spec) moves by less than ``min_change`` (absolute) from its
+    value at the current budget, for every spec and every SD of the curves: changing
+    them alone does not move P(spec) visibly, so ``probability_figure`` names them
+    instead of drawing a flat panel each."""
+    def change(s):
+        return max(float(np.max(np.abs(np.asarray(per[s]) - per[s][list(curves.scales)
+                                                                        .index(1.0)])))
+                   for per in curves.probability.values())
+
+    return [s for s in curves.current_sd if change(s) < min_change]
+
+
 @styled
-def probability_figure(curves, marks=None, ncol: int = 4) -> Figure:
-    """plot_probability for every source (a grid of panels sharing the P axis), the
-    sources ordered by how much P(spec) falls between 0 and 3 x their current SD; the
-    specs' legend on top. marks: {spec label: {(source,): Conditional}}."""
+def probability_figure(curves, marks=None, ncol: int = 4,
+                       min_change: float = FLAT_P) -> Figure:
+    """plot_probability for every source whose curve moves (``flat_sources``; a grid of
+    panels sharing the P axis), the sources ordered by how much P(spec) falls between 0
+    and 3 x their current SD; the specs' legend on top. marks: {spec label: {(source,):
+    Conditional}}."""
     first = curves.specs[0]["label"]
 
     def drop(s):
         p = curves.probability[first][s]
         return p[0] - p[-1]
 
-    sources = sorted(curves.current_sd, key=lambda s: -drop(s))
+    flat = set(flat_sources(curves, min_change))
+    sources = sorted([s for s in curves.current_sd if s not in flat]
+                     or list(curves.current_sd), key=lambda s: -drop(s))
     nrow = int(np.ceil(len(sources) / ncol))
     fig = new_figure(6.8, 0.5 + 1.45 * nrow)
     axs = np.atleast_1d(fig.subplots(nrow, ncol, sharey=True, squeeze=False)).ravel()
