@@ -15,7 +15,7 @@ from ...outputs import MAIN, index
 from .style import (
     BLACK,
     BLUE,
-    COLUMN_WIDTH_IN,
+    FULL_WIDTH_IN,
     SKY,
     VERMILLION,
     axes_for,
@@ -145,15 +145,16 @@ def plot_histogram(edges, counts, *, output: str, seed: Sequence[float] | None =
 @styled
 def distributions_figure(edges, counts, outputs: Mapping, comparison=None,
                          names: Sequence[str] = MAIN) -> Figure:
-    """2 x 2 panels of plot_histogram for the θ2, θ4, Z and tip errors.
+    """One row of plot_histogram panels for the θ2, θ4, Z and tip errors, at the
+    report's full width.
 
     edges (K, nb + 1) and counts (K, nb + 2) in the outputs' order (MonteCarloResult's
     pooled_edges / pooled_counts); outputs: {name: OutputStats} (its mean, sd, linear,
     p_within); comparison: a ``Comparison`` with the seed's measured rows, or None.
     """
     rows = comparison.rows if comparison is not None else {}
-    fig = new_figure(COLUMN_WIDTH_IN, 3.5)
-    axs = fig.subplots(2, 2).ravel()
+    fig = new_figure(FULL_WIDTH_IN, 2.3)
+    axs = np.atleast_1d(fig.subplots(1, max(len(names), 1))).ravel()
     for ax, name in zip(axs, names, strict=False):
         k = index(name)
         o = outputs[name]

@@ -11,9 +11,16 @@ from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from .style import BLACK, BLUE, VERMILLION, axes_for, legend_below, new_figure, styled
-
-FULL_WIDTH_IN = 6.8  # the report's composed fundus figures: map, then key and notes
+from .style import (
+    BLACK,
+    BLUE,
+    FULL_WIDTH_IN,
+    VERMILLION,
+    axes_for,
+    legend_below,
+    new_figure,
+    styled,
+)
 
 PROJECTION = ("azimuthal equidistant projection about the posterior pole, seen from the "
               "microscope: the angle is the clock angle φ (0° at 12 o'clock, top; 90° at 3 "

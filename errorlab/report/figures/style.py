@@ -22,6 +22,7 @@ from ...outputs import BY_NAME, axis_label
 from ...sources import REGISTRY
 
 COLUMN_WIDTH_IN = 3.5
+FULL_WIDTH_IN = 6.8  # the report's content width (figures shown at full width)
 DPI = 200
 STYLE = {
     "font.family": "DejaVu Sans",
