@@ -177,7 +177,10 @@ def report(page, study: Study, r: Result) -> None:
         page.para("No effect on any output (|error| < 1e-9 everywhere): "
                   + ", ".join(f"`{s}`" for s in groups["none"]) + ". A source that moves "
                   "the world and the planner's belief together (a trocar planted off its "
-                  "layout position is detected where it is) has no effect on its own.")
+                  "layout position is detected where it is), or the believed trocar and "
+                  "targets together (an eye-centre translation with the trocar from the eye "
+                  "pose and the RCM on the true trocar, docs/model.md section 9a), has no "
+                  "effect on its own under the study's belief.")
     if depth.max() <= 1e-9:
         page.para(f"The Z (depth) error stays below 1e-9 mm ({depth.max():.1e} mm at most) "
                   "for every swept source, so it has no figure: none of them changes the "
