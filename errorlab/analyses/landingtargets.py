@@ -89,6 +89,13 @@ def polylines(landing: Landing, radius_mm: float) -> list:
     return out
 
 
+def reach_deg(ellipses: list) -> float:
+    """The largest 180 - theta [deg] of the ellipses' polylines (``polylines``): a fundus
+    figure reaching past it cuts none of them at its frame."""
+    return max((float(np.max(180.0 - np.asarray(line)[:, 0]))
+                for e in ellipses for line in e["mc"] + e["linear"]), default=0.0)
+
+
 def section(page, study, landing: Landing) -> None:
     """The figure of the ellipses at the study's targets and their table."""
     from ..report import figures as F
@@ -97,10 +104,7 @@ def section(page, study, landing: Landing) -> None:
     radius = float(study.scenario.eye.radius_mm)
     a = [180.0 - t.theta_deg for t in landing.targets]
     lines = polylines(landing, radius)
-    # the map reaches past every 95 % ellipse, so that none is cut by the frame
-    reach = max(float(np.max(180.0 - np.asarray(line)[:, 0]))
-                for e in lines for line in e["mc"] + e["linear"])
-    r_max = max(10.0, float(np.ceil((max(max(a), reach) + 2.0) / 5.0) * 5.0))
+    r_max = max(10.0, float(np.ceil((max(max(a), reach_deg(lines)) + 2.0) / 5.0) * 5.0))
 
     def draw():
         fig, ax, side = F.fundus_figure()

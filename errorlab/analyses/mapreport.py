@@ -8,6 +8,7 @@ import numpy as np
 from ..propagate.landing import CHI2_2_95, covariance_of, ellipse_polyline
 from ..report import figures as F
 from ..report.html import fmt, fmt_pct, key_value_table
+from .landingtargets import reach_deg
 
 
 def ellipse_spacing_deg(table, radius_mm: float) -> float:
@@ -104,7 +105,8 @@ def report(page, study, r) -> None:
 
     def ellipse_map():
         fig, ax, side = F.fundus_figure()
-        F.plot_landing_ellipses(ellipses(table, radius, rows), r_max=r_max,
+        lines = ellipses(table, radius, rows)
+        F.plot_landing_ellipses(lines, r_max=max(r_max, reach_deg(lines) + 1.0),
                                 deg_per_mm=float(np.degrees(1 / radius)), boundaries=bounds,
                                 landmarks=marks, side=side, ax=ax,
                                 note=f"Ellipses at {len(rows)} grid points, about "
