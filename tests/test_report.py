@@ -502,7 +502,7 @@ def test_number_formatting():
 
 def test_probability_figure_names_the_flat_sources_instead_of_drawing_them():
     from errorlab.analyses import conditional as C
-    from errorlab.analyses.tolreport import _flat_text
+    from errorlab.analyses.tolreport import flat_caption
 
     scales = list(C.CURVE_SCALES)
     step = {"a_deg": 0.0, "b_deg": 0.009, "c_deg": 0.011, "d_deg": 0.3}  # largest change
@@ -514,5 +514,12 @@ def test_probability_figure_names_the_flat_sources_instead_of_drawing_them():
     fig = F.probability_figure(curves, ncol=4)
     drawn = [ax.get_title(loc="left") for ax in fig.axes if ax.axison]
     assert len(drawn) == 2 and drawn[0].startswith("d_deg")  # ordered by the fall
-    assert "Not drawn: the 2 sources" in _flat_text(curves) and "a_deg, b_deg" in _flat_text(
+    assert "Not drawn: the 2 sources" in flat_caption(curves) and "a_deg, b_deg" in flat_caption(
         curves)
+
+
+def test_p_reach_scale_spans_the_maps_own_range():
+    from errorlab.analyses.mapreport import p_scale
+
+    assert p_scale(np.array([0.431, 0.45, 0.469])) == pytest.approx((0.43, 0.47))
+    assert p_scale(np.array([1.0, 1.0])) == pytest.approx((0.99, 1.0))  # a uniform map

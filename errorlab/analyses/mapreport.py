@@ -69,10 +69,13 @@ def _tip_note(e, n: int) -> str:
     return text + "."
 
 
-def _p_scale(p) -> tuple[float, float]:
+def p_scale(p) -> tuple[float, float]:
+    """The P(reach) map's colour range: the map's own range, rounded out to 0.01."""
     lo, hi = float(np.min(p)), float(np.max(p))
-    lo, hi = np.floor(lo * 20) / 20, np.ceil(hi * 20) / 20
-    return (lo, hi) if hi > lo else (max(0.0, lo - 0.05), min(1.0, hi + 0.05))
+    # rounded out to 0.01, so that the colour map spans the map's own range (a range of
+    # a few percent would otherwise sit in the grey middle of the colour map)
+    lo, hi = np.floor(lo * 100) / 100, np.ceil(hi * 100) / 100
+    return (lo, hi) if hi > lo else (max(0.0, lo - 0.01), min(1.0, hi + 0.01))
 
 
 def report(page, study, r) -> None:
@@ -125,7 +128,7 @@ def report(page, study, r) -> None:
     radius = float(study.scenario.eye.radius_mm)
     spacing = ellipse_spacing_deg(table, radius)
     rows = ellipse_points(table, spacing)
-    vmin, vmax = _p_scale(table.p_within)
+    vmin, vmax = p_scale(table.p_within)
     page.figure(
         "map_tip_error", tip_map,
         "Expected tip error (mm) over the fundus; the colour scale spans the map's range."

@@ -107,11 +107,12 @@ def _probability_figure(page, r) -> None:
         "throughout, so every curve passes through the current budget's P at 1, the "
         "dotted line). Where a curve stays below its dashed line even at 0, no SD of that "
         "source alone is enough: other sources block it. Circles: the conditional "
-        "tolerances of single sources." + _flat_text(c),
+        "tolerances of single sources." + flat_caption(c),
         alt="P(spec) against the SD of each source")
 
 
-def _flat_text(curves) -> str:
+def flat_caption(curves) -> str:
+    """The caption's sentence naming the sources ``probability_figure`` leaves out."""
     flat = F.flat_sources(curves)
     if not flat or len(flat) == len(curves.current_sd):
         return ""
