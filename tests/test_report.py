@@ -523,3 +523,15 @@ def test_p_reach_scale_spans_the_maps_own_range():
 
     assert p_scale(np.array([0.431, 0.45, 0.469])) == pytest.approx((0.43, 0.47))
     assert p_scale(np.array([1.0, 1.0])) == pytest.approx((0.99, 1.0))  # a uniform map
+
+
+def test_predictive_axis_keeps_the_distribution_visible():
+    draws = np.random.default_rng(8).normal(0.1, 0.02, 4000)  # an SD of Z, say
+    far = F.plot_predictive(draws, 0.87, (0.07, 0.13), statistic="SD",
+                            output="depth_error_mm")
+    lo, hi = far.get_xlim()
+    assert hi < 0.3 and hi - lo < 0.2  # the axis stays on the draws ...
+    assert any("0.87" in t.get_text() for t in far.texts)  # ... and names the measured value
+    near = F.plot_predictive(draws, 0.16, (0.07, 0.13), statistic="SD",
+                             output="depth_error_mm")
+    assert near.get_xlim()[1] > 0.16 and not near.texts  # drawn as a line inside

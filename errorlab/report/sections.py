@@ -49,8 +49,11 @@ def validation(page: Page, comparisons: Sequence, outputs: Mapping) -> None:
                 f"mean (top) and SD (bottom) of each joint error, from "
                 f"{cmp.design.replications:,} simulated repeats of the experiment as run "
                 f"({cmp.design.trials} trials x {cmp.design.targets} targets, each source "
-                f"drawn at its scope); shaded: the central {level} interval; red line: the "
-                "seed's measured value.", alt=f"predictive distributions, {cmp.variant}")
+                f"drawn at its scope); shaded: the central {level} interval; vermillion line: the "
+                "seed's measured value, or an arrow at the edge with its value where it lies "
+                "far outside the predictive distribution (the axis then keeps the "
+                "distribution readable; 0.5 % tails of the draws beyond the axis are not "
+                "drawn).", alt=f"predictive distributions, {cmp.variant}")
     rows = []
     several = len(comparisons) > 1
     for cmp in comparisons:
