@@ -535,3 +535,20 @@ def test_predictive_axis_keeps_the_distribution_visible():
     near = F.plot_predictive(draws, 0.16, (0.07, 0.13), statistic="SD",
                              output="depth_error_mm")
     assert near.get_xlim()[1] > 0.16 and not near.texts  # drawn as a line inside
+
+
+def test_allocation_figure_leaves_out_the_sources_no_spec_allocates():
+    from errorlab.analyses.tolreport import unallocated_caption
+
+    specs, _ = _tolerance_result()
+    inf = float("inf")  # the linear model sees no effect: any SD meets the spec
+    specs = [s._replace(allocation={**s.allocation, "d_pixel_percent": A.Allocated(
+        inf, inf, 0.02, 0.0, True, 1.0, "%", 0.0, False)}) for s in specs]
+    assert F.unallocated_sources(specs) == ["d_pixel_percent"]
+    fig = F.allocation_figure(specs)
+    labels = [t.get_text() for t in fig.axes[0].get_yticklabels()]
+    assert "d_pixel_percent" not in labels and "robot_alignment_z_deg" in labels
+    assert "Not drawn: d_pixel_percent" in unallocated_caption(specs)
+    # allocated in one spec only: drawn
+    specs[1] = _tolerance_result()[0][1]
+    assert F.unallocated_sources(specs) == []

@@ -111,6 +111,14 @@ def _probability_figure(page, r) -> None:
         alt="P(spec) against the SD of each source")
 
 
+def unallocated_caption(specs) -> str:
+    """The caption's sentence naming the sources ``allocation_figure`` leaves out."""
+    none = F.unallocated_sources(specs)
+    return (f" Not drawn: {', '.join(none)}, which the linear model sees no effect of, so "
+            "that any SD of them meets the spec to first order (not allocated)."
+            if none else "")
+
+
 def flat_caption(curves) -> str:
     """The caption's sentence naming the sources ``probability_figure`` leaves out."""
     flat = F.flat_sources(curves)
@@ -132,7 +140,8 @@ def report(page, study, r) -> None:
         "allocated to it so that all sources together meet the spec (one colour per spec, "
         "as in the figure above); beyond the line at 1 the source must improve by that "
         "factor, below it the source has margin; hatched: held at its floor. Verified by "
-        f"Monte Carlo ({r.specs[0].verification.samples:,} fresh samples per spec).",
+        f"Monte Carlo ({r.specs[0].verification.samples:,} fresh samples per spec)."
+        + unallocated_caption(r.specs),
         alt="allocation factors per source")
     for s in r.specs:
         page.heading(f"Spec: {s.label}", 3)

@@ -25,8 +25,9 @@ _NAMES = {
               "png_width_px", "save_figure", "source_label"),
     "sweep": ("plot_slopes", "plot_sweep", "plot_visible_sweep",
               "slopes_figure", "sweep_figure", "sweep_legend_handles", "visible_sweep_figure"),
-    "tolerance": ("FLAT_P", "SPEC_COLOURS", "allocation_figure", "flat_sources",
-                  "plot_allocation", "plot_probability", "probability_figure", "spec_colour"),
+    "tolerance": ("FLAT_P", "SPEC_COLOURS", "allocation_factor", "allocation_figure",
+                  "flat_sources", "plot_allocation", "plot_probability", "probability_figure",
+                  "spec_colour", "unallocated_sources"),
 }
 _MODULE_OF = {name: module for module, names in _NAMES.items() for name in names}
 

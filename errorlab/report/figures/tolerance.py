@@ -119,6 +119,28 @@ def probability_figure(curves, marks=None, ncol: int = 4,
     return fig
 
 
+def allocation_factor(a) -> float | None:
+    """Current SD / allocated SD of an ``Allocated`` (None: the source is not allocated,
+    its allocated SD unbounded because the linear model sees no effect of it)."""
+    alloc = finite_or_none(a.mc_sd) or finite_or_none(a.linear_sd)
+    if alloc is None:
+        return None
+    f = finite_or_none(a.factor)
+    if not f:
+        cur = finite_or_none(a.current_sd)
+        f = cur / alloc if cur else None
+    return f
+
+
+def unallocated_sources(specs: Sequence) -> list:
+    """The sources no spec allocates (``allocation_factor`` None in every spec that can
+    be met): ``allocation_figure`` leaves them out."""
+    shown = [s for s in specs if getattr(s, "feasible", True)]
+    names = list(dict.fromkeys(nm for s in shown for nm in s.allocation))
+    return [nm for nm in names if all(allocation_factor(s.allocation[nm]) is None
+                                      for s in shown if nm in s.allocation)]
+
+
 @styled
 def plot_allocation(specs: Sequence, *, colours: Sequence | None = None,
                     ax: Axes | None = None) -> Axes:
@@ -129,14 +151,7 @@ def plot_allocation(specs: Sequence, *, colours: Sequence | None = None,
     linear_sd, factor, ...)}).
     """
     sources = list(dict.fromkeys(s for sp in specs for s in sp.allocation))
-
-    def factor(a):
-        f = finite_or_none(a.factor)
-        if f is None:
-            cur = finite_or_none(a.current_sd)
-            alloc = finite_or_none(a.mc_sd) or finite_or_none(a.linear_sd)
-            f = cur / alloc if cur and alloc else None
-        return f
+    factor = allocation_factor
 
     worst = {s: max([factor(sp.allocation[s]) or 0.0 for sp in specs
                      if s in sp.allocation] or [0.0]) for s in sources}
@@ -191,10 +206,15 @@ def allocation_figure(specs: Sequence) -> Figure:
     are left out and named under the chart."""
     shown = [s for s in specs if getattr(s, "feasible", True)]
     left = [s for s in specs if not getattr(s, "feasible", True)]
+    # sources no spec allocates get no empty row (the caption names them)
+    none = set(unallocated_sources(specs))
+    shown = [s._replace(allocation={k: v for k, v in s.allocation.items() if k not in none})
+             for s in shown]
     n = len({nm for s in shown for nm in s.allocation})
     fig = new_figure(6.8, 1.0 + 0.12 * max(len(shown), 1) * max(n, 2) + 0.18 * len(specs))
     ax = fig.add_subplot()
-    plot_allocation(shown, ax=ax, colours=[spec_colour(specs.index(s)) for s in shown])
+    plot_allocation(shown, ax=ax, colours=[spec_colour(k) for k, s in enumerate(specs)
+                                           if getattr(s, "feasible", True)])
     if left:
         fig.text(0.01, 0.0, "Not shown (no allocation meets it with the floors stated): "
                  + "; ".join(s.label for s in left), fontsize=6.5, color="0.25", ha="left",
