@@ -552,3 +552,7 @@ def test_allocation_figure_leaves_out_the_sources_no_spec_allocates():
     # allocated in one spec only: drawn
     specs[1] = _tolerance_result()[0][1]
     assert F.unallocated_sources(specs) == []
+    # a spec no allocation meets is named in the caption, not drawn
+    specs = [specs[0]._replace(feasible=False), specs[1]]
+    assert "Not shown, as no allocation meets it" in unallocated_caption(specs)
+    assert specs[0].label in unallocated_caption(specs)

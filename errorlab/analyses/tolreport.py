@@ -114,9 +114,12 @@ def _probability_figure(page, r) -> None:
 def unallocated_caption(specs) -> str:
     """The caption's sentence naming the sources ``allocation_figure`` leaves out."""
     none = F.unallocated_sources(specs)
-    return (f" Not drawn: {', '.join(none)}, which the linear model sees no effect of, so "
-            "that any SD of them meets the spec to first order (not allocated)."
-            if none else "")
+    left = [s.label for s in specs if not s.feasible]
+    return ((f" Not drawn: {', '.join(none)}: the linear model sees no effect of "
+             f"{'it' if len(none) == 1 else 'them'} on the specs drawn, so that any SD meets "
+             "them to first order (not allocated)." if none else "")
+            + (" Not shown, as no allocation meets it with the floors stated: "
+               + "; ".join(left) + "." if left else ""))
 
 
 def flat_caption(curves) -> str:

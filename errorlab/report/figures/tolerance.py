@@ -203,9 +203,9 @@ def plot_allocation(specs: Sequence, *, colours: Sequence | None = None,
 @styled
 def allocation_figure(specs: Sequence) -> Figure:
     """plot_allocation at full width; specs no allocation can meet (``feasible`` False)
-    are left out and named under the chart."""
+    and sources no spec allocates (``unallocated_sources``) are left out (the report's
+    caption names them)."""
     shown = [s for s in specs if getattr(s, "feasible", True)]
-    left = [s for s in specs if not getattr(s, "feasible", True)]
     # sources no spec allocates get no empty row (the caption names them)
     none = set(unallocated_sources(specs))
     shown = [s._replace(allocation={k: v for k, v in s.allocation.items() if k not in none})
@@ -215,8 +215,4 @@ def allocation_figure(specs: Sequence) -> Figure:
     ax = fig.add_subplot()
     plot_allocation(shown, ax=ax, colours=[spec_colour(k) for k, s in enumerate(specs)
                                            if getattr(s, "feasible", True)])
-    if left:
-        fig.text(0.01, 0.0, "Not shown (no allocation meets it with the floors stated): "
-                 + "; ".join(s.label for s in left), fontsize=6.5, color="0.25", ha="left",
-                 va="bottom")
     return fig
