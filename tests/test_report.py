@@ -213,22 +213,32 @@ def test_sweep_report(tmp_path):
     findings = seed_findings(fits)
     files = _write(tmp_path, study, sweep.Result(table, fits, findings),
                    {"sweep": table, "fits": fits})
-    html, _ = _check_report(tmp_path, files, n_figures=1)  # Z is flat: no Z figure
+    html, _ = _check_report(tmp_path, files, n_figures=2)  # Z is flat: no Z figure
     assert "figures/sweep_joints.png" in files["figures"]
+    assert "figures/sweep_slopes.png" in files["figures"]
     assert "Z (depth) error stays below" in html
     assert (html.count('class="agrees"') + html.count('class="tie"')
             + html.count('class="differs"')) == len(findings) == 5
     assert 'href="fits.csv"' in html and 'href="sweep.csv"' in html
 
 
-def test_linear_report(tmp_path):
-    rng = np.random.default_rng(2)
+@pytest.fixture(scope="module")
+def linear_study():
+    """The linear study and its linearisation (the variance shares need the Jacobian)."""
+    from errorlab.propagate.linear import linearise
+
     study = _study("linear")
+    return study, linearise(common.problem_of(study))
+
+
+def test_linear_report(tmp_path, linear_study):
+    rng = np.random.default_rng(2)
+    study, lin = linear_study
     _, draws = _histograms(rng)
-    result = linear_kind.Result(None, _linear_outputs(rng, draws), None)
+    result = linear_kind.Result(lin, _linear_outputs(rng, draws), None)
     files = _write(tmp_path, study, result, {})
     html, _ = _check_report(tmp_path, files, n_figures=1)
-    assert "figures/tornado.png" in files["figures"] and "linearised" in html
+    assert "figures/variance_shares.png" in files["figures"] and "linearised" in html
     assert "trocar_roll_deg" in html  # listed as a source, ...
     sens = html.split('id="sensitivities"')[1].split("<h2")[0]
     assert "trocar_roll_deg" not in sens  # ... but its 1e-17 contribution (noise) is left out
@@ -252,33 +262,47 @@ def test_sobol_report(tmp_path):
                            "total": v.total} for o, per in idx.items() for s, v in per.items()])
     files = _write(tmp_path, study, sobol.Result(256, 256 * 7, 0.95, idx, table),
                    {"sobol": table})
-    html, _ = _check_report(tmp_path, files, n_figures=1)
+    html, _ = _check_report(tmp_path, files, n_figures=2)
     assert "figures/sobol.png" in files["figures"] and 'href="sobol.csv"' in html
+    assert "figures/sobol_landing.png" in files["figures"]  # the signed landing components
 
 
 def _tolerance_result():
+    from errorlab.analyses import conditional as C
+
     srcs = {"robot_alignment_z_deg": "deg", "instrument_offset_x_mm": "mm",
             "d_pixel_percent": "%"}
-    limits = [0.25, 0.5, 1.0, 2.0, 4.0]
+    current = {s: 0.5 * (i + 1) for i, s in enumerate(srcs)}
 
     def spec(lim, k):
+        label = f"tip_error_mm <= {lim} mm with probability >= 95%"
         single = {s: A.SourceTolerance(lim * (i + 1), lim * (i + 1.1), 1.0, u)
                   for i, (s, u) in enumerate(srcs.items())}
         alloc = {s: A.Allocated(lim * 0.5 * (i + 1), lim * 0.45 * (i + 1), 1.0,
                                 1.0 / (lim * 0.45 * (i + 1)), lim * 0.45 * (i + 1) >= 1.0,
-                                1.0, u)
+                                1.0, u, 0.1 if i == 0 else 0.0, i == 0 and k == 1)
                  for i, (s, u) in enumerate(srcs.items())}
-        return A.SpecResult(f"tip_error_mm <= {lim} mm with probability >= 95%",
-                            ["tip_error_mm"], [lim], 0.95, "equal", single, alloc, 1.0,
+        feasible = k == 0  # the second spec: no SD of the source is enough
+        cond = C.Conditional(label, ["robot_alignment_z_deg"], {"robot_alignment_z_deg": 0.5},
+                             {"robot_alignment_z_deg": 0.0}, 1.4 if feasible else 0.0,
+                             {"robot_alignment_z_deg": 0.7 if feasible else 0.0}, feasible,
+                             0.97 if feasible else 0.286, [0.96, 0.98] if feasible
+                             else [0.27, 0.30], [] if feasible
+                             else [C.Blocking("instrument_offset_x_mm", 0.62)], False,
+                             A.Verification(4096, 0.951, 0.944, 0.957, True) if feasible
+                             else None, "the answer sentence")
+        return A.SpecResult(label, ["tip_error_mm"], [lim], 0.95, "equal", single, alloc, 1.0,
                             0.9 + 0.01 * k, A.Verification(8192, 0.953, 0.948, 0.957, True),
-                            A.CurrentBudget(0.6, [0.59, 0.61], False))
+                            A.CurrentBudget(0.6, [0.59, 0.61], False), True, [cond])
 
-    curves = A.ToleranceCurves("tip_error_mm", ["tip_error_mm"], 0.95, limits,
-                               {"robot_alignment_z_deg": [0.1 * x for x in limits],
-                                "instrument_offset_x_mm": [0.02 * x for x in limits],
-                                "d_pixel_percent": [float("inf")] * len(limits)},  # unbounded
-                               srcs)
-    return [spec(1.0, 0), spec(0.5, 1)], curves
+    specs = [spec(1.0, 0), spec(0.5, 1)]
+    scales = list(C.CURVE_SCALES)
+    curves = C.ProbabilityCurves(
+        scales, 4096, current, srcs, {s: 0.0 for s in srcs},
+        [{"label": sp.label, "probability": 0.95} for sp in specs],
+        {sp.label: {s: [max(0.0, 1.0 - (0.1 + 0.2 * k) * x * (i + 1)) for x in scales]
+                    for i, s in enumerate(srcs)} for k, sp in enumerate(specs)})
+    return specs, curves
 
 
 def test_tolerance_report(tmp_path):
@@ -297,7 +321,7 @@ def test_tolerance_report(tmp_path):
                                                      "current_sd": 0.2, "factor": 2.2}])}
     files = _write(tmp_path, study, result, tables)
     html, _ = _check_report(tmp_path, files, n_figures=3)  # and the distributions
-    assert "figures/tolerance_curves.png" in files["figures"]
+    assert "figures/tolerance_probability.png" in files["figures"]
     assert "figures/tolerance_allocation.png" in files["figures"]
     assert "must improve" in html and "0.953" in html
 
@@ -309,40 +333,63 @@ def _map_table(theta_step=10.0, phi_step=30.0):
     a = 180.0 - df.theta_deg
     df["tip_error_mean_mm"] = 0.4 + 0.02 * a + 0.1 * np.cos(np.radians(df.phi_deg))
     df["tip_error_sd_mm"] = 0.2
+    df["tip_error_sem_mm"] = 0.2 / 8
+    df["tip_error_difference_se_mm"] = 0.002
     df["p_within"] = np.clip(1.2 - 0.02 * a, 0, 1)
+    for c in ("theta2_sd_deg", "theta4_sd_deg"):
+        df[c] = 0.5
+    df["landing_mean_right_mm"] = df["landing_mean_up_mm"] = 0.0
+    df["landing_sd_right_mm"] = df["linear_sd_right_mm"] = 0.6
+    df["landing_sd_up_mm"] = df["linear_sd_up_mm"] = 0.1
+    df["landing_corr"] = df["linear_corr"] = 0.2
+    for c in ("alpha_deg", "beta_deg", "theta2_deg", "theta4_deg"):
+        df[c] = 0.1 * a
+    df["theta_ini_deg"], df["depth_mm"] = 23.0, 20.0
     df["reachable"] = a <= 25
     df["tilt_limited"] = a >= 20
     df["outside_visible"] = a > 30
     df["outside_working_angle"] = a > 25
+    df["depth_out_of_range"] = df["theta_ini_limited"] = False
     df["trocar_index"] = 1
     return df
+
+
+def _map_summary(study, df):
+    from errorlab.anatomy import landmarks
+
+    ring = [[160.0, float(p)] for p in range(0, 361, 30)]  # a tilt limit 20 deg out
+    return map_kind.MapSummary(
+        1.0, 64, map_kind.Grid([0.0, 10.0], sorted(set(df.theta_deg)), sorted(set(df.phi_deg))),
+        float(df.reachable.mean()), float(df.tilt_limited.mean()),
+        map_kind.MapPoint(180.0, 0.0, 0.5), map_kind.MapPoint(140.0, 0.0, 1.3),
+        map_kind.MonteCarloError(0.025, 0.002, 0.9, 0.06, 0.8, False), "right",
+        landmarks(study.scenario), map_kind.Boundaries(1.0, [[[155.0, 0.0], [155.0, 90.0]]],
+                                                       [ring]),
+        map_kind.point_records(df))
 
 
 def test_map_report(tmp_path):
     study = _study("map", analysis={"samples": 64})
     df = _map_table()
-    s = map_kind.MapSummary(1.0, 64, map_kind.Grid([0.0, 10.0], sorted(set(df.theta_deg)),
-                                                     sorted(set(df.phi_deg))),
-                            float(df.reachable.mean()), float(df.tilt_limited.mean()),
-                            map_kind.MapPoint(180.0, 0.0, 0.5),
-                            map_kind.MapPoint(140.0, 0.0, 1.3))
-    files = _write(tmp_path, study, map_kind.Result(df, s), {"map": df})
-    html, _ = _check_report(tmp_path, files, n_figures=2)
-    assert "figures/map_tip_error.png" in files["figures"]
-    assert "figures/map_p_within.png" in files["figures"]
+    files = _write(tmp_path, study, map_kind.Result(df, _map_summary(study, df)), {"map": df})
+    html, _ = _check_report(tmp_path, files, n_figures=3)
+    for stem in ("map_tip_error", "map_landing_ellipses", "map_p_within"):
+        assert f"figures/{stem}.png" in files["figures"]
     assert "12 o&#x27;clock" in html and 'href="map.csv"' in html
+    assert files["pages"] == ["map.html"] and (tmp_path / "map.html").is_file()
+    assert "azimuthal equidistant" in html  # the projection is stated
 
 
-def test_a_failing_figure_is_reported_not_fatal(tmp_path, monkeypatch):
+def test_a_failing_figure_is_reported_not_fatal(tmp_path, monkeypatch, linear_study):
     rng = np.random.default_rng(4)
-    study = _study("linear")
+    study, lin = linear_study
     _, draws = _histograms(rng)
-    result = linear_kind.Result(None, _linear_outputs(rng, draws), None)
+    result = linear_kind.Result(lin, _linear_outputs(rng, draws), None)
 
     def boom(*a, **k):
         raise RuntimeError("no luck")
 
-    monkeypatch.setattr(F, "tornado_figure", boom)
+    monkeypatch.setattr(F, "variance_figure", boom)
     files = _write(tmp_path, study, result, {})
     assert files["figures"] == [] and "no luck" in files["warnings"][0]
     assert "no luck" in (tmp_path / "index.html").read_text()
@@ -384,8 +431,8 @@ def _plot_calls():
         "convergence": (lambda ax: F.plot_convergence(conv, output=t2, ax=ax), False),
         "sweep": (lambda ax: F.plot_sweep(sweep, fits, "robot_alignment_z_deg", ax=ax), False),
         "sobol": (lambda ax: F.plot_sobol(_sobol_indices(rng)[t2], output=t2, ax=ax), False),
-        "tolerance": (lambda ax: F.plot_tolerance_curves(
-            curves, {s: 1.0 for s in curves.sources}, ax=ax), False),
+        "tolerance": (lambda ax: F.plot_probability(curves, "robot_alignment_z_deg", ax=ax),
+                      False),
         "allocation": (lambda ax: F.plot_allocation(specs, ax=ax), False),
         "fundus": (lambda ax: F.plot_fundus_map(_map_table(), "p_within", label="P", ax=ax),
                    True),
@@ -451,3 +498,61 @@ def test_number_formatting():
     assert fmt_pm(0.0168, 1.329) == "0.02 ± 1.33"
     assert fmt_pm(-3e-17, 0.1006) == "0.00 ± 0.10"
     assert fmt_pm(-0.0003, 0.0186) == "0.000 ± 0.019"
+
+
+def test_probability_figure_names_the_flat_sources_instead_of_drawing_them():
+    from errorlab.analyses import conditional as C
+    from errorlab.analyses.tolreport import flat_caption
+
+    scales = list(C.CURVE_SCALES)
+    step = {"a_deg": 0.0, "b_deg": 0.009, "c_deg": 0.011, "d_deg": 0.3}  # largest change
+    p = {s: [0.5 + d * (x == 0.0) for x in scales] for s, d in step.items()}
+    curves = C.ProbabilityCurves(scales, 1024, dict.fromkeys(step, 1.0), dict.fromkeys(step, "deg"),
+                                 dict.fromkeys(step, 0.0), [{"label": "L", "probability": 0.9}],
+                                 {"L": p})
+    assert F.flat_sources(curves) == ["a_deg", "b_deg"]
+    fig = F.probability_figure(curves, ncol=4)
+    drawn = [ax.get_title(loc="left") for ax in fig.axes if ax.axison]
+    assert len(drawn) == 2 and drawn[0].startswith("d_deg")  # ordered by the fall
+    assert "Not drawn: the 2 sources" in flat_caption(curves) and "a_deg, b_deg" in flat_caption(
+        curves)
+
+
+def test_p_reach_scale_spans_the_maps_own_range():
+    from errorlab.analyses.mapreport import p_scale
+
+    assert p_scale(np.array([0.431, 0.45, 0.469])) == pytest.approx((0.43, 0.47))
+    assert p_scale(np.array([1.0, 1.0])) == pytest.approx((0.99, 1.0))  # a uniform map
+
+
+def test_predictive_axis_keeps_the_distribution_visible():
+    draws = np.random.default_rng(8).normal(0.1, 0.02, 4000)  # an SD of Z, say
+    far = F.plot_predictive(draws, 0.87, (0.07, 0.13), statistic="SD",
+                            output="depth_error_mm")
+    lo, hi = far.get_xlim()
+    assert hi < 0.3 and hi - lo < 0.2  # the axis stays on the draws ...
+    assert any("0.87" in t.get_text() for t in far.texts)  # ... and names the measured value
+    near = F.plot_predictive(draws, 0.16, (0.07, 0.13), statistic="SD",
+                             output="depth_error_mm")
+    assert near.get_xlim()[1] > 0.16 and not near.texts  # drawn as a line inside
+
+
+def test_allocation_figure_leaves_out_the_sources_no_spec_allocates():
+    from errorlab.analyses.tolreport import unallocated_caption
+
+    specs, _ = _tolerance_result()
+    inf = float("inf")  # the linear model sees no effect: any SD meets the spec
+    specs = [s._replace(allocation={**s.allocation, "d_pixel_percent": A.Allocated(
+        inf, inf, 0.02, 0.0, True, 1.0, "%", 0.0, False)}) for s in specs]
+    assert F.unallocated_sources(specs) == ["d_pixel_percent"]
+    fig = F.allocation_figure(specs)
+    labels = [t.get_text() for t in fig.axes[0].get_yticklabels()]
+    assert "d_pixel_percent" not in labels and "robot_alignment_z_deg" in labels
+    assert "Not drawn: d_pixel_percent" in unallocated_caption(specs)
+    # allocated in one spec only: drawn
+    specs[1] = _tolerance_result()[0][1]
+    assert F.unallocated_sources(specs) == []
+    # a spec no allocation meets is named in the caption, not drawn
+    specs = [specs[0]._replace(feasible=False), specs[1]]
+    assert "Not shown, as no allocation meets it" in unallocated_caption(specs)
+    assert specs[0].label in unallocated_caption(specs)

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
+from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
 from ..propagate.experiment import simulate_experiment
 from ..propagate.linear import linearise
@@ -26,6 +27,8 @@ from ..seed import MEASURED
 from ..study import BYTES_PER_ROW, NAME_TEXT, Study, analysis_key, source_specs, valid_name
 from . import common
 from .interface import Analysis, Cost, register
+from .landingtargets import landing_at_targets
+from .landingtargets import section as landing_section
 
 EXPERIMENTS = tuple(MEASURED)
 COMPARE = {
@@ -38,7 +41,8 @@ COMPARE = {
                        low_open=True, high_open=True),
 }
 ANALYSIS_KEYS = frozenset({"samples", "seed", "sampler", "chunk_size", "quantiles",
-                           "keep_samples", "compare_linear", "convergence", "thresholds"})
+                           "keep_samples", "compare_linear", "convergence", "thresholds",
+                           "landing"})
 MAX_VARIANTS = 20
 
 
@@ -76,6 +80,7 @@ class Result(NamedTuple):
     variants: dict  # {name: VariantResult}
     comparisons: list  # [Comparison]: the study's and its variants'
     convergence: list | None  # [ConvergenceRow]
+    landing: object = None  # landingtargets.Landing (analysis.landing)
 
 
 # --- parse -----------------------------------------------------------------------------------
@@ -143,12 +148,20 @@ def estimate(study: Study) -> Cost:
     if analysis["convergence"]:
         evaluations += (CONVERGENCE_REFERENCE + 3 * CONVERGENCE_REPEATS
                         * sum(CONVERGENCE_SAMPLES)) * t
+    if analysis.get("landing"):
+        evaluations += min(n, 65536) * t
     memory = min(analysis["chunk_size"], n) * t * BYTES_PER_ROW
+    c = min(analysis["chunk_size"], n)
+    shapes = (f"the model for chunks of {c:,} samples x {t} targets x "
+              f"{len(PERTURBATION_FIELDS)} sources -> outputs "
+              f"({c:,}, {t}, 6) and flags ({c:,}, {t}, 8)"
+              + ("; its Jacobian at one point (the linearisation)"
+                 if analysis.get("compare_linear") else ""))
     if analysis["sampler"] == "lhs":
         # scipy builds the design with about four n x d float64 arrays alive at once
         return Cost(evaluations, memory + 4 * n * d * 8, "an lhs design is held in memory "
-                    "whole", "analysis.samples")
-    return Cost(evaluations, memory)
+                    "whole", "analysis.samples", shapes=shapes)
+    return Cost(evaluations, memory, shapes=shapes)
 
 
 # --- run -------------------------------------------------------------------------------------
@@ -179,8 +192,9 @@ def run(study: Study, progress: bool = False) -> Result:
         if vcmp is not None:
             comparisons.append(vcmp)
     conv = convergence_study(study) if analysis["convergence"] else None
+    landing = landing_at_targets(study, lin) if analysis.get("landing") else None
     return Result(mc, lin, outputs, common.flag_fractions(mc), cmp, variants, comparisons,
-                  conv)
+                  conv, landing)
 
 
 def experiment_comparison(study: Study, experiment: str | None, sources: dict, outputs: dict,
@@ -236,6 +250,8 @@ def summary(study: Study, r: Result) -> dict:
         out["comparisons"] = [c._replace(predictive=None) for c in r.comparisons]
     if r.convergence is not None:
         out["convergence"] = r.convergence
+    if r.landing is not None:
+        out["landing"] = r.landing
     return out
 
 
@@ -254,12 +270,15 @@ def report(page, study: Study, r: Result) -> None:
     if r.comparisons:
         sections.validation(page, r.comparisons, r.outputs)
     sections.monte_carlo_outputs(page, study, r.mc, r.outputs, r.flags, r.comparison)
-    sections.sensitivities(page, r.outputs)
+    sections.sensitivities(page, r.outputs, r.linear, r.comparison, study.analysis["samples"])
     if r.variants:
         sections.variants(page, study, r.variants,
                           {c.variant: c for c in r.comparisons if c.variant != "base"})
+    if r.landing is not None:
+        landing_section(page, study, r.landing)
     if r.convergence is not None:
-        sections.convergence(page, r.convergence)
+        sections.convergence(page, r.convergence, CONVERGENCE_REPEATS, CONVERGENCE_REFERENCE,
+                             study.n_targets)
 
 
 def run_rows(study: Study, r: Result) -> list:

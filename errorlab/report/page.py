@@ -38,14 +38,17 @@ class Page:
     by name, so a section can show one (``data_table``) and the rest are listed at the end.
     """
 
-    def __init__(self, out: Path, title: str, tables: Mapping | None = None):
+    def __init__(self, out: Path, title: str, tables: Mapping | None = None,
+                 study: str | None = None):
         self.out = Path(out)
+        self.study = study
         self.tables = dict(tables or {})
         self.doc = Document(title)
         self.figures: list[str] = []
         self.warnings: list[str] = []
         self.shown_tables: set[str] = set()
         self.sections: list[tuple[str, str]] = []
+        self.pages: list[str] = []
         self._n_fig = 0
 
     def add(self, *blocks) -> None:
@@ -65,12 +68,23 @@ class Page:
     def bullets(self, items) -> None:
         self.doc.add(Bullets([str(i) for i in items]))
 
+    def links(self, items) -> None:
+        """A list of links: [(text, href, note)]."""
+        self.doc.add(Links(list(items)))
+
+    def write_page(self, name: str, text: str) -> None:
+        """Write another page of the report (e.g. map.html) beside index.html."""
+        (self.out / name).write_text(text, encoding="utf-8")
+        self.pages.append(name)
+
     def table(self, block: TableBlock) -> None:
         self.doc.add(block)
 
     def figure(self, stem: str, build: Callable, caption: str, alt: str = "") -> None:
         """Draw ``build()``, save it as figures/<stem>.png and .pdf, and add it with its
-        caption."""
+        caption (which names the study)."""
+        if self.study:
+            caption = f"{caption.rstrip()} Study `{self.study}`."
         try:
             fig = build()
             F.save_figure(fig, self.out / "figures" / stem)
@@ -106,6 +120,8 @@ class Page:
         (self.out / "index.html").write_text(render_html(self.doc), encoding="utf-8")
         (self.out / "index.md").write_text(render_markdown(self.doc), encoding="utf-8")
         written = {"figures": self.figures, "html": "index.html", "markdown": "index.md"}
+        if self.pages:
+            written["pages"] = self.pages
         if self.warnings:
             written["warnings"] = self.warnings
         return written

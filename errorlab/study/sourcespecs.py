@@ -46,6 +46,7 @@ class SourceSpec:
     distribution: Distribution
     cost: float = 1.0  # relative cost of tightening (tolerance.allocation = "cost")
     cost_given: bool = False
+    floor: float = 0.0  # the smallest SD the source can be made (tolerance allocations)
     scope: str = "trial"  # session / trial / target: how often an experiment redraws it
 
 
@@ -69,7 +70,7 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
         raise unknown_source(path, key, name)
     if name in FUNCTION1_SOURCES and not scenario.through_image:
         raise unused_without_image(path, key)
-    cost = None
+    cost = floor = None
     scope = REGISTRY[name].scope
     if table == "default":
         dist = REGISTRY[name].default
@@ -83,11 +84,20 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
         if given == {}:
             dist = REGISTRY[name].default  # only the scope given: the default distribution
             check_reach(path, key, name, dist, scenario)
-            return SourceSpec(dist, 1.0, False, scope)
+            return SourceSpec(dist, 1.0, False, scope=scope)
         dkind = given.pop("distribution", "normal")
         if not isinstance(dkind, str) or dkind not in DISTRIBUTION_KEYS:
             raise reject(path, f"{key}.distribution", dkind, " / ".join(DISTRIBUTION_KEYS))
         cost = given.pop("cost", None)
+        floor = given.pop("floor", None)
+        if floor is not None:
+            if "sources.floor" not in kind.shared:
+                raise InputError(f"{path}: {key}.floor = {shown(floor)} is not used by kind = "
+                                 f"{kind.kind} (allowed: only with a kind that allocates "
+                                 "tolerances, e.g. tolerance; remove it)")
+            if not is_number(floor) or floor < 0:
+                raise reject(path, f"{key}.floor", floor,
+                             f"a finite number >= 0 (an SD in {REGISTRY[name].unit})")
         if cost is not None:
             if "sources.cost" not in kind.shared:
                 raise InputError(f"{path}: {key}.cost = {shown(cost)} is not used by kind = "
@@ -98,7 +108,7 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
         keys = DISTRIBUTION_KEYS[dkind]
         for k, v in given.items():
             if k not in keys:
-                allowed = ", ".join(("distribution",) + keys + ("cost", "scope"))
+                allowed = ", ".join(("distribution",) + keys + ("cost", "floor", "scope"))
                 raise InputError(f"{path}: {key}.{k} = {shown(v)} is not used by a {dkind} "
                                  f"distribution (allowed for {dkind}: {allowed})")
             if not is_number(v):
@@ -120,7 +130,12 @@ def _source_spec(path: str, key: str, name: str, table, scenario: Scenario,
                          f"within [low, high] = [{given['low']:g}, {given['high']:g}]")
         dist = Distribution(dkind, **{k: float(v) for k, v in given.items()})
     check_reach(path, key, name, dist, scenario)
-    return SourceSpec(dist, 1.0 if cost is None else float(cost), cost is not None, scope)
+    if floor is not None and floor > dist.sd_equivalent + 1e-12:
+        raise reject(path, f"{key}.floor", floor, f"<= the source's SD "
+                     f"{dist.sd_equivalent:g} {REGISTRY[name].unit} (the floor is the best "
+                     "the source can be made)")
+    return SourceSpec(dist, 1.0 if cost is None else float(cost), cost is not None,
+                      0.0 if floor is None else float(floor), scope)
 
 
 def unknown_source(path: str, key: str, name: str) -> InputError:
