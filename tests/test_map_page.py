@@ -117,12 +117,12 @@ def _browser(tmp_path):
 
 
 def test_map_page_in_headless_chromium(ran, tmp_path):
+    browser = _browser(tmp_path)  # skips, saying why, without selenium or Chromium
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
     out, _, summary = ran
     points = summary["map"]["points"]
-    browser = _browser(tmp_path)
     try:
         browser.get((out / "map.html").resolve().as_uri())
 
