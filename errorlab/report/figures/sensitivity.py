@@ -184,8 +184,7 @@ def _share_bars(budget, top: int) -> list:
     if abs(budget.nominal) > 1e-3:
         bars.append(("nominal offset²", budget.nominal, "0.5"))
     if budget.residue is not None:
-        bars.append(("nonlinearity and interactions (Monte Carlo − linear)", budget.residue,
-                     ORANGE))
+        bars.append(("nonlinearity, interactions (MC − linear)", budget.residue, ORANGE))
     return bars
 
 
@@ -208,8 +207,9 @@ def plot_variance_shares(budget, *, top: int = 8, measured_sd: float | None = No
     hi = max(100.0, float(vals.max()) if vals.size else 100.0)
     lo = min(0.0, float(vals.min()) if vals.size else 0.0)
     for yi, v in zip(y, vals, strict=True):
-        ax.text(v + 0.01 * hi if v >= 0 else v - 0.01 * hi, yi, f"{v:.2g} %", va="center",
-                ha="left" if v >= 0 else "right", fontsize=6.5)
+        # a negative share is labelled right of zero too: left of it sits the bar's name
+        ax.text(max(v, 0.0) + 0.01 * hi, yi, f"{v:.2g} %", va="center", ha="left",
+                fontsize=6.5)
     unit = output_unit(budget.output)
     root = np.sqrt(budget.total)
     what = "root mean square" if budget.quantity == "mean square" else "SD"
