@@ -1,3 +1,3 @@
 """The study kinds errorlab ships, registered in this order (the README's)."""
 
-from . import linear, map, montecarlo, sobol, sweep, tolerance  # noqa: F401
+from . import calibration, linear, map, montecarlo, sobol, sweep, tolerance  # noqa: F401

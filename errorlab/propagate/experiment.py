@@ -52,6 +52,14 @@ def simulate_experiment(problem: Problem, scopes: dict, trials: int, replication
     rng = np.random.default_rng(seed)
     z = scoped_normals(problem.random_names, scopes, replications, trials, t, rng)
     x = np.asarray(problem.perturbations_from_normal(z.reshape(-1, z.shape[-1])))
+    return experiment_statistics(problem, x, replications, trials, chunk)
+
+
+def experiment_statistics(problem: Problem, x: np.ndarray, replications: int, trials: int,
+                          chunk: int = 4096) -> ExperimentDraws:
+    """The experiment's mean and SD per replicate from its perturbation rows x
+    (R * trials * targets, F), ordered replicate, trial, target."""
+    t = int(np.asarray(problem.scenario.targets_deg).shape[0])
     outs = problem.evaluate_rows(x, chunk).outputs  # (R * trials * t, t, K)
     outs = np.asarray(outs).reshape(replications, trials, t, t, -1)
     points = outs[:, :, np.arange(t), np.arange(t), :]  # (R, trials, t, K): own target

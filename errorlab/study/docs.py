@@ -18,7 +18,9 @@ def schema_markdown() -> str:
     rows += markdown_rows("correlation", CORRELATION_SCHEMA)
     for name, owner in interface.defined_tables().items():
         fields = interface.kinds()[owner].tables[name]
-        if fields:
+        if fields and set(fields) == {"NAME"}:  # a table of named tables, [name.NAME]
+            rows += markdown_rows(f"{name}.NAME", fields["NAME"])
+        elif fields:
             rows += markdown_rows(name, fields)
     return "\n".join(rows)
 

@@ -14,6 +14,7 @@ checking a study never imports matplotlib.
 from importlib import import_module
 
 _NAMES = {
+    "calibration": ("plot_marginal", "posterior_figure"),
     "convergence": ("convergence_figure", "plot_convergence"),
     "distributions": ("distributions_figure", "plot_histogram", "rebin_histogram"),
     "fundus": ("plot_fundus_map",),

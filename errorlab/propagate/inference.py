@@ -1,0 +1,143 @@
+"""Calibration parameters, their priors, and the posterior by NUTS (NumPyro).
+
+A parameter changes the sources of every experiment it is used in:
+
+- ``scale``: a factor on the SD of a group of sources (each keeps its distribution's
+  shape; a draw moves away from the source's expectation by the factor);
+- ``sd``: the SD of one source, in the source's unit;
+- ``mean``: the mean (a bias) of one source, in its unit (e.g. the instrument
+  attachment's depth offset).
+
+The posterior is p(params | data) ∝ prior(params) x the product over the fitted
+experiments of ``summary_likelihood.experiment_loglik`` (the reported mean and SD of
+each output). NUTS runs ``chains`` chains one after the other from an explicit seed;
+R-hat (split Gelman-Rubin) and the effective sample size come from
+``numpyro.diagnostics``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..model.scene import PERTURBATION_FIELDS
+from .summary_likelihood import LinearExperiment, experiment_loglik
+
+PARAMETER_KINDS = ("scale", "sd", "mean")
+PRIORS = {  # prior -> its two keys
+    "normal": ("mean", "sd"),
+    "lognormal": ("median", "sd_log"),
+    "halfnormal": ("sd",),
+    "uniform": ("low", "high"),
+}
+RHAT_LIMIT = 1.01
+FIELD = {n: i for i, n in enumerate(PERTURBATION_FIELDS)}
+
+
+class Prior(NamedTuple):
+    kind: str  # a key of PRIORS
+    a: float  # mean, median, sd (halfnormal) or low
+    b: float = 0.0  # sd, sd_log or high
+
+    def numpyro(self):
+        import numpyro.distributions as dist
+
+        return {"normal": lambda: dist.Normal(self.a, self.b),
+                "lognormal": lambda: dist.LogNormal(math.log(self.a), self.b),
+                "halfnormal": lambda: dist.HalfNormal(self.a),
+                "uniform": lambda: dist.Uniform(self.a, self.b)}[self.kind]()
+
+    def scipy(self):
+        from scipy import stats
+
+        return {"normal": lambda: stats.norm(self.a, self.b),
+                "lognormal": lambda: stats.lognorm(self.b, scale=self.a),
+                "halfnormal": lambda: stats.halfnorm(scale=self.a),
+                "uniform": lambda: stats.uniform(self.a, self.b - self.a)}[self.kind]()
+
+    def describe(self) -> str:
+        keys = PRIORS[self.kind]
+        return f"{self.kind}(" + ", ".join(
+            f"{k}={v:g}" for k, v in zip(keys, (self.a, self.b), strict=False)) + ")"
+
+
+class Parameter(NamedTuple):
+    name: str
+    kind: str  # a PARAMETER_KINDS entry
+    sources: tuple  # source names it acts on (one for sd and mean)
+    prior: Prior
+    unit: str  # the source's unit (sd, mean) or "1" (scale)
+
+
+class Posterior(NamedTuple):
+    names: tuple
+    samples: np.ndarray  # (chains, draws, P)
+    rhat: np.ndarray  # (P,)
+    ess: np.ndarray  # (P,)
+    divergences: int
+
+
+def source_moments(parameters, values, base_sd, base_mean):
+    """(sd (F,), mean (F,)) of every source with the parameters at ``values`` (P,); the
+    rest keep the experiment's own ``base_sd`` and ``base_mean``."""
+    sd, mu = jnp.asarray(base_sd), jnp.asarray(base_mean)
+    for i, p in enumerate(parameters):  # a handful of parameters, not samples
+        hit = np.isin(np.arange(len(PERTURBATION_FIELDS)), [FIELD[n] for n in p.sources])
+        if p.kind == "scale":
+            sd = jnp.where(hit, sd * values[i], sd)
+        elif p.kind == "sd":
+            sd = jnp.where(hit, values[i], sd)
+        else:
+            mu = jnp.where(hit, values[i], mu)
+    return sd, mu
+
+
+class FittedExperiment(NamedTuple):
+    design: LinearExperiment
+    base_sd: np.ndarray  # (F,)
+    base_mean: np.ndarray  # (F,)
+    measured_mean: np.ndarray  # (K,)
+    measured_sd: np.ndarray  # (K,)
+
+
+def log_likelihood(parameters, values, fitted) -> jnp.ndarray:
+    """Sum over the fitted experiments of their summary log likelihoods."""
+    total = 0.0
+    for f in fitted:
+        sd, mu = source_moments(parameters, values, f.base_sd, f.base_mean)
+        total = total + experiment_loglik(f.design, sd, mu, f.measured_mean, f.measured_sd)
+    return total
+
+
+def run_nuts(parameters, fitted, *, seed: int, chains: int, warmup: int,
+             samples: int) -> Posterior:
+    """NUTS over the parameters (chains run one after the other, from ``seed``)."""
+    import numpyro
+    from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
+    from numpyro.infer import MCMC, NUTS
+
+    def model():
+        values = jnp.stack([numpyro.sample(p.name, p.prior.numpyro()) for p in parameters])
+        numpyro.factor("summary_likelihood", log_likelihood(parameters, values, fitted))
+
+    mcmc = MCMC(NUTS(model), num_warmup=warmup, num_samples=samples, num_chains=chains,
+                chain_method="sequential", progress_bar=False)
+    mcmc.run(jax.random.PRNGKey(seed), extra_fields=("diverging",))
+    got = mcmc.get_samples(group_by_chain=True)
+    draws = np.stack([np.asarray(got[p.name]) for p in parameters], axis=-1)
+    rhat = np.array([float(split_gelman_rubin(draws[..., i])) for i in range(len(parameters))])
+    ess = np.array([float(effective_sample_size(draws[..., i]))
+                    for i in range(len(parameters))])
+    div = int(np.sum(np.asarray(mcmc.get_extra_fields()["diverging"])))
+    return Posterior(tuple(p.name for p in parameters), draws, rhat, ess, div)
+
+
+def thinned(posterior: Posterior, draws: int) -> np.ndarray:
+    """(draws, P) posterior values evenly spaced over all chains (deterministic)."""
+    flat = posterior.samples.reshape(-1, posterior.samples.shape[-1])
+    idx = np.linspace(0, flat.shape[0] - 1, min(draws, flat.shape[0])).round().astype(int)
+    return flat[idx]
