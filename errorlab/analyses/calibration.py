@@ -18,6 +18,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from ..errors import InputError
 from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
 from ..propagate.experiment import experiment_statistics, scoped_normals
@@ -30,7 +31,7 @@ from ..propagate.inference import (
     thinned,
 )
 from ..propagate.linear import linearise, source_covariance
-from ..propagate.summary_likelihood import linear_experiment
+from ..propagate.summary_likelihood import linear_experiment, point_moments, statistic_moments
 from ..report import sections
 from ..seed import MEASURED
 from ..study import BYTES_PER_ROW, Study
@@ -52,7 +53,8 @@ class ParameterSummary(NamedTuple):
     posterior_interval: list
     rhat: float
     ess: float
-    contraction: float  # 1 - posterior SD / prior SD
+    contraction: float  # 1 - posterior SD / prior SD, on contraction_scale
+    contraction_scale: str  # "log" for a log-normal prior (its SD is its tail's), else "linear"
 
 
 class CalibrationSummary(NamedTuple):
@@ -91,9 +93,27 @@ def fitted_experiment(study: Study, setting: Setting, outputs: list) -> FittedEx
     design = linear_experiment(lin.mean[:, k], lin.jacobian[:, k, :], scopes, m.trials,
                                lin.x0)
     sd, _ = source_covariance(problem)
+    check_spread(study, setting, design, sd, outputs)
     return FittedExperiment(design, sd, problem.nominal_vector(),
                             np.array([getattr(m, o)[0] for o in outputs]),
                             np.array([getattr(m, o)[1] for o in outputs]))
+
+
+def check_spread(study: Study, setting: Setting, design, base_sd, outputs: list) -> None:
+    """Refuse a fitted output that no source can spread (its measured SD would have
+    zero likelihood at every parameter value): found from the linearisation, so after
+    parsing but before any sampling, and nothing is written."""
+    sd = np.asarray(source_moments(study.config.parameters,
+                                   np.ones(len(study.config.parameters)), base_sd,
+                                   np.zeros_like(base_sd))[0])
+    mom = statistic_moments(*point_moments(design, sd, np.zeros_like(sd)))
+    for k, o in enumerate(outputs):
+        if not (float(mom.q_mean[k]) > 0 and float(mom.mean_var[k]) > 0):
+            raise InputError(
+                f"{study.path}: calibration.outputs = {o!r} is not allowed (allowed: an "
+                f"output some random source of experiment {setting.experiment} moves; "
+                "none does, so its measured SD has zero likelihood: leave it out or add a "
+                "source that moves it)")
 
 
 def posterior_predictive(study: Study, setting: Setting, values: np.ndarray, seed: int):
@@ -157,9 +177,18 @@ def calibration_summary(study: Study, post: Posterior) -> CalibrationSummary:
             p.kind, list(p.sources), p.unit, p.prior.describe(), float(prior.mean()),
             prior_sd, [float(prior.ppf(lo_q)), float(prior.ppf(hi_q))], float(np.mean(x)),
             post_sd, [float(v) for v in np.quantile(x, [lo_q, hi_q])], float(post.rhat[i]),
-            float(post.ess[i]), 1.0 - post_sd / prior_sd)
+            float(post.ess[i]), *contraction(p.prior, x, prior_sd, post_sd))
     return CalibrationSummary(cfg.fit, cfg.predict, cfg.outputs, dict(cfg.nuts),
                               *convergence_verdict(post), cfg.interval, params)
+
+
+def contraction(prior, draws: np.ndarray, prior_sd: float, post_sd: float) -> tuple:
+    """(1 - posterior SD / prior SD, scale). A log-normal prior's SD is set by its far
+    tail (sd_log 1.5 gives a prior SD of 9 for a median of 1), so for it both SDs are
+    taken of the log: the prior's is sd_log."""
+    if prior.kind == "lognormal":
+        return 1.0 - float(np.std(np.log(draws), ddof=1)) / prior.b, "log"
+    return 1.0 - post_sd / prior_sd, "linear"
 
 
 def convergence_verdict(post: Posterior) -> tuple:

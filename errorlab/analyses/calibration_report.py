@@ -9,7 +9,7 @@ import numpy as np
 from ..report import figures as F
 from ..report.html import TableBlock, fmt
 
-PRIOR_MASS = 0.98  # the prior's central mass the figure's x axis spans
+PRIOR_MASS = 0.95  # the prior's central mass the figure's x axis spans
 
 
 def report(page, study, r) -> None:
@@ -40,14 +40,16 @@ def report(page, study, r) -> None:
          f"prior {level}", "posterior mean", f"posterior {level}", "R-hat", "ESS",
          "contraction"],
         [""] * 12, rows, [False] * 5 + [True] * 7,
-        note="contraction = 1 - posterior SD / prior SD: near 0 the data say nothing about "
+        note="contraction = 1 - posterior SD / prior SD (of the log for a log-normal "
+             "prior, whose SD is its tail's): near 0 the data say nothing about "
              "the parameter (the posterior is the prior), near 1 they pin it down. "
              f"R-hat above 1.01 means the chains disagree: {s.convergence}."))
     panels = [marginal_panel(study, r, i, p) for i, p in enumerate(study.config.parameters)]
     page.figure("calibration_posteriors", lambda: F.posterior_figure(panels),
                 f"Marginal posterior of each parameter (histogram, {level} interval shaded) "
                 f"over its prior (line); x axis: the prior's central {PRIOR_MASS:.0%} and "
-                "the posterior.", alt="marginal posteriors over priors")
+                "the posterior; a logarithmic axis (densities per unit log) for log-normal priors.",
+                alt="marginal posteriors over priors")
 
 
 def marginal_panel(study, r, i: int, p) -> dict:
@@ -58,4 +60,4 @@ def marginal_panel(study, r, i: int, p) -> dict:
     return {"draws": r.posterior.samples[..., i].reshape(-1), "prior_x": x,
             "prior_density": prior.pdf(x),
             "interval": r.summary.parameters[p.name].posterior_interval,
-            "label": f"{p.name}{unit}"}
+            "label": f"{p.name}{unit}", "log": p.prior.kind == "lognormal"}

@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from ..errors import InputError
-from ..outputs import BY_NAME, JOINTS
+from ..outputs import JOINTS
 from ..propagate.inference import PARAMETER_KINDS, PRIORS, Parameter, Prior
 from ..schema import Choice, Integer, Names, Number, as_table, check_table, reject
 from ..seed import MEASURED
@@ -191,10 +191,8 @@ def check_reach(path: str, params: list, settings: list) -> None:
                 spec = s.sources.get(n)
                 if spec is None or not spec.distribution.random:
                     where = "sources" if s.name == "base" else f"variants.{s.name}.sources"
-                    raise reject(path, f"parameters.{p.name}", n, f"a source that is random "
-                                 f"in [{where}] (experiment {s.experiment}): a {p.kind} "
+                    field = "sources" if p.kind == "scale" else "source"
+                    raise reject(path, f"parameters.{p.name}.{field}", n, "a source that is "
+                                 f"random in [{where}] (experiment {s.experiment}): a {p.kind} "
                                  "parameter scales its spread")
 
-
-def output_units(outputs: list) -> list:
-    return [BY_NAME[o].unit for o in outputs]

@@ -104,36 +104,54 @@ class FittedExperiment(NamedTuple):
     measured_sd: np.ndarray  # (K,)
 
 
-def log_likelihood(parameters, values, fitted) -> jnp.ndarray:
-    """Sum over the fitted experiments of their summary log likelihoods."""
+def log_likelihood(parameters, values, fitted, measured=None) -> jnp.ndarray:
+    """Sum over the fitted experiments of their summary log likelihoods; ``measured``
+    ([(mean (K,), sd (K,)) per experiment]) replaces the experiments' own data."""
     total = 0.0
-    for f in fitted:
+    for i, f in enumerate(fitted):
+        xm, xs = (f.measured_mean, f.measured_sd) if measured is None else measured[i]
         sd, mu = source_moments(parameters, values, f.base_sd, f.base_mean)
-        total = total + experiment_loglik(f.design, sd, mu, f.measured_mean, f.measured_sd)
+        total = total + experiment_loglik(f.design, sd, mu, xm, xs)
     return total
 
 
-def run_nuts(parameters, fitted, *, seed: int, chains: int, warmup: int,
-             samples: int) -> Posterior:
-    """NUTS over the parameters (chains run one after the other, from ``seed``)."""
+def nuts_sampler(parameters, fitted, *, chains: int, warmup: int, samples: int):
+    """A function (seed, measured) -> Posterior: NUTS over the parameters for the
+    fitted experiments' designs, the data an argument, so that refitting other data of
+    the same shape reuses one compilation (the coverage test). Chains run one after
+    the other."""
     import numpyro
     from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
     from numpyro.infer import MCMC, NUTS
 
-    def model():
+    def model(measured):
         values = jnp.stack([numpyro.sample(p.name, p.prior.numpyro()) for p in parameters])
-        numpyro.factor("summary_likelihood", log_likelihood(parameters, values, fitted))
+        numpyro.factor("summary_likelihood",
+                       log_likelihood(parameters, values, fitted, measured))
 
     mcmc = MCMC(NUTS(model), num_warmup=warmup, num_samples=samples, num_chains=chains,
-                chain_method="sequential", progress_bar=False)
-    mcmc.run(jax.random.PRNGKey(seed), extra_fields=("diverging",))
-    got = mcmc.get_samples(group_by_chain=True)
-    draws = np.stack([np.asarray(got[p.name]) for p in parameters], axis=-1)
-    rhat = np.array([float(split_gelman_rubin(draws[..., i])) for i in range(len(parameters))])
-    ess = np.array([float(effective_sample_size(draws[..., i]))
-                    for i in range(len(parameters))])
-    div = int(np.sum(np.asarray(mcmc.get_extra_fields()["diverging"])))
-    return Posterior(tuple(p.name for p in parameters), draws, rhat, ess, div)
+                chain_method="sequential", progress_bar=False, jit_model_args=True)
+
+    def sample(seed: int, measured) -> Posterior:
+        measured = [(jnp.asarray(m, float), jnp.asarray(s, float)) for m, s in measured]
+        mcmc.run(jax.random.PRNGKey(seed), measured, extra_fields=("diverging",))
+        got = mcmc.get_samples(group_by_chain=True)
+        draws = np.stack([np.asarray(got[p.name]) for p in parameters], axis=-1)
+        rhat = np.array([float(split_gelman_rubin(draws[..., i]))
+                         for i in range(len(parameters))])
+        ess = np.array([float(effective_sample_size(draws[..., i]))
+                        for i in range(len(parameters))])
+        div = int(np.sum(np.asarray(mcmc.get_extra_fields()["diverging"])))
+        return Posterior(tuple(p.name for p in parameters), draws, rhat, ess, div)
+
+    return sample
+
+
+def run_nuts(parameters, fitted, *, seed: int, chains: int, warmup: int,
+             samples: int) -> Posterior:
+    """NUTS over the parameters given the fitted experiments' measured data."""
+    sample = nuts_sampler(parameters, fitted, chains=chains, warmup=warmup, samples=samples)
+    return sample(seed, [(f.measured_mean, f.measured_sd) for f in fitted])
 
 
 def thinned(posterior: Posterior, draws: int) -> np.ndarray:

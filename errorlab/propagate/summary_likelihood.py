@@ -11,7 +11,8 @@ the point of trial i at target t is, for output k,
 with z_j a standard normal drawn once per session, per trial or per target (the
 source's scope, docs/model.md section 11): the n points are jointly Gaussian with mean
 m_k and covariance Sigma_k = sum_j sd_j^2 (a_jk a_jk^T * M_j), where a_jk holds
-J_tkj at every point and M_j is the 0/1 mask of the point pairs that share z_j.
+J_tkj at every point and M_j is the 0/1 mask of the point pairs that share z_j. J is
+fixed, so the blocks a a^T * M are computed once and Sigma is their sd^2-weighted sum.
 
 The likelihood of the reported pair, per output and experiment:
 
@@ -52,7 +53,8 @@ class LinearExperiment(NamedTuple):
     targets: int
     points_mean: np.ndarray  # (K, n): f0 at every point (trial-major, then target)
     jacobian: np.ndarray  # (K, n, F): J at every point
-    shared: np.ndarray  # (F, n, n): 1 where two points share a source's draw
+    active: np.ndarray  # (A,) the sources whose J is not zero at some point
+    blocks: np.ndarray  # (A, K, n, n): a a^T * M of each active source, sd = 1
     x0: np.ndarray  # (F,) the linearisation point (the sources' expectations)
 
 
@@ -86,8 +88,11 @@ def linear_experiment(f0: np.ndarray, jacobian: np.ndarray, scopes, trials: int,
     t = f0.shape[0]
     pm = np.tile(np.asarray(f0).T, (1, trials))  # (K, trials * T), trial-major
     jac = np.tile(np.moveaxis(np.asarray(jacobian), 0, 1), (1, trials, 1))  # (K, n, F)
-    shared = np.stack([scope_mask(s, trials, t) for s in scopes])
-    return LinearExperiment(trials, t, pm, jac, shared, np.asarray(x0, dtype=float))
+    active = np.flatnonzero(np.any(jac != 0, axis=(0, 1)))
+    blocks = np.stack([jac[:, :, f, None] * jac[:, None, :, f]
+                       * scope_mask(scopes[f], trials, t) for f in active]) \
+        if active.size else np.zeros((0,) + jac.shape[:2] + jac.shape[1:2])
+    return LinearExperiment(trials, t, pm, jac, active, blocks, np.asarray(x0, dtype=float))
 
 
 def point_moments(exp: LinearExperiment, sd, mu):
@@ -95,8 +100,8 @@ def point_moments(exp: LinearExperiment, sd, mu):
     (F,) and means ``mu`` (F,)."""
     jac = jnp.asarray(exp.jacobian)
     m = jnp.asarray(exp.points_mean) + jac @ (jnp.asarray(mu) - exp.x0)
-    a = jac * jnp.asarray(sd)  # (K, n, F)
-    sigma = jnp.einsum("kaf,fab,kbf->kab", a, jnp.asarray(exp.shared), a)
+    var = jnp.asarray(sd)[exp.active] ** 2
+    sigma = jnp.tensordot(var, jnp.asarray(exp.blocks), axes=1)  # (K, n, n)
     return m, sigma
 
 
