@@ -37,3 +37,45 @@ def rodrigues(n, a):
     n = np.asarray(n, dtype=float) / np.linalg.norm(n)
     k = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
     return np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * k @ k
+
+
+# A small calibration study that passes validation (test_calibration runs it;
+# test_bad_input breaks it one key at a time).
+CALIBRATION_STUDY = """\
+[study]
+kind = "calibration"
+[scenario]
+targets_deg = [[160, 80], [170, 100]]
+centre_deg = [165, 90]
+[sources.robot_alignment_z_deg]
+sd = 1.0
+scope = "session"
+[sources.joint_offset_theta2_deg]
+sd = 0.2
+scope = "target"
+[sources.joint_offset_theta4_deg]
+sd = 0.2
+scope = "target"
+[calibration]
+experiment = "function5"
+outputs = ["theta2_error_deg", "theta4_error_deg"]
+seed = 3
+chains = 2
+warmup = 100
+samples = 200
+predictive_draws = 100
+[parameters.kinematics_scale]
+kind = "scale"
+sources = ["joint_offset_theta2_deg", "joint_offset_theta4_deg"]
+prior = "lognormal"
+median = 1.0
+sd_log = 1.0
+[parameters.alignment_mean_deg]
+kind = "mean"
+source = "robot_alignment_z_deg"
+prior = "normal"
+mean = 0.0
+sd = 1.0
+[variants.other]
+experiment = "whole_workflow"
+"""

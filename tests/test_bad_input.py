@@ -18,8 +18,11 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
+from helpers import CALIBRATION_STUDY as CAL
 
 from errorlab.cli import main
+
+KIN = 'sources = ["joint_offset_theta2_deg", "joint_offset_theta4_deg"]'
 
 MC = """\
 [study]
@@ -96,37 +99,6 @@ eye_radius_mm = "default"
 samples = 256
 """
 
-
-CAL = """\
-[study]
-kind = "calibration"
-[scenario]
-targets_deg = [[170, 80]]
-centre_deg = [165, 90]
-[sources.robot_alignment_z_deg]
-sd = 1.0
-scope = "session"
-[sources.joint_offset_theta2_deg]
-sd = 0.2
-scope = "target"
-[calibration]
-experiment = "function5"
-chains = 2
-[parameters.kinematics_scale]
-kind = "scale"
-sources = ["joint_offset_theta2_deg"]
-prior = "lognormal"
-median = 1.0
-sd_log = 1.0
-[parameters.alignment_mean_deg]
-kind = "mean"
-source = "robot_alignment_z_deg"
-prior = "normal"
-mean = 0.0
-sd = 1.0
-[variants.ww]
-experiment = "whole_workflow"
-"""
 
 
 class Case(NamedTuple):
@@ -573,11 +545,11 @@ STUDY_CASES = {
                               "findings.belief", "did you mean 'belief_options'"),
 
     # --- the calibration kind ---------------------------------------------------------
-    "cal_no_experiment": C(CAL, 'experiment = "function5"\nchains', "chains",
+    "cal_no_experiment": C(CAL, 'experiment = "function5"\n', "",
                            "calibration.experiment", "missing"),
     "cal_chains_one": C(CAL, "chains = 2", "chains = 1", "calibration.chains", "1",
                         "[2, 16]"),
-    "cal_warmup_too_small": C(CAL, "chains = 2", "warmup = 5", "calibration.warmup", "5"),
+    "cal_warmup_too_small": C(CAL, "warmup = 100", "warmup = 5", "calibration.warmup", "5"),
     "cal_interval_one": C(CAL, "chains = 2", "interval = 1.0", "calibration.interval", "1.0"),
     "cal_fit_unknown": C(CAL, "chains = 2", 'fit = ["function6"]', "calibration.fit[0]",
                          "'function6'"),
@@ -587,9 +559,9 @@ STUDY_CASES = {
     "cal_predict_fitted": C(CAL, "chains = 2", 'predict = ["function5"]',
                             "calibration.predict[0]", "'function5'", "not fitted"),
     "cal_variant_no_experiment": C(CAL, 'experiment = "whole_workflow"\n', "",
-                                   "variants.ww.experiment", "missing"),
+                                   "variants.other.experiment", "missing"),
     "cal_variant_same_experiment": C(CAL, 'experiment = "whole_workflow"',
-                                     'experiment = "function5"', "variants.ww.experiment",
+                                     'experiment = "function5"', "variants.other.experiment",
                                      "'function5'"),
     "cal_no_parameters": Case(without(without(CAL, "parameters.kinematics_scale"),
                                       "parameters.alignment_mean_deg"), (),
@@ -598,17 +570,17 @@ STUDY_CASES = {
                             "parameters.kinematics_scale.kind", "'factor'"),
     "cal_parameter_kind_missing": C(CAL, 'kind = "scale"\n', "",
                                     "parameters.kinematics_scale.kind", "missing"),
-    "cal_scale_with_source": C(CAL, 'sources = ["joint_offset_theta2_deg"]',
+    "cal_scale_with_source": C(CAL, KIN,
                                'source = "joint_offset_theta2_deg"',
                                "parameters.kinematics_scale.source", "sources"),
-    "cal_unknown_source": C(CAL, 'sources = ["joint_offset_theta2_deg"]',
+    "cal_unknown_source": C(CAL, KIN,
                             'sources = ["joint_offset_theta9_deg"]',
                             "parameters.kinematics_scale.sources[0]",
                             "'joint_offset_theta9_deg'"),
-    "cal_scale_of_fixed_source": C(CAL, 'sources = ["joint_offset_theta2_deg"]',
-                                   'sources = ["joint_offset_theta4_deg"]',
+    "cal_scale_of_fixed_source": C(CAL, KIN,
+                                   'sources = ["joint_offset_depth_mm"]',
                                    "parameters.kinematics_scale.sources",
-                                   "'joint_offset_theta4_deg'",
+                                   "'joint_offset_depth_mm'",
                                    "random"),
     "cal_scale_normal_prior": C(CAL, 'prior = "lognormal"\nmedian = 1.0\nsd_log = 1.0',
                                 'prior = "normal"\nmean = 1.0\nsd = 1.0',
@@ -626,16 +598,16 @@ STUDY_CASES = {
     "cal_name_without_unit": C(CAL, "[parameters.alignment_mean_deg]",
                                "[parameters.alignment_mean]", "parameters.alignment_mean",
                                "_deg"),
-    "cal_two_means_one_source": C(CAL, "[variants.ww]", "[parameters.second_deg]\n"
+    "cal_two_means_one_source": C(CAL, "[variants.other]", "[parameters.second_deg]\n"
                                   'kind = "mean"\nsource = "robot_alignment_z_deg"\n'
-                                  'prior = "normal"\nmean = 0.0\nsd = 1.0\n[variants.ww]',
+                                  'prior = "normal"\nmean = 0.0\nsd = 1.0\n[variants.other]',
                                   "parameters.second_deg.source", "robot_alignment_z_deg",
                                   "alignment_mean_deg"),
     "cal_parameter_bad_name": C(CAL, "[parameters.alignment_mean_deg]",
                                 '[parameters."bad name_deg"]', "parameters.bad name_deg"),
-    "cal_compare_table": C(CAL, "[variants.ww]", '[compare]\nexperiment = "function5"\n'
-                           "[variants.ww]", "compare"),
-    "cal_correlation_table": C(CAL, "[variants.ww]", "[correlation]\nx = 1\n[variants.ww]",
+    "cal_compare_table": C(CAL, "[variants.other]", '[compare]\nexperiment = "function5"\n'
+                           "[variants.other]", "compare"),
+    "cal_correlation_table": C(CAL, "[variants.other]", "[correlation]\nx = 1\n[variants.other]",
                                "correlation"),
 }
 

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import CALIBRATION_STUDY as SMALL
 from scipy import stats
 
 from errorlab.analyses.calibration import convergence_verdict
@@ -217,44 +218,6 @@ def test_convergence_is_refused_above_the_rhat_limit():
     assert div == 3 and "3 divergent" in text
 
 
-SMALL = """\
-[study]
-kind = "calibration"
-[scenario]
-targets_deg = [[160, 80], [170, 100]]
-centre_deg = [165, 90]
-[sources.robot_alignment_z_deg]
-sd = 1.0
-scope = "session"
-[sources.joint_offset_theta2_deg]
-sd = 0.2
-scope = "target"
-[sources.joint_offset_theta4_deg]
-sd = 0.2
-scope = "target"
-[calibration]
-experiment = "function5"
-outputs = ["theta2_error_deg", "theta4_error_deg"]
-seed = 3
-chains = 2
-warmup = 100
-samples = 200
-predictive_draws = 100
-[parameters.kinematics_scale]
-kind = "scale"
-sources = ["joint_offset_theta2_deg", "joint_offset_theta4_deg"]
-prior = "lognormal"
-median = 1.0
-sd_log = 1.0
-[parameters.alignment_mean_deg]
-kind = "mean"
-source = "robot_alignment_z_deg"
-prior = "normal"
-mean = 0.0
-sd = 1.0
-[variants.other]
-experiment = "whole_workflow"
-"""
 
 
 @pytest.mark.slow  # ~30 s on a loaded machine: the model compiles for this scenario
