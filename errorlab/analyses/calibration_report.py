@@ -33,7 +33,7 @@ def report(page, study, r) -> None:
                      fmt(p.posterior_mean, 3),
                      f"{fmt(p.posterior_interval[0], 3)} to "
                      f"{fmt(p.posterior_interval[1], 3)}",
-                     fmt(p.rhat, 4), fmt(p.ess, 3), fmt(p.contraction, 2)])
+                     fmt(p.rhat, 4), f"{p.ess:.0f}", fmt(p.contraction, 2)])
     page.table(TableBlock(
         "Calibration: prior and posterior of each parameter",
         ["parameter", "kind", "sources", "unit", "prior", "prior mean",
