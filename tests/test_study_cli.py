@@ -145,7 +145,8 @@ def test_shipped_studies_validate():
     assert len(paths) >= 5
     for p in paths:
         st = load_study(p)
-        assert st.kind in ("montecarlo", "linear", "sweep", "sobol", "tolerance", "map")
+        assert st.kind in ("montecarlo", "linear", "sweep", "sobol", "tolerance", "map",
+                           "calibration")
         assert not st.notes, st.notes  # no old names in the shipped studies
 
 
