@@ -389,6 +389,9 @@ def _plot_calls():
         "allocation": (lambda ax: F.plot_allocation(specs, ax=ax), False),
         "fundus": (lambda ax: F.plot_fundus_map(_map_table(), "p_within", label="P", ax=ax),
                    True),
+        "marginal": (lambda ax: F.plot_marginal(
+            rng.lognormal(0.0, 0.5, 500), np.geomspace(0.1, 10, 50),
+            np.ones(50), [0.5, 2.0], label="scale", log=True, ax=ax), False),
     }
 
 
