@@ -205,6 +205,7 @@ def test_interval_coverage_over_repeated_synthetic_data():
         lo, hi = posterior_interval(post)
         hits += (lo <= truth) & (truth <= hi)
     low, high = stats.binom.ppf([0.001, 0.999], reps, 0.9)
+    print(f"90 % intervals holding the truth, per parameter: {hits} of {reps}")
     assert np.all((hits >= low) & (hits <= high)), (hits, low, high)
 
 
