@@ -18,8 +18,11 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
+from helpers import CALIBRATION_STUDY as CAL
 
 from errorlab.cli import main
+
+KIN = 'sources = ["joint_offset_theta2_deg", "joint_offset_theta4_deg"]'
 
 MC = """\
 [study]
@@ -113,6 +116,7 @@ measure = "probability"
 outputs = ["tip_error_mm"]
 limits = [0.5]
 """
+
 
 
 class Case(NamedTuple):
@@ -636,6 +640,72 @@ STUDY_CASES = {
     "design_region_with_centre": C(DESIGN, "[design.objective]", "[design.region]\n"
                                    "pole_angle_max_deg = 20\n[design.objective]",
                                    "scenario.centre_deg", "[180, 0]"),
+
+    # --- the calibration kind ---------------------------------------------------------
+    "cal_no_experiment": C(CAL, 'experiment = "function5"\n', "",
+                           "calibration.experiment", "missing"),
+    "cal_chains_one": C(CAL, "chains = 2", "chains = 1", "calibration.chains", "1",
+                        "[2, 16]"),
+    "cal_warmup_too_small": C(CAL, "warmup = 100", "warmup = 5", "calibration.warmup", "5"),
+    "cal_interval_one": C(CAL, "chains = 2", "interval = 1.0", "calibration.interval", "1.0"),
+    "cal_fit_unknown": C(CAL, "chains = 2", 'fit = ["function6"]', "calibration.fit[0]",
+                         "'function6'"),
+    "cal_fit_without_sources": C(CAL, "chains = 2", 'fit = ["silicon_phantom"]',
+                                 "calibration.fit[0]", "'silicon_phantom'",
+                                 "with sources"),
+    "cal_predict_fitted": C(CAL, "chains = 2", 'predict = ["function5"]',
+                            "calibration.predict[0]", "'function5'", "not fitted"),
+    "cal_variant_no_experiment": C(CAL, 'experiment = "whole_workflow"\n', "",
+                                   "variants.other.experiment", "missing"),
+    "cal_variant_same_experiment": C(CAL, 'experiment = "whole_workflow"',
+                                     'experiment = "function5"', "variants.other.experiment",
+                                     "'function5'"),
+    "cal_no_parameters": Case(without(without(CAL, "parameters.kinematics_scale"),
+                                      "parameters.alignment_mean_deg"), (),
+                              ("parameters", "[]", "1 to 8")),
+    "cal_parameter_kind": C(CAL, 'kind = "scale"', 'kind = "factor"',
+                            "parameters.kinematics_scale.kind", "'factor'"),
+    "cal_parameter_kind_missing": C(CAL, 'kind = "scale"\n', "",
+                                    "parameters.kinematics_scale.kind", "missing"),
+    "cal_scale_with_source": C(CAL, KIN,
+                               'source = "joint_offset_theta2_deg"',
+                               "parameters.kinematics_scale.source", "sources"),
+    "cal_unknown_source": C(CAL, KIN,
+                            'sources = ["joint_offset_theta9_deg"]',
+                            "parameters.kinematics_scale.sources[0]",
+                            "'joint_offset_theta9_deg'"),
+    "cal_scale_of_fixed_source": C(CAL, KIN,
+                                   'sources = ["joint_offset_depth_mm"]',
+                                   "parameters.kinematics_scale.sources",
+                                   "'joint_offset_depth_mm'",
+                                   "random"),
+    "cal_scale_normal_prior": C(CAL, 'prior = "lognormal"\nmedian = 1.0\nsd_log = 1.0',
+                                'prior = "normal"\nmean = 1.0\nsd = 1.0',
+                                "parameters.kinematics_scale.prior", "'normal'",
+                                "positive"),
+    "cal_prior_key_missing": C(CAL, "sd_log = 1.0\n", "",
+                               "parameters.kinematics_scale.sd_log", "missing"),
+    "cal_prior_key_foreign": C(CAL, "sd_log = 1.0", "sd_log = 1.0\nmean = 2.0",
+                               "parameters.kinematics_scale.mean", "2.0", "lognormal"),
+    "cal_prior_sd_negative": C(CAL, "mean = 0.0\nsd = 1.0", "mean = 0.0\nsd = -1.0",
+                               "parameters.alignment_mean_deg.sd", "-1.0"),
+    "cal_uniform_reversed": C(CAL, 'prior = "normal"\nmean = 0.0\nsd = 1.0',
+                              'prior = "uniform"\nlow = 1.0\nhigh = 0.5',
+                              "parameters.alignment_mean_deg.high", "0.5", "low"),
+    "cal_name_without_unit": C(CAL, "[parameters.alignment_mean_deg]",
+                               "[parameters.alignment_mean]", "parameters.alignment_mean",
+                               "_deg"),
+    "cal_two_means_one_source": C(CAL, "[variants.other]", "[parameters.second_deg]\n"
+                                  'kind = "mean"\nsource = "robot_alignment_z_deg"\n'
+                                  'prior = "normal"\nmean = 0.0\nsd = 1.0\n[variants.other]',
+                                  "parameters.second_deg.source", "robot_alignment_z_deg",
+                                  "alignment_mean_deg"),
+    "cal_parameter_bad_name": C(CAL, "[parameters.alignment_mean_deg]",
+                                '[parameters."bad name_deg"]', "parameters.bad name_deg"),
+    "cal_compare_table": C(CAL, "[variants.other]", '[compare]\nexperiment = "function5"\n'
+                           "[variants.other]", "compare"),
+    "cal_correlation_table": C(CAL, "[variants.other]", "[correlation]\nx = 1\n[variants.other]",
+                               "correlation"),
 }
 
 

@@ -14,6 +14,7 @@ checking a study never imports matplotlib.
 from importlib import import_module
 
 _NAMES = {
+    "calibration": ("plot_marginal", "posterior_figure"),
     "convergence": ("convergence_figure", "plot_convergence"),
     "design": ("design_map_figure", "plot_design_path", "plot_design_points",
                "plot_variable_path"),
