@@ -8,11 +8,13 @@ beside the compilation cache, and loaded instead of traced afterwards.
 
 The key of a program is everything it depends on: the function's name, a hash of
 errorlab's own source files (any change of the code makes new programs), the JAX
-version, the tree structure and static values of the arguments (a scenario's static
-fields, a ``Draws``), the shapes, dtypes and shardings of its arrays, and the device
-count. Without a compilation cache (``--no-cache``) nothing is kept and the function is
-an ordinary ``jax.jit``. The exported program is the same lowered computation the jit
-would compile, so the numbers are the same (tests/test_traced.py checks it).
+version, the backend, whether float64 is on, the device count, the tree structure and
+static values of the arguments (a scenario's static fields, a ``Draws``), and the
+shapes, dtypes and shardings of its arrays. Without a compilation cache (``--no-cache``)
+nothing is kept and the function is an ordinary ``jax.jit``; called with tracers (inside
+a user's ``grad``, ``vmap`` or ``jit``) it is traced as usual, so it composes. The
+exported program is the same lowered computation the jit would compile, so the numbers
+are the same (tests/test_traced.py checks it).
 """
 
 from __future__ import annotations

@@ -3,11 +3,10 @@ overwriting a file) and `errorlab check` (the study resolved, writing nothing)."
 
 import pytest
 
+from errorlab.analyses.builtin import ORDER as BUILT_IN  # every shipped kind
 from errorlab.analyses.interface import kinds
 from errorlab.cli import main
 from errorlab.study import load_study
-
-BUILT_IN = ("montecarlo", "linear", "sweep", "sobol", "tolerance", "map")
 
 
 @pytest.mark.parametrize("kind", BUILT_IN)

@@ -30,6 +30,16 @@ REQUIRED = {
                                 "conditional": '["trocar_roll_deg"]'}},
     "map": {"analysis": {"samples": "256", "seed": "0"},
             "map": {"theta_max_deg": "30", "theta_step_deg": "10", "phi_step_deg": "45"}},
+    "calibration": {"calibration": {"experiment": '"function5"', "chains": "2",
+                                    "warmup": "100", "samples": "200",
+                                    "predictive_draws": "100"},
+                    "parameters.alignment_sd_deg": {"kind": '"sd"',
+                                                    "source": '"robot_alignment_z_deg"',
+                                                    "prior": '"halfnormal"', "sd": "2.0"}},
+    "design": {"design": {"samples": "256", "verify_samples": "4096", "iterations": "5"},
+               "design.variables": {"trocars.ring_radius_mm": "[8.3, 9.0]"},
+               "design.objective": {"measure": '"probability"',
+                                    "outputs": '["tip_error_mm"]', "limits": "[1.0]"}},
 }
 
 
@@ -46,13 +56,28 @@ def _field_lines(key: str, f: Field, given: dict, table: str = "") -> list:
     return [f"# {key} = {default}  # {f.meaning} (allowed: {f.doc_allowed()})"]
 
 
-def _table(name: str, fields: dict, given: dict) -> list:
+def _table(name: str, fields: dict, given: dict, req: dict | None = None) -> list:
     """The table with the keys in ``given`` set and the others as comments (the header
-    too, when nothing is set: an optional table)."""
-    out = ["", f"[{name}]" if given else f"# [{name}]"]
-    for key, f in fields.items():
+    too, when nothing is set: an optional table). A field that is itself a table of
+    fields (``[parameters.NAME]``, ``[design.variables]``) follows as its own table,
+    filled from ``req`` where the kind needs it set (``REQUIRED``, keyed by its full
+    name; ``NAME`` a placeholder for the user's own names)."""
+    req = req or {}
+    plain = {k: f for k, f in fields.items() if not isinstance(f, dict)}
+    out = ["", f"[{name}]" if given else f"# [{name}]"] if plain or given else []
+    for key, f in plain.items():
         out += _field_lines(key, f, given, name)
     out += [f"{k} = {v}" for k, v in given.items() if k not in fields]
+    for key, sub in fields.items():
+        if not isinstance(sub, dict):
+            continue
+        sub_name = f"{name}.{key}"
+        filled = {k: v for k, v in req.items() if k.startswith(f"{name}.")
+                  and (k == sub_name or key == "NAME")}
+        if not filled:
+            out += _table(sub_name, sub, {}, req)
+        for full, values in filled.items():
+            out += _table(full, sub, values, req)
     return out
 
 
@@ -93,8 +118,12 @@ def template(kind: str) -> str:
     if keys:
         out += _table("analysis", keys, req.get("analysis", {}))
     for name, fields in k.tables.items():
+        if "." in name and name.split(".")[0] in k.tables:
+            continue  # a sub-table, written with its parent's table below
         if fields:
-            out += _table(name, fields, req.get(name, {}))
+            subs = {t[len(name) + 1:]: f for t, f in k.tables.items()
+                    if t.startswith(f"{name}.") and f}
+            out += _table(name, {**fields, **subs}, req.get(name, {}), req)
         elif name in req:
             out += ["", f"[{name}]"] + [f"{a} = {v}" for a, v in req[name].items()]
     return "\n".join(out) + "\n"
