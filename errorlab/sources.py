@@ -121,6 +121,17 @@ class Distribution:
                                    low=self.mean + (self.low - self.mean) * factor,
                                    high=self.mean + (self.high - self.mean) * factor)
 
+    def shifted(self, delta: float) -> Distribution:
+        """The same shape moved by ``delta`` (its expectation moves by ``delta``)."""
+        if self.kind == "fixed":
+            return dataclasses.replace(self, value=self.value + delta)
+        if self.kind == "uniform":
+            return dataclasses.replace(self, low=self.low + delta, high=self.high + delta)
+        if self.kind == "normal":
+            return dataclasses.replace(self, mean=self.mean + delta)
+        return dataclasses.replace(self, mean=self.mean + delta, low=self.low + delta,
+                                   high=self.high + delta)
+
     def describe(self) -> str:
         if self.kind == "fixed":
             return f"fixed {self.value:g}"

@@ -301,7 +301,7 @@ ANALYSIS = register(Analysis(
     kind="montecarlo",
     summary_line="distributions of the errors under the study's error sources",
     tables={"compare": COMPARE, "variants": None},
-    shared=frozenset({"sources", "correlation"}),
+    shared=frozenset({"sources", "calibrated", "correlation"}),
     analysis_keys=ANALYSIS_KEYS,
     parse=parse, estimate=estimate, run=run, summary=summary, tables_of=tables,
     report=report, run_rows=run_rows, lines=lines))

@@ -260,7 +260,8 @@ ANALYSIS = register(Analysis(
     kind="tolerance",
     summary_line="the largest SD of each source, alone and allocated, that meets a spec",
     tables={"tolerance": TOLERANCE},
-    shared=frozenset({"sources", "correlation", "compare", "sources.cost", "sources.floor"}),
+    shared=frozenset({"sources", "calibrated", "correlation", "compare", "sources.cost",
+                      "sources.floor"}),
     analysis_keys=montecarlo.ANALYSIS_KEYS,
     parse=parse, estimate=estimate, run=run, summary=summary, tables_of=tables,
     report=report, run_rows=run_rows, lines=lines))

@@ -42,6 +42,7 @@ from ..schema import (
     unknown_key,
 )
 from ..sources import Correlation
+from .calibrated import CALIBRATED, apply_calibrated
 from .limits import (
     ANALYSIS,
     BYTES_PER_ROW,
@@ -93,8 +94,9 @@ STUDY: dict[str, Field] = {
 }
 
 # Every shared table's fields, by section (the kinds' own tables are theirs).
-SCHEMA: dict[str, dict[str, Field]] = {"study": STUDY, **SCENARIO, **ANALYSIS}
-SHARED_TABLES = ("study", "scenario", "sources", "correlation", "analysis")
+SCHEMA: dict[str, dict[str, Field]] = {"study": STUDY, **SCENARIO, **ANALYSIS,
+                                       "calibrated": CALIBRATED}
+SHARED_TABLES = ("study", "scenario", "sources", "correlation", "analysis", "calibrated")
 
 
 def source_specs(path: str, section: str, table, scenario: Scenario, kind) -> dict:
@@ -223,6 +225,7 @@ def parse_study(data: dict, path: str = "<study>", text: str = "",
     notes: list[str] = []
     scenario = parse_scenario(path, as_table(path, "scenario", data.get("scenario", {})))
     sources = parse_sources(path, "sources", data.get("sources", {}), scenario, kind)
+    sources = apply_calibrated(path, data.get("calibrated"), sources, notes)
     correlation = parse_correlation(path, data, sources)
     analysis = parse_analysis(path, kind, data.get("analysis", {}), overrides, scenario, notes)
     if "sources" in kind.uses and not any(s.distribution.random for s in sources.values()):
