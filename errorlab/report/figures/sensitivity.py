@@ -178,7 +178,8 @@ def _share_bars(budget, top: int) -> list:
     bars = [(k, v, BLUE) for k, v in items[:top]]
     rest = items[top:]
     if rest:
-        bars.append((f"{len(rest)} other sources", sum(v for _, v in rest), SKY))
+        bars.append((f"{len(rest)} other source{'s' if len(rest) > 1 else ''}",
+                     sum(v for _, v in rest), SKY))
     if abs(budget.correlation) > 1e-3:
         bars.append(("correlation (cross terms)", budget.correlation, PURPLE))
     if abs(budget.nominal) > 1e-3:
@@ -222,8 +223,10 @@ def plot_variance_shares(budget, *, top: int = 8, measured_sd: float | None = No
         if ratio <= 4 * hi:
             right = max(right, 1.12 * ratio)
             ax.axvline(ratio, color=VERMILLION, lw=0.9, ls="--")
-            ax.text(ratio, 1.0, " measured SD²", color=VERMILLION, fontsize=6.5,
-                    transform=ax.get_xaxis_transform(), ha="left", va="bottom")
+            # along the line, inside the axes: above it sits the title
+            ax.text(ratio, 0.02, "measured SD² ", color=VERMILLION, fontsize=6.5,
+                    transform=ax.get_xaxis_transform(), ha="right", va="bottom",
+                    rotation=90)
         else:
             ax.annotate(f"measured SD² = {ratio / 100:.3g} × this total →",
                         xy=(1.0, 1.0), xycoords="axes fraction", ha="right", va="bottom",
@@ -235,7 +238,8 @@ def plot_variance_shares(budget, *, top: int = 8, measured_sd: float | None = No
     ax.set_title(output_label(budget.output, unit=False) + "\n", loc="left")
     ax.set_title(title, loc="right", fontsize=6.5, color="0.3")
     ax.set_xlabel(f"share of the {src} {budget.quantity} (%)")
-    ax.xaxis.set_major_locator(MaxNLocator(6))
+    # few ticks: the panels are narrow and the labels ran together at 6
+    ax.xaxis.set_major_locator(MaxNLocator(4, steps=[1, 2, 2.5, 5, 10]))
     return ax
 
 
