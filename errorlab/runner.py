@@ -59,10 +59,16 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     """Run ``study`` and write summary.json, CSV tables, the study and the report.
 
     ``out`` is checked before any work (``results.check_out``: errorlab replaces only its
-    own result folders) and written atomically (``results.write_result``)."""
+    own result folders) and written atomically (``results.write_result``). The figures
+    are written in this process unless the call is inside
+    ``errorlab.report.saving.parallel()``, as the command line's runs are: its worker
+    processes are spawned, so a script that opens it needs the usual
+    ``if __name__ == "__main__":`` guard."""
     check_out(out)
     # matplotlib's import (about a second) overlaps the computation, which spends most of
-    # its time in XLA with the GIL released; the report then finds it imported.
+    # its time in XLA with the GIL released; the report then finds it imported. Inside
+    # ``report.saving.parallel()`` (the command line's runs) the figures are written by
+    # worker processes.
     threading.Thread(target=_import_plotting, daemon=True).start()
     done = compute(study, progress=progress)
     done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])

@@ -1004,3 +1004,44 @@ def test_sigterm_during_a_run_leaves_nothing(sandbox):
     assert proc.returncode == 143, err
     assert "terminated; nothing written" in err and "Traceback" not in err
     assert _tree(sandbox.parent) == before
+
+
+def _processes_marked(mark: str) -> list[int]:
+    """Process ids whose environment holds ``mark`` (the run and its worker processes)."""
+    found = []
+    for p in Path("/proc").iterdir():
+        try:
+            if p.name.isdigit() and mark.encode() in (p / "environ").read_bytes():
+                found.append(int(p.name))
+        except OSError:
+            pass
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs Linux's /proc")
+def test_sigterm_while_figures_are_written_leaves_nothing_and_no_worker(sandbox):
+    """SIGTERM once the first figure file exists (workers still writing the others): the
+    workers are ended before the unfinished folder is removed, and none outlives the run."""
+    study = sandbox / "short.toml"
+    study.write_text(MC)
+    before = _tree(sandbox.parent)
+    mark = f"errorlab-test-{os.getpid()}-{time.monotonic_ns()}"
+    proc = subprocess.Popen([sys.executable, "-m", "errorlab.cli", "run", str(study), "--out",
+                             "new/out", "--quiet"], stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONWARNINGS": "ignore", "TEST_MARK": mark,
+                                 "ERRORLAB_FIGURE_PROCESSES": "2",
+                                 "MPLCONFIGDIR": str(sandbox.parent.parent / "mpl")})
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < deadline:
+        if any((sandbox / "new").glob(".errorlab-new.*/figures/*.png")):
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the run ended before a figure was written"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "terminated; nothing written" in err and "Traceback" not in err
+    time.sleep(1.0)
+    assert _processes_marked(mark) == []
+    assert _tree(sandbox.parent) == before

@@ -33,7 +33,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import norm
 
 from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import BY_NAME, index
@@ -104,6 +103,8 @@ class Evaluator:
 
     def linear_probability(self, spec: Spec, scales) -> float:
         """Worst-target P(spec) under the linear model with SDs base_sd * scales."""
+        from scipy.stats import norm  # scipy.stats costs 0.7 s to import: only here
+
         lin = self.lin
         sd = np.zeros(len(PERTURBATION_FIELDS))
         sd[self.cols] = self.base_sd * np.asarray(scales)

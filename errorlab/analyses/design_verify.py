@@ -34,7 +34,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import binomtest
 
 from ..propagate.smooth import weighted_quantile
 from .allocation import wilson
@@ -115,6 +114,8 @@ def symmetry_test(d: np.ndarray, flips: int = SIGN_FLIPS, seed: int = 0) -> tupl
     """(two-sided p, name) of "no difference" from paired differences d_i: the exact sign
     test where every d_i is -1, 0 or 1 (McNemar's exact test), else the sign-flip
     randomisation test of mean(d) (under the null each d_i is as likely as -d_i)."""
+    from scipy.stats import binomtest  # scipy.stats costs 0.7 s to import: only here
+
     nonzero = d[d != 0]
     if nonzero.size == 0:
         return 1.0, "exact sign test"

@@ -208,7 +208,8 @@ def experiment_comparison(study: Study, experiment: str | None, sources: dict, o
     trials = design.get("trials") or MEASURED[experiment].trials
     draws = simulate_experiment(problem, {n: s.scope for n, s in sources.items()}, trials,
                                 design.get("replications", 4000),
-                                study.analysis["seed"] + 7919 * (1 + len(variant)))
+                                study.analysis["seed"] + 7919 * (1 + len(variant)),
+                                study.analysis["chunk_size"])
     why = common.explain(linearise(problem), problem.distributions)
     return common.comparison(experiment, outputs, variant, draws,
                              design.get("interval", 0.9), why)

@@ -76,7 +76,10 @@ def cmd_run(args) -> int:
         print(f"errorlab: note: {note}", file=sys.stderr)
     cmd = "errorlab run " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else None
     progress = not args.quiet and sys.stderr.isatty()
-    with _cluster(args, study, progress):
+    from ..report import saving
+
+    # The figure-writing workers start now and import matplotlib while the study runs.
+    with _cluster(args, study, progress), saving.parallel():
         done = run_study(study, out, progress=progress, command=cmd)
     print(f"wrote {out}/ (summary.json, tables, report) for study '{study.name}' "
           f"[{study.kind}]")
@@ -143,10 +146,13 @@ def cmd_reports(args) -> int:
     outs = [Path(args.out) / st.name for st in studies]
     for st, out in zip(studies, outs, strict=True):
         check_out(out, f"--out {shown_text(args.out)} (for study {st.name}: {out})")
-    for st, out in zip(studies, outs, strict=True):
-        run_study(st, out, progress=False,
-                  command=f"errorlab run {st.path} --out {out}")
-        print(f"wrote {out}/")
+    from ..report import saving
+
+    with saving.parallel():  # one set of figure-writing workers for all the studies
+        for st, out in zip(studies, outs, strict=True):
+            run_study(st, out, progress=False,
+                      command=f"errorlab run {st.path} --out {out}")
+            print(f"wrote {out}/")
     return 0
 
 
@@ -292,8 +298,10 @@ def _on_signal(signum, frame):
     """SIGTERM or SIGINT: put back whatever is being written, say so, and exit at once
     (128 + the signal's number). Raising an exception from here instead would not always
     reach the clean-up: it can land in a callback of XLA's, which swallows it."""
+    from ..report.saving import terminate_all
     from ..results import abort_writes
 
+    terminate_all()  # first: no figure-writing worker may write into what is removed
     abort_writes()
     what = "terminated" if signum == signal.SIGTERM else "interrupted"
     print(f"errorlab: {what}; nothing written", file=sys.stderr)
@@ -329,12 +337,17 @@ def main(argv=None) -> int:
 
 def entry(argv=None) -> None:  # pragma: no cover - the console script
     """``errorlab`` on the command line (``argv``: the arguments, default sys.argv[1:]).
-    After an interrupt (Ctrl-C, SIGTERM), whose clean-up has run, the process ends at
-    once: XLA's threads may still be busy, and a normal interpreter shutdown under them
-    can crash."""
+
+    Once the command has returned (every file written and closed, worker processes and
+    clusters ended) the process ends at once, without the interpreter's teardown: that
+    teardown (XLA's client and thread pools, every module's objects) takes about a second
+    of a study's wall time and writes nothing. After an interrupt (Ctrl-C, SIGTERM) ending
+    at once also matters for safety: XLA's threads may still be busy, and a normal
+    shutdown under them can crash."""
     code = main(argv)
-    if code in (130, 143):
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, OSError):  # output piped into head & co.
+            pass
+    os._exit(code)

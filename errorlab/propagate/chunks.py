@@ -9,10 +9,23 @@ the host.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import jax
 import numpy as np
+
+BLOCK = 1024  # samples per Philox block: the unit in which a seed's streams are numbered
+
+
+def model_rows(chunk_size: int) -> int:
+    """Rows per compiled call of the model for a requested ``chunk_size``: whole BLOCKs
+    per device. Every evaluation of a study's model (the Monte Carlo chunks, the
+    simulated experiments, the tolerance search) uses this one shape, so a study compiles
+    (or loads from the cache) one model program, not one per analysis."""
+    n_dev = len(jax.devices())
+    blocks = max(1, math.ceil(int(chunk_size) / BLOCK))
+    return math.ceil(blocks / n_dev) * n_dev * BLOCK
 
 
 def map_chunks(f: Callable, x, chunk: int):

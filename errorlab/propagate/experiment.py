@@ -46,21 +46,21 @@ def scoped_normals(names, scopes: dict, replications: int, trials: int, targets:
 
 
 def simulate_experiment(problem: Problem, scopes: dict, trials: int, replications: int,
-                        seed: int, chunk: int = 4096) -> ExperimentDraws:
+                        seed: int, chunk_size: int = 16384) -> ExperimentDraws:
     """``replications`` runs of an experiment of ``trials`` x (the scenario's targets)."""
     t = int(np.asarray(problem.scenario.targets_deg).shape[0])
     rng = np.random.default_rng(seed)
     z = scoped_normals(problem.random_names, scopes, replications, trials, t, rng)
     x = np.asarray(problem.perturbations_from_normal(z.reshape(-1, z.shape[-1])))
-    return experiment_statistics(problem, x, replications, trials, chunk)
+    return experiment_statistics(problem, x, replications, trials, chunk_size)
 
 
 def experiment_statistics(problem: Problem, x: np.ndarray, replications: int, trials: int,
-                          chunk: int = 4096) -> ExperimentDraws:
+                          chunk_size: int = 16384) -> ExperimentDraws:
     """The experiment's mean and SD per replicate from its perturbation rows x
     (R * trials * targets, F), ordered replicate, trial, target."""
     t = int(np.asarray(problem.scenario.targets_deg).shape[0])
-    outs = problem.evaluate_rows(x, chunk).outputs  # (R * trials * t, t, K)
+    outs = problem.evaluate_rows(x, chunk_size).outputs  # (R * trials * t, t, K)
     outs = np.asarray(outs).reshape(replications, trials, t, t, -1)
     points = outs[:, :, np.arange(t), np.arange(t), :]  # (R, trials, t, K): own target
     points = points.reshape(replications, trials * t, -1)

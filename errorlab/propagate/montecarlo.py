@@ -30,12 +30,12 @@ from ..devices import sharding_for
 from ..outputs import FLAG_NAMES, OUTPUT_NAMES
 from ..sources import SOURCE_INDEX
 from . import stats
+from .chunks import BLOCK, model_rows
 from .philox import block_normals, seed_key
 from .problem import Draws, Problem
 from .qmc import unit_samples
 from .reduce import ChunkReducer
 
-BLOCK = 1024
 SAMPLERS = ("random", "sobol", "lhs")
 
 
@@ -110,10 +110,8 @@ class ChunkSource:
 
     def __init__(self, problem: Problem, n_samples: int, seed: int, sampler: str,
                  chunk_size: int):
-        n_dev = len(jax.devices())
-        blocks = max(1, math.ceil(chunk_size / BLOCK))
-        self.blocks_per_chunk = math.ceil(blocks / n_dev) * n_dev  # whole blocks per device
-        self.chunk = self.blocks_per_chunk * BLOCK
+        self.chunk = model_rows(chunk_size)  # whole blocks per device
+        self.blocks_per_chunk = self.chunk // BLOCK
         self.problem, self.n_samples, self.seed, self.sampler = problem, n_samples, seed, \
             sampler
         self._run = _chunk_function(problem, sampler)

@@ -180,17 +180,26 @@ class Problem:
         x = x if isinstance(x, jax.Array) else jnp.asarray(x)
         return evaluate_jit(self.scenario, jnp.int32(self.nominal_trocar), x)
 
-    def evaluate_rows(self, x, chunk: int) -> Evaluation:
-        """``evaluate`` of many rows in padded chunks of one compiled shape (the one
-        the Monte Carlo runner uses), returned as NumPy arrays; on the current cluster
-        when there is one (``executor.map_rows``)."""
+    def evaluate_rows(self, x, chunk_size: int) -> Evaluation:
+        """``evaluate`` of many rows in padded chunks of the shape the Monte Carlo runner
+        compiles for ``chunk_size`` (``chunks.model_rows``, split over the devices the
+        same way), returned as NumPy arrays; on the current cluster when there is one
+        (``executor.map_rows``)."""
+        from .chunks import model_rows
         from .executor import map_rows
 
         return Evaluation(*map_rows(evaluate_rows_task, (self.scenario, self.nominal_trocar),
-                                    np.asarray(x), chunk))
+                                    np.asarray(x), model_rows(chunk_size)))
 
 
 def evaluate_rows_task(scenario: Scenario, nominal_trocar: int, x) -> tuple:
-    """(outputs, flags) of perturbation rows x: the unit of work ``evaluate_rows`` maps."""
-    ev = evaluate_jit(scenario, jnp.int32(nominal_trocar), jnp.asarray(x))
+    """(outputs, flags) of perturbation rows x: the unit of work ``evaluate_rows`` maps.
+    The rows are split over the devices as the Monte Carlo chunks are, so both use one
+    compiled program."""
+    from ..devices import sharding_for
+
+    x = jnp.asarray(x)
+    sharding = sharding_for(x.shape[0])
+    ev = evaluate_jit(scenario, jnp.int32(nominal_trocar),
+                      jax.device_put(x, sharding) if sharding is not None else x)
     return ev.outputs, ev.flags

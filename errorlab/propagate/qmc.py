@@ -40,7 +40,6 @@ import inspect
 import warnings
 
 import numpy as np
-from scipy.stats import qmc
 
 __all__ = ["EPS", "METHODS", "RANDOM_BLOCK", "unit_samples"]
 
@@ -90,6 +89,8 @@ _SOBOL_ENGINES: dict = {}
 
 
 def _sobol_rows(n: int, d: int, seed: int, start: int) -> np.ndarray:
+    from scipy.stats import qmc  # scipy.stats costs 0.7 s to import; most runs never need it
+
     engine, at = _SOBOL_ENGINES.get((d, seed), (None, -1))
     if engine is None or at != start:
         engine = qmc.Sobol(d, scramble=True, **_qmc_kwargs(qmc.Sobol, seed))
@@ -110,6 +111,8 @@ def _sobol_rows(n: int, d: int, seed: int, start: int) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4)
 def _lhs_design(n_total: int, d: int, seed: int) -> np.ndarray:
+    from scipy.stats import qmc
+
     x = qmc.LatinHypercube(d, **_qmc_kwargs(qmc.LatinHypercube, seed)).random(n_total)
     x = np.asarray(x, dtype=np.float64)
     # Cached and shared between calls, so it must not be mutated by callers.

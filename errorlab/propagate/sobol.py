@@ -79,7 +79,6 @@ import inspect
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import qmc
 
 __all__ = ["SobolResult", "saltelli_design", "sobol_indices"]
 
@@ -111,7 +110,9 @@ class SobolResult(NamedTuple):
     variance: np.ndarray
 
 
-def _sobol_engine(d: int, scramble: bool, seed: int | np.random.Generator) -> qmc.Sobol:
+def _sobol_engine(d: int, scramble: bool, seed: int | np.random.Generator):
+    from scipy.stats import qmc  # scipy.stats costs 0.7 s to import; most runs never need it
+
     # An explicit Generator behaves identically under scipy's legacy ``seed=`` and the SPEC-7
     # ``rng=`` keyword (a plain int does not: the two map ints to different streams), so the
     # design is the same across scipy versions.

@@ -15,6 +15,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from . import figures as F
+from . import saving
 from .html import (
     Bullets,
     Document,
@@ -49,7 +50,7 @@ class Page:
         self.shown_tables: set[str] = set()
         self.sections: list[tuple[str, str]] = []
         self.pages: list[str] = []
-        self._n_fig = 0
+        self._pending: list = []  # (stem, FigureBlock, wait) being written
 
     def add(self, *blocks) -> None:
         self.doc.add(*blocks)
@@ -81,25 +82,51 @@ class Page:
         self.doc.add(block)
 
     def figure(self, stem: str, build: Callable, caption: str, alt: str = "") -> None:
-        """Draw ``build()``, save it as figures/<stem>.png and .pdf, and add it with its
-        caption (which names the study)."""
+        """Draw ``build()``, save it as figures/<stem>.png and .pdf (in a worker process
+        when the run has them, ``saving``) and add it with its caption (which names the
+        study). Its number and display width are set by ``finish_figures``."""
         if self.study:
             caption = f"{caption.rstrip()} Study `{self.study}`."
+        folder = self.out / "figures"
         try:
             fig = build()
-            F.save_figure(fig, self.out / "figures" / stem)
+            folder.mkdir(parents=True, exist_ok=True)
+            wait = saving.save(fig, folder / stem)
         except Exception as exc:  # a failed figure must not lose the run
-            msg = f"figure {stem} could not be drawn: {type(exc).__name__}: {exc}"
-            self.warnings.append(msg)
-            print(f"errorlab report: {msg}\n{traceback.format_exc()}", file=sys.stderr)
-            self.doc.add(Para(f"[{msg}]", css="warn"))
+            self._failed(stem, exc)
             return
-        self._n_fig += 1
-        png, pdf = f"figures/{stem}.png", f"figures/{stem}.pdf"
-        self.figures += [png, pdf]
-        # Shown at 144 px per inch, so 7.5 pt text reads like the page's own text.
-        width = round(F.png_width_px(self.out / png) * DISPLAY_PPI / F.DPI)
-        self.doc.add(FigureBlock(self._n_fig, png, pdf, caption, alt, width))
+        block = FigureBlock(0, f"figures/{stem}.png", f"figures/{stem}.pdf", caption, alt)
+        self.doc.add(block)
+        self._pending.append((stem, block, wait))
+
+    def _failed(self, stem: str, exc: BaseException, block=None) -> None:
+        msg = f"figure {stem} could not be drawn: {type(exc).__name__}: {exc}"
+        self.warnings.append(msg)
+        print(f"errorlab report: {msg}\n{traceback.format_exc()}", file=sys.stderr)
+        para = Para(f"[{msg}]", css="warn")
+        if block is None:
+            self.doc.add(para)
+        else:
+            self.doc.blocks[self.doc.blocks.index(block)] = para
+
+    def finish_figures(self) -> None:
+        """Wait for the figures being written; number those written in page order, set
+        their display width, and put a failure in place of any that could not be."""
+        pending, self._pending = self._pending, []
+        for stem, block, wait in pending:
+            try:
+                wait()
+            except Exception as exc:
+                self._failed(stem, exc, block)
+                continue
+            self.figures += [block.png, block.pdf]
+            # Shown at 144 px per inch, so 7.5 pt text reads like the page's own text.
+            block.width_px = round(F.png_width_px(self.out / block.png) * DISPLAY_PPI / F.DPI)
+        number = 0
+        for block in self.doc.blocks:
+            if isinstance(block, FigureBlock):
+                number += 1
+                block.number = number
 
     def data_table(self, name: str, title: str = "", note: str = "",
                    max_rows: int = 40) -> None:
@@ -116,7 +143,9 @@ class Page:
             self.doc.blocks.insert(at, Links([(t, f"#{a}", "") for t, a in self.sections]))
 
     def write(self) -> dict:
-        """Write index.html and index.md; return what was written."""
+        """Write index.html and index.md (once the figures are written); return what
+        was written."""
+        self.finish_figures()
         (self.out / "index.html").write_text(render_html(self.doc), encoding="utf-8")
         (self.out / "index.md").write_text(render_markdown(self.doc), encoding="utf-8")
         written = {"figures": self.figures, "html": "index.html", "markdown": "index.md"}

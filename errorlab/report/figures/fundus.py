@@ -17,6 +17,7 @@ from .style import (
     FULL_WIDTH_IN,
     VERMILLION,
     axes_for,
+    degrees,
     legend_below,
     new_figure,
     styled,
@@ -73,7 +74,7 @@ def _orient(ax, r_max: float) -> None:
                        "(9) 270°", "315°"])
     ax.set_rlim(0, r_max)
     ax.yaxis.set_major_locator(MaxNLocator(4))
-    ax.yaxis.set_major_formatter(mpl.ticker.FuncFormatter(lambda v, _: f"{v:g}°"))
+    ax.yaxis.set_major_formatter(mpl.ticker.FuncFormatter(degrees))
     ax.set_rlabel_position(112.5)
     ax.tick_params(axis="y", labelsize=7, colors="0.15")
     ax.text(np.radians(112.5), r_max * 1.12, "180° − θ", fontsize=7, ha="left",

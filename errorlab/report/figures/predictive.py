@@ -19,6 +19,7 @@ from .style import (
     new_figure,
     output_label,
     output_unit,
+    plain_number_zero,
     styled,
 )
 
@@ -67,7 +68,7 @@ def plot_predictive(draws: np.ndarray, measured: float, interval, *, statistic: 
     ax.set_xlim(lo, hi)
     ax.set_yticks([])
     ax.xaxis.set_major_locator(MaxNLocator(4))
-    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{0.0 if abs(v) < 1e-12 else v:g}"))
+    ax.xaxis.set_major_formatter(FuncFormatter(plain_number_zero))
     unit = output_unit(output)
     ax.set_xlabel(f"{statistic} of {output_label(output, unit=False)} ({unit})")
     return ax

@@ -19,7 +19,6 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ...outputs import BY_NAME, axis_label
-from ...sources import REGISTRY
 
 COLUMN_WIDTH_IN = 3.5
 FULL_WIDTH_IN = 6.8  # the report's content width (figures shown at full width)
@@ -107,13 +106,21 @@ def png_width_px(path: Path) -> int:
 
 def save_figure(fig: Figure, path_stem: Path, pad_inches: float = 0.03) -> list[Path]:
     """Write ``path_stem``.png (for pages) and .pdf (for papers), cropped to the tight
-    bounding box of everything drawn (``bbox_inches="tight"``), so no text is clipped."""
+    bounding box of everything drawn (``bbox_inches="tight"``), so no text is clipped;
+    the folder is made if needed."""
     path_stem = Path(path_stem)
     path_stem.parent.mkdir(parents=True, exist_ok=True)
+    return write_figure_files(fig, path_stem, pad_inches)
+
+
+def write_figure_files(fig: Figure, path_stem: Path, pad_inches: float = 0.03) -> list[Path]:
+    """``save_figure`` into an existing folder (what a figure-saving worker runs: it
+    never makes a folder, ``report.saving``)."""
+    path_stem = Path(path_stem)
     png = path_stem.with_name(f"{path_stem.name}.png")
     pdf = path_stem.with_name(f"{path_stem.name}.pdf")
     if not hasattr(fig.canvas, "get_renderer"):
-        FigureCanvasAgg(fig)
+        FigureCanvasAgg(fig)  # an unpickled figure has a plain canvas
     with mpl.rc_context(STYLE):
         fig.savefig(png, dpi=DPI, bbox_inches="tight", pad_inches=pad_inches,
                     metadata={"Software": None})
@@ -152,12 +159,16 @@ def source_label(name: str, seed_number: int | str | None = None) -> str:
 
 
 def source_unit(name: str) -> str:
+    from ...sources import REGISTRY  # here: the figure-saving workers import style, not JAX
+
     s = REGISTRY.get(name)
     return s.unit if s is not None else ""
 
 
 def seed_number(name: str):
     """The seed's number (1)-(7) of a source's error, or None."""
+    from ...sources import REGISTRY
+
     s = REGISTRY.get(name)
     return s.seed_error if s is not None else None
 
@@ -204,8 +215,25 @@ def plain_log_ticks(axis, lo: float, hi: float):
     if len(ticks) > 7:
         ticks = [t for t in ticks if round(t / 10 ** math.floor(math.log10(t))) == 1]
     axis.set_major_locator(mpl.ticker.FixedLocator(ticks))
-    axis.set_major_formatter(mpl.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_major_formatter(mpl.ticker.FuncFormatter(plain_number))
     axis.set_minor_formatter(mpl.ticker.NullFormatter())
+
+
+# Tick formatters are module-level functions, not lambdas: a figure is pickled to the
+# process that saves it (``report.saving``).
+def plain_number(v, _pos=None) -> str:
+    """1, 0.5, 2e+03: ``format(v, "g")``."""
+    return f"{v:g}"
+
+
+def plain_number_zero(v, _pos=None) -> str:
+    """As ``plain_number``, with rounding noise around zero written 0."""
+    return f"{0.0 if abs(v) < 1e-12 else v:g}"
+
+
+def degrees(v, _pos=None) -> str:
+    """30° (a polar plot's radial ticks)."""
+    return f"{v:g}°"
 
 
 def finite_or_none(x) -> float | None:

@@ -1,0 +1,103 @@
+"""Figures written by worker processes (``errorlab.report.saving``): the same files as
+written here, failures on the page instead of lost runs, no folder made by a worker."""
+
+from __future__ import annotations
+
+import pytest
+import test_report as TR
+from matplotlib.figure import Figure
+
+from errorlab.errors import InputError
+from errorlab.report import saving
+from errorlab.report.html import FigureBlock, Para
+from errorlab.report.page import Page
+
+# The figure families with tick formatters (predictive, fundus, log axes) among them.
+REPORTS = (TR.test_montecarlo_report_with_comparison_convergence_and_variant,
+           TR.test_map_report, TR.test_sobol_report)
+
+
+@pytest.fixture(scope="module")
+def workers():
+    with saving.parallel(2) as w:
+        yield w
+
+
+def _files(folder):
+    return {str(p.relative_to(folder)): p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("report", REPORTS, ids=lambda f: f.__name__[5:])
+def test_workers_write_the_files_this_process_writes(tmp_path, workers, report):
+    with saving.parallel(0):
+        report(tmp_path / "here")
+    before = workers.written_here
+    report(tmp_path / "workers")  # the reports' own checks run on both
+    assert workers.written_here == before, "a figure did not pickle (written here)"
+    here, there = _files(tmp_path / "here"), _files(tmp_path / "workers")
+    assert sorted(here) == sorted(there)
+    assert any(name.endswith(".pdf") for name in here)
+    different = [name for name in here if here[name] != there[name]]
+    assert not different
+
+
+def _bad_figure() -> Figure:
+    fig = Figure()
+    fig.add_subplot().set_title(r"$\frac{$")  # unparsable mathtext: fails when drawn
+    return fig
+
+
+def _good_figure() -> Figure:
+    fig = Figure(figsize=(2, 1.5))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    return fig
+
+
+def test_a_figure_failing_in_a_worker_is_reported_and_the_rest_renumbered(tmp_path, workers,
+                                                                          capsys):
+    page = Page(tmp_path, "t", study="s")
+    page.figure("bad", _bad_figure, "Bad.")
+    page.figure("good", _good_figure, "Good.")
+    page.finish_figures()
+    assert len(page.warnings) == 1 and page.warnings[0].startswith("figure bad could not")
+    assert "ValueError" in page.warnings[0]
+    blocks = [b for b in page.doc.blocks if isinstance(b, (FigureBlock, Para))]
+    assert isinstance(blocks[0], Para) and blocks[0].css == "warn"
+    assert blocks[1].number == 1 and blocks[1].png == "figures/good.png"
+    assert blocks[1].width_px > 0
+    assert page.figures == ["figures/good.png", "figures/good.pdf"]
+    assert not (tmp_path / "figures" / "bad.png").exists()
+    assert "figure bad could not be drawn" in capsys.readouterr().err
+
+
+def test_a_worker_never_makes_a_folder(tmp_path, workers):
+    # What keeps a worker from re-creating a result folder removed after an interrupt.
+    wait = saving.save(_good_figure(), tmp_path / "gone" / "fig")
+    with pytest.raises(FileNotFoundError):
+        wait()
+    assert not (tmp_path / "gone").exists()
+
+
+def test_without_workers_figures_are_written_at_once(tmp_path, workers):
+    with saving.parallel(0):  # inside the workers' block: written here all the same
+        wait = saving.save(_good_figure(), tmp_path / "fig")
+        assert (tmp_path / "fig.png").is_file() and (tmp_path / "fig.pdf").is_file()
+        wait()
+
+
+@pytest.mark.parametrize("text", ["two", "-1", "1.5"])
+def test_a_bad_process_count_is_refused_in_one_line(monkeypatch, text):
+    monkeypatch.setenv(saving.ENV, text)
+    with pytest.raises(InputError, match=rf"ERRORLAB_FIGURE_PROCESSES = '{text}'.*allowed"):
+        saving.processes()
+
+
+def test_process_count(monkeypatch):
+    monkeypatch.setenv(saving.ENV, "0")
+    assert saving.processes() == 0
+    monkeypatch.delenv(saving.ENV)
+    monkeypatch.setattr(saving.os, "cpu_count", lambda: 1)
+    assert saving.processes() == 0
+    monkeypatch.setattr(saving.os, "cpu_count", lambda: 16)
+    assert saving.processes() == saving.MAX_PROCESSES
