@@ -28,6 +28,7 @@ import importlib
 import json
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -55,7 +56,7 @@ def compute(study: Study, progress: bool = False) -> Computed:
 
 
 def run_study(study: Study, out: str | Path, *, progress: bool = False,
-              command: str | None = None) -> Computed:
+              command: str | None = None, timings: dict | None = None) -> Computed:
     """Run ``study`` and write summary.json, CSV tables, the study and the report.
 
     ``out`` is checked before any work (``results.check_out``: errorlab replaces only its
@@ -70,9 +71,14 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     # ``report.saving.parallel()`` (the command line's runs) the figures are written by
     # worker processes.
     threading.Thread(target=_import_plotting, daemon=True).start()
+    started = time.perf_counter()
     done = compute(study, progress=progress)
+    computed = time.perf_counter()
     done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
     write_result(out, lambda tmp: _write(tmp, study, done))
+    if timings is not None:  # wall seconds of each stage (``errorlab run --timings``)
+        timings["computation"] = computed - started
+        timings["report and files"] = time.perf_counter() - computed
     return done
 
 

@@ -1,8 +1,11 @@
 """Study files, the CLI and the shipped studies' schema: bad input is one line, exit 2,
 nothing written; a good study writes a complete summary."""
 
+import contextlib
+import io
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -94,8 +97,24 @@ def ran(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("run")
     path = _write(tmp, GOOD)
     out = tmp / "out"
-    assert main(["run", str(path), "--out", str(out), "--seed", "7", "--quiet"]) == 0
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["run", str(path), "--out", str(out), "--seed", "7", "--quiet",
+                     "--timings"]) == 0
+    (tmp / "stderr.txt").write_text(err.getvalue())
     return out
+
+
+def test_timings_say_where_the_wall_time_went(ran):
+    line, = [x for x in (ran.parent / "stderr.txt").read_text().splitlines()
+             if x.startswith("errorlab: timings: ")]
+    found = dict(re.findall(r"(\w[a-z -]*?) (\d+\.\d\d) s", line.split(": ", 2)[2]))
+    stages = ("start-up and checks", "computation", "report and files")
+    assert list(found) == [*stages, "total"], line
+    seconds = {k: float(v) for k, v in found.items()}
+    assert all(seconds[k] > 0 for k in stages)
+    # the stages follow one another inside the total (rounded to 0.01 s each)
+    assert sum(seconds[k] for k in stages) <= seconds["total"] + 0.03
 
 
 def test_run_writes_summary_tables_and_study(ran):

@@ -16,6 +16,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 from .. import enable_x64
@@ -79,12 +80,18 @@ def cmd_run(args) -> int:
     from ..report import saving
 
     # The figure-writing workers start now and import matplotlib while the study runs.
+    timings = {"start-up and checks": time.perf_counter() - _STARTED[0]}
     with _cluster(args, study, progress), saving.parallel():
-        done = run_study(study, out, progress=progress, command=cmd)
+        done = run_study(study, out, progress=progress, command=cmd, timings=timings)
     print(f"wrote {out}/ (summary.json, tables, report) for study '{study.name}' "
           f"[{study.kind}]")
     for line in study.analysis_kind.lines(study, done.result):
         print(line)
+    if args.timings:
+        timings["total"] = time.perf_counter() - _STARTED[0]
+        print("errorlab: timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
+              + " (wall time from the start of the command; Python's own start-up is "
+              "not included)", file=sys.stderr)
     return 0
 
 
@@ -235,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--samples", type=integer, help="override analysis.samples")
     s.add_argument("--seed", type=integer, help="override analysis.seed")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--timings", action="store_true",
+                   help="print where the run's wall time went (start-up, computation, "
+                        "report) to stderr")
     s.add_argument("--allow-long", action="store_true",
                    help="run a study estimated to take more than 30 minutes")
     s.add_argument("--scheduler", metavar="ADDRESS",
@@ -309,9 +319,13 @@ def _on_signal(signum, frame):
     os._exit(128 + signum)
 
 
+_STARTED = [time.perf_counter()]  # when the command began (set again by main)
+
+
 def main(argv=None) -> int:
     from ..devices import configure_host_devices
 
+    _STARTED[0] = time.perf_counter()
     # First of all, so that an interrupt during the start-up is handled too.
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)} \
