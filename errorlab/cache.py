@@ -18,7 +18,11 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+from collections.abc import Callable
+from importlib.metadata import version
 from pathlib import Path
+
+import numpy as np
 
 
 def _cpu_signature() -> str:
@@ -68,3 +72,29 @@ def enable_compilation_cache(enabled: bool = True) -> Path | None:
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return path
+
+
+def stored_table(name: str, compute: Callable[[], np.ndarray], shape: tuple) -> np.ndarray:
+    """``compute()``, a fixed float64 table of ``shape``, kept in the compilation cache's
+    folder (``tables/NAME-scipy<version>.npy``) while the cache is on, so that later runs
+    read it instead of computing it: the same numbers, bit for bit. A file that does not
+    hold such a table is computed and written again."""
+    import jax
+
+    folder = jax.config.jax_compilation_cache_dir
+    if not folder:
+        return compute()
+    # scipy makes errorlab's tables (its QMC scrambling): a new scipy, a new table
+    path = Path(folder) / "tables" / f"{name}-scipy{version('scipy')}.npy"
+    try:
+        table = np.load(path, allow_pickle=False)
+        if table.shape == shape and table.dtype == np.float64:
+            return table
+    except (OSError, ValueError, EOFError):
+        pass
+    table = np.asarray(compute(), dtype=np.float64)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npy")
+    np.save(tmp, table)
+    os.replace(tmp, path)  # whole, or not at all, for a concurrent reader
+    return table

@@ -265,3 +265,21 @@ def test_load_result_conditional_table(held, tmp_path):
     c = {tuple(c["sources"]): c for c in tight["conditional"]}[("joint_offset_theta2_deg",)]
     assert row.probability_at_floor == c["probability_at_floor"]
     assert "conditional" in list(r) and "outputs" not in list(r)  # no outputs block given
+
+
+@pytest.mark.slow
+def test_bench_times_a_study_cold_then_warm(tmp_path):
+    """``study_times`` runs the command twice in fresh processes against a fresh cache:
+    the first compiles (cold), the second loads what the first kept (warm, shorter)."""
+    from errorlab.bench.throughput import study_times
+
+    study = tmp_path / "small.toml"
+    study.write_text('[study]\nname = "small"\nkind = "montecarlo"\n[scenario]\n'
+                     'targets_deg = [[170, 0]]\ncentre_deg = [180, 0]\n'
+                     '[scenario.belief]\ntrocar_position = "eye_pose"\n'
+                     '[sources.joint_offset_theta2_deg]\nsd = 0.5\n'
+                     '[analysis]\nsamples = 2048\n')
+    r = study_times(study)
+    assert r["study"] == "studies/small.toml"
+    assert 0 < r["study_warm_s"] < r["study_cold_s"]
+    assert r["study_peak_rss_mb"] > 100  # JAX alone is more

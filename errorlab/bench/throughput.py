@@ -231,7 +231,10 @@ STUDY = Path(__file__).resolve().parents[2] / "studies" / "paper_validation.toml
 def study_times(study: Path = STUDY) -> dict:
     """Wall time of ``errorlab run STUDY`` as a user feels it, compilation included: in a
     fresh process against an empty compilation cache (cold), then again against the
-    cache the first run filled (warm); and the larger of the two runs' peak RSS."""
+    cache the first run filled (warm), each run as the ``errorlab`` command runs
+    (``python -m errorlab.cli``: its figure-writing workers, its exit); and the larger of
+    the two runs' peak RSS (of the command's own process: a worker's is smaller)."""
+    import resource
     import subprocess
     import sys
     import tempfile
@@ -241,21 +244,19 @@ def study_times(study: Path = STUDY) -> dict:
     with tempfile.TemporaryDirectory(prefix="errorlab-bench-") as tmp:
         env = {**os.environ, "ERRORLAB_CACHE_DIR": str(Path(tmp) / "cache")}
         env.pop("ERRORLAB_NO_CACHE", None)
-        times, rss = [], []
+        times = []
         for i in range(2):
             out = Path(tmp) / f"run{i}"
-            code = ("import resource, sys, time; t = time.perf_counter(); "
-                    "from errorlab.cli import main; rc = main(sys.argv[1:]); "
-                    "print(time.perf_counter() - t, "
-                    "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
             t0 = time.perf_counter()
-            done = subprocess.run([sys.executable, "-c", code, "run", str(study), "--out",
-                                   str(out), "--quiet"], env=env, capture_output=True,
-                                  text=True)
+            done = subprocess.run([sys.executable, "-m", "errorlab.cli", "run", str(study),
+                                   "--out", str(out), "--quiet"], env=env,
+                                  capture_output=True, text=True)
             wall = time.perf_counter() - t0
             if done.returncode != 0:
                 raise RuntimeError(f"errorlab run {study} failed: {done.stderr[-500:]}")
-            rss.append(float(done.stdout.strip().splitlines()[-1].split()[1]) / 1024)
             times.append(wall)
+    # the largest peak of the processes this one has waited for: the two runs (and their
+    # workers, which are smaller); the bench itself starts no other process
+    rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     return {"study": f"studies/{study.name}", "study_cold_s": times[0],
-            "study_warm_s": times[1], "study_peak_rss_mb": max(rss)}
+            "study_warm_s": times[1], "study_peak_rss_mb": rss}

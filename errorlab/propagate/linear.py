@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..cache import stored_table
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import simulate
 from ..outputs import index
@@ -90,10 +91,15 @@ _value_and_jacobian = cached(_value_and_jacobian, "value_and_jacobian")
 
 
 def _gauss3(n_log2: int = 16) -> np.ndarray:
-    from scipy.stats import norm, qmc
+    """2^n_log2 standard normal points in 3D (a scrambled Sobol' set, seed 0), kept in the
+    cache folder: making them imports scipy.stats, 0.7 s of a warm run."""
+    def compute():
+        from scipy.stats import norm, qmc
 
-    u = qmc.Sobol(3, scramble=True, rng=np.random.default_rng(0)).random_base2(n_log2)
-    return norm.ppf(np.clip(u, 1e-15, 1 - 1e-15))
+        u = qmc.Sobol(3, scramble=True, rng=np.random.default_rng(0)).random_base2(n_log2)
+        return norm.ppf(np.clip(u, 1e-15, 1 - 1e-15))
+
+    return stored_table(f"gauss3-{n_log2}", compute, (2**n_log2, 3))
 
 
 _G3 = None
