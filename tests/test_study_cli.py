@@ -112,7 +112,8 @@ def test_timings_say_where_the_wall_time_went(ran):
     stages = ("start-up and checks", "computation", "report and files")
     assert list(found) == [*stages, "total"], line
     seconds = {k: float(v) for k, v in found.items()}
-    assert all(seconds[k] > 0 for k in stages)
+    assert seconds["computation"] > 0 and seconds["report and files"] > 0
+    assert seconds["start-up and checks"] >= 0  # here in-process: imports already done
     # the stages follow one another inside the total (rounded to 0.01 s each)
     assert sum(seconds[k] for k in stages) <= seconds["total"] + 0.03
 
