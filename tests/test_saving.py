@@ -3,8 +3,11 @@ written here, failures on the page instead of lost runs, no folder made by a wor
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import test_report as TR
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 
 from errorlab.errors import InputError
@@ -101,3 +104,24 @@ def test_process_count(monkeypatch):
     assert saving.processes() == 0
     monkeypatch.setattr(saving.os, "cpu_count", lambda: 16)
     assert saving.processes() == saving.MAX_PROCESSES
+
+
+class _EndsItsProcessWhenDrawn(Artist):
+    """An artist whose drawing kills the process drawing it (a crashed worker)."""
+
+    def draw(self, renderer):
+        os._exit(3)
+
+
+def test_a_worker_that_dies_is_reported_not_waited_for_forever(tmp_path, workers,
+                                                                monkeypatch):
+    monkeypatch.setattr(saving, "WAIT_S", 5)
+    fig = _good_figure()
+    fig.add_artist(_EndsItsProcessWhenDrawn())
+    page = Page(tmp_path, "t")
+    page.figure("dies", lambda: fig, "Dies.")
+    page.figure("good", _good_figure, "Good.")  # the pool replaced the worker
+    page.finish_figures()
+    assert len(page.warnings) == 1 and "dies" in page.warnings[0]
+    assert "wrote nothing in 5 s" in page.warnings[0]
+    assert page.figures == ["figures/good.png", "figures/good.pdf"]

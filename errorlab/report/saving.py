@@ -29,6 +29,9 @@ from pathlib import Path
 from ..errors import InputError
 
 MAX_PROCESSES = 4  # a report has 2-12 figures; more workers only cost start-up and memory
+# A figure takes about a second to write; a worker silent this long has died (a pool does
+# not notice a killed worker by itself), and the figure is reported as not written.
+WAIT_S = 600
 ENV = "ERRORLAB_FIGURE_PROCESSES"
 
 _CURRENT: contextvars.ContextVar = contextvars.ContextVar("figure_workers", default=None)
@@ -60,6 +63,7 @@ class Workers:
         self.n = n
         self.written_here = 0  # figures that did not pickle (written in this process)
         self._pool = multiprocessing.get_context("spawn").Pool(n, initializer=_start_worker)
+        self._jobs: list = []
 
     def submit(self, fig, stem: Path, pad_inches: float) -> Callable[[], None]:
         try:
@@ -68,15 +72,24 @@ class Workers:
             self.written_here += 1
             return _write_here(fig, stem, pad_inches)
         job = self._pool.apply_async(_write_pickled, (data, str(stem), pad_inches))
+        self._jobs.append(job)
 
         def wait() -> None:
-            job.get()
+            try:
+                job.get(timeout=WAIT_S)
+            except multiprocessing.TimeoutError:
+                raise TimeoutError(f"its worker process wrote nothing in {WAIT_S} s") from None
 
         return wait
 
     def close(self) -> None:
-        self._pool.close()
-        self._pool.join()
+        """End the workers: once every figure is written, or at once if one never will
+        be (its worker died: the pool would wait for it forever)."""
+        if all(job.ready() for job in self._jobs):
+            self._pool.close()
+            self._pool.join()
+        else:
+            self._pool.terminate()
 
     def terminate(self) -> None:
         self._pool.terminate()
@@ -105,7 +118,8 @@ def parallel(n: int | None = None):
     """Write the figures of the reports inside the block in ``n`` worker processes
     (default ``processes()``); ``n = 0`` writes them in this process, even inside another
     block. A block inside another one (n > 0) shares its workers. Yields the ``Workers``
-    or None."""
+    or None. The block's end ends the workers: wait for the figures before it
+    (``Page.write`` does)."""
     n = processes() if n is None else n
     outer = _CURRENT.get()
     if n > 0 and outer is not None:
