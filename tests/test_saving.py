@@ -125,3 +125,28 @@ def test_a_worker_that_dies_is_reported_not_waited_for_forever(tmp_path, workers
     assert len(page.warnings) == 1 and "dies" in page.warnings[0]
     assert "wrote nothing in 5 s" in page.warnings[0]
     assert page.figures == ["figures/good.png", "figures/good.pdf"]
+
+
+def test_a_report_that_fails_waits_for_its_figures_first(tmp_path, workers, monkeypatch):
+    """A kind's report raising after a figure was sent: the figure is written (or has
+    failed) before the error leaves write_report, so the runner removes a folder no
+    worker writes into any more."""
+    from errorlab.report import writer
+
+    sent = []
+
+    def report(page, study, result):
+        page.figure("sent", _good_figure, "Sent.")
+        sent.append(page._pending[0][1])
+        raise RuntimeError("a bug in a kind's report")
+
+    from errorlab.analyses import interface
+
+    study = TR._study("linear")
+    kind = interface.get("linear")
+    monkeypatch.setitem(interface._KINDS, "linear", kind._replace(report=report,
+                                                                   run_rows=lambda s, r: []))
+    with pytest.raises(RuntimeError, match="a bug"):
+        writer.write_report(tmp_path, study, TR._header(study), None, {})
+    assert (tmp_path / "figures" / "sent.png").is_file()
+    assert (tmp_path / "figures" / "sent.pdf").is_file()

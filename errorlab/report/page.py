@@ -107,7 +107,8 @@ class Page:
         if block is None:
             self.doc.add(para)
         else:
-            self.doc.blocks[self.doc.blocks.index(block)] = para
+            at = next(i for i, b in enumerate(self.doc.blocks) if b is block)
+            self.doc.blocks[at] = para
 
     def finish_figures(self) -> None:
         """Wait for the figures being written; number those written in page order, set

@@ -83,10 +83,15 @@ def write_report(out_dir: Path, study, header, result, tables: dict,
     page = Page(out, f"errorlab: {study.name}", tables, study=study.name)
     _header(page, study, header, result, command)
     contents_at = len(page.doc.blocks)
-    study.analysis_kind.report(page, study, result)
-    _inputs(page, study, header)
-    _remaining_tables(page)
-    _files(page)
+    try:
+        study.analysis_kind.report(page, study, result)
+        _inputs(page, study, header)
+        _remaining_tables(page)
+        _files(page)
+    except BaseException:
+        # The folder is about to be removed: no worker may still be writing into it.
+        page.finish_figures()
+        raise
     page.contents(contents_at)
     page.finish_figures()
     if page.warnings:
