@@ -258,3 +258,32 @@ def test_old_output_names_are_accepted_with_a_note(tmp_path):
                         "theta2_error_deg = [0.5]\ntheta2_deg = [1.0]")
     with pytest.raises(InputError, match="both given"):
         load_study(_write(tmp_path, both, "both.toml"))
+
+
+def test_the_command_prints_everything_before_it_ends(tmp_path):
+    """The console script ends with os._exit: its output must be flushed first, also into
+    a pipe (a fresh interpreter through ``python -m errorlab.cli``)."""
+    import os
+    import subprocess
+    import sys
+
+    from errorlab.sources import REGISTRY
+
+    # the table: one print per source, so the end sits in the buffer until flushed
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # buffered
+    p = subprocess.run([sys.executable, "-m", "errorlab.cli", "sources"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT, env=env)
+    assert p.returncode == 0, p.stderr
+    names = [line.split()[0] for line in p.stdout.splitlines()[1:] if line.strip()]
+    assert [n for n in names if n in REGISTRY] == list(REGISTRY)
+
+
+def test_a_bad_figure_process_count_stops_the_run_before_any_work(tmp_path, monkeypatch,
+                                                                    capsys):
+    monkeypatch.setenv("ERRORLAB_FIGURE_PROCESSES", "two")
+    path = _write(tmp_path, GOOD)
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ERRORLAB_FIGURE_PROCESSES = 'two'" in err[0], err
+    assert "allowed: a whole number >= 0" in err[0]
+    assert not (tmp_path / "out").exists()
