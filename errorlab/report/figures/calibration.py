@@ -33,7 +33,8 @@ def plot_marginal(draws: np.ndarray, prior_x: np.ndarray, prior_density: np.ndar
         ax.set_xscale("log")
     else:
         edges = np.linspace(lo, hi, 51)
-        ax.hist(draws, bins=edges, density=True, color=BLUE, alpha=0.75, label="posterior")
+        dens, _ = np.histogram(draws, bins=edges, density=True)
+        ax.stairs(dens, edges, fill=True, color=BLUE, alpha=0.75, label="posterior")
         ax.plot(prior_x, prior_density, color=ORANGE, lw=1.2, label="prior")
     ax.axvspan(interval[0], interval[1], color=BLUE, alpha=0.15, lw=0)
     ax.set_xlim(lo, hi)

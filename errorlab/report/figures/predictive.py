@@ -51,9 +51,11 @@ def plot_predictive(draws: np.ndarray, measured: float, interval, *, statistic: 
     with its value, so that the predictive distribution keeps a readable axis."""
     ax = axes_for(ax, 1.6)
     lo, hi, inside = _span(np.asarray(draws, dtype=float), float(measured), interval)
-    # draws beyond the axis (its 0.5 % tails) are left out, not piled up at the edges
-    ax.hist(draws, bins=np.linspace(lo, hi, 51), color=BLUE, alpha=0.75, density=True,
-            lw=0)
+    # draws beyond the axis (its 0.5 % tails) are left out, not piled up at the edges;
+    # one filled outline, not 50 bar patches (each drawn twice, PNG and PDF: the bars
+    # were a sixth of the report's drawing time)
+    density, edges = np.histogram(draws, bins=np.linspace(lo, hi, 51), density=True)
+    ax.stairs(density, edges, fill=True, color=BLUE, alpha=0.75, lw=0)
     ax.axvspan(interval[0], interval[1], color=BLUE, alpha=0.15, lw=0)
     if inside:
         ax.axvline(measured, color=VERMILLION, lw=1.5)
