@@ -244,12 +244,21 @@ def believed_trocars_world(scenario: Scenario, perturbation: Perturbation, poses
                                                  poses.beta_believed_rad, body)
 
 
-def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) -> Trial:
-    """One trial of the workflow under ``perturbation`` (pure; vmap over it)."""
+class _Planned(NamedTuple):
+    """The plan and what the execution needs of the world it was made in."""
+
+    plan: Plan
+    poses: Poses
+    trocars_true: TrocarPoints
+    true_points: Points
+
+
+def _planned(scenario: Scenario, perturbation: Perturbation) -> _Planned:
+    """Functions 1-5 on the belief under ``perturbation`` (the first half of
+    ``simulate``)."""
     radius_nominal_mm = scenario.eye.radius_mm
-    radius_true_mm = radius_nominal_mm + perturbation.eye_radius_mm
     radians = jnp.radians
-    p, belief = perturbation, scenario.belief
+    p = perturbation
 
     belief_points = belief_targets(scenario, perturbation)
     true_points = true_targets(scenario, perturbation)
@@ -273,6 +282,21 @@ def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) ->
     plan = plan_in_world(believed_targets, believed_world(believed_targets),
                          believed_world(belief_points[-1]), trocars_believed, tilt,
                          scenario.planner, scenario.robot, scenario.layout.side)
+    return _Planned(plan, poses, trocars_true, true_points)
+
+
+def planned(scenario: Scenario, perturbation: Perturbation = Perturbation()) -> Plan:
+    """The plan the workflow makes under ``perturbation``: ``simulate(...).plan`` without
+    the execution (pure; vmap over it)."""
+    return _planned(scenario, perturbation).plan
+
+
+def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) -> Trial:
+    """One trial of the workflow under ``perturbation`` (pure; vmap over it)."""
+    radius_true_mm = scenario.eye.radius_mm + perturbation.eye_radius_mm
+    radians = jnp.radians
+    p, belief = perturbation, scenario.belief
+    plan, poses, trocars_true, true_points = _planned(scenario, perturbation)
     # The execution works from the true eye centre (section 9, "Execution").
     trocar = tilt_apply(poses.alpha_true_rad, poses.beta_true_rad,
                         blend(plan.trocar_weights, trocars_true))
@@ -309,6 +333,13 @@ def simulate_jit(scenario: Scenario, perturbation: Perturbation = Perturbation()
     return _simulate_jit(scenario, perturbation)
 
 
+# The nominal plan has a program of its own, the planner's half of ``simulate``: a run
+# needs the plan with no error, not its execution, and a program loaded from the
+# compilation cache costs time and resident memory in proportion to its size.
+_planned_jit = cached(planned, "planned")
+
+
 def nominal_plan(scenario: Scenario) -> Plan:
-    """The plan with no error (the world equals the belief)."""
-    return simulate_jit(scenario).plan
+    """The plan with no error (the world equals the belief): ``simulate_jit(scenario).plan``
+    from the planner's half of the model alone."""
+    return _planned_jit(scenario, Perturbation())

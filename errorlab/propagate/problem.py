@@ -22,7 +22,7 @@ import numpy as np
 from jax.scipy.special import ndtri
 
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
-from ..model.workflow import Scenario, simulate, simulate_jit
+from ..model.workflow import Scenario, nominal_plan, simulate
 from ..sources import Correlation, Distribution, check_correlation, get_source
 from ..traced import cached
 
@@ -126,7 +126,7 @@ class Problem:
         # The nominal trocar, once, outside any trace (the compiled nominal plan is shared
         # with nominal_plan()).
         object.__setattr__(self, "nominal_trocar",
-                           int(simulate_jit(self.scenario).plan.trocar_index))
+                           int(nominal_plan(self.scenario).trocar_index))
 
     @property
     def random_names(self) -> tuple[str, ...]:
