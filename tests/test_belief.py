@@ -190,6 +190,7 @@ def test_gradients_with_the_options(belief):
     x0 = Perturbation(eye_detection_x_deg=0.7, eye_centre_x_mm=0.2, trocar_roll_deg=1.0,
                       rcm_offset_axial_mm=0.3, target_theta_deg=0.4)
 
+    @jax.jit  # one compilation for the gradient's and the differences' evaluations
     def f(ring_mm, x):
         s = jax.tree_util.tree_map(lambda v: v, sc)
         s = type(s)(**{**s.__dict__, "layout": type(s.layout)(ring_radius_mm=ring_mm,
@@ -209,3 +210,26 @@ def test_gradients_with_the_options(belief):
         down = Perturbation(**{**x0.__dict__, name: v - h})
         fd = (f(ring, up) - f(ring, down)) / (2 * h)
         assert float(getattr(g[1], name)) == pytest.approx(float(fd), rel=1e-5, abs=1e-8), name
+
+
+def test_nominal_plan_is_the_simulated_plan_without_error():
+    """``nominal_plan`` (its own, smaller program: the planner's half of the model) is
+    the plan of the whole simulated trial with no error; the same program under random
+    perturbations gives those trials' plans."""
+    from errorlab.model import workflow
+
+    rng = np.random.default_rng(0)
+    names = ("eye_detection_x_deg", "trocar_roll_deg", "target_theta_deg",
+             "eye_centre_y_mm", "robot_alignment_z_deg", "d_pixel_percent")
+    pairs = [(workflow.nominal_plan(SEED), simulate_jit(SEED).plan)]
+    for _ in range(3):
+        x = Perturbation(**{n: float(rng.normal(0.0, 0.5)) for n in names})
+        pairs.append((workflow._planned_jit(SEED, x), simulate_jit(SEED, x).plan))
+    for got, want in pairs:
+        assert type(got) is type(want)
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            a, b = np.asarray(a), np.asarray(b)
+            if a.dtype.kind in "biu":
+                np.testing.assert_array_equal(a, b)
+            else:
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
