@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from . import heap
 from .analyses.common import Header, header
 from .results import check_out, jsonable, listing, write_result
 from .study import Study
@@ -73,6 +74,9 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     threading.Thread(target=_import_plotting, daemon=True).start()
     started = time.perf_counter()
     done = compute(study, progress=progress)
+    # The report needs none of the compiled model: its memory goes back before the
+    # figures are drawn (errorlab.heap; the study's peak is then its computation's).
+    heap.release_programs()
     computed = time.perf_counter()
     done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
     write_result(out, lambda tmp: _write(tmp, study, done))

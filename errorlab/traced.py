@@ -30,6 +30,8 @@ from pathlib import Path
 
 import jax
 
+from . import heap
+
 
 @functools.cache
 def code_hash() -> str:
@@ -80,6 +82,9 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
             # jit of the program's call: later calls take JAX's fast dispatch path
             program = programs[key] = jax.jit(_load_or_export(
                 folder / f"{name}-{key}.bin", fun, static_argnums, static, treedef, leaves).call)
+            out = program(*leaves)  # compiled or loaded from the compilation cache
+            heap.release()  # what loading it allocated and freed (errorlab.heap)
+            return out
         return program(*leaves)
 
     call.__wrapped__ = fun

@@ -99,3 +99,19 @@ def test_inside_grad_and_without_a_cache_it_is_the_plain_function(folder, monkey
     monkeypatch.setattr(traced, "_folder", lambda: None)  # --no-cache
     fun(scenario, jnp.int32(0), _x())
     assert not list(folder.glob("cheap_grad-*.bin"))
+
+
+def test_programs_released_are_loaded_again_with_the_same_numbers(folder):
+    """``heap.release_programs`` (between a study's computation and its report) drops the
+    compiled programs; a later call compiles or loads them again and computes the same
+    numbers."""
+    from errorlab import heap
+
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    fun = traced.cached(evaluate_scenario, "evaluate_release")
+    first = fun(scenario, jnp.int32(0), x)
+    heap.release()  # glibc's malloc_trim, or nothing elsewhere: no number changes
+    heap.release_programs()
+    again = fun(scenario, jnp.int32(0), x)
+    for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(again), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

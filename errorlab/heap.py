@@ -1,0 +1,46 @@
+"""Freed memory handed back to the operating system.
+
+Loading a compiled program from the compilation cache parses its optimised module (tens
+of thousands of small allocations, 60-150 MB for the workflow's programs) and frees most
+of it again; glibc's allocator keeps the freed pages, so every load raised a study's
+resident memory for the rest of the run. ``release()`` asks the allocator to return
+them (``malloc_trim``). Elsewhere than glibc it does nothing; it never changes a number.
+
+``release_programs()`` also drops JAX's compiled programs (``jax.clear_caches``): a
+study's loaded programs hold about 240 MB (paper_validation) that its report does not
+need. A later computation in the same process loads them again from the compilation
+cache (0.3-0.6 s for each of the workflow's programs).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import functools
+import gc
+
+
+@functools.cache
+def _trim():
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name or "libc.so.6")
+        return libc.malloc_trim
+    except (OSError, AttributeError):  # not glibc (macOS, musl): nothing to call
+        return None
+
+
+def release() -> None:
+    """Return the allocator's free pages to the operating system (glibc only)."""
+    trim = _trim()
+    if trim is not None:
+        trim(0)
+
+
+def release_programs() -> None:
+    """Drop JAX's compiled programs and caches, then ``release()`` (module docstring)."""
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+    release()
