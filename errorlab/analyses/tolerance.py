@@ -209,11 +209,17 @@ def estimate(study: Study) -> Cost:
 
 def run(study: Study, progress: bool = False) -> Result:
     cfg, analysis = study.config, study.analysis
-    mc = montecarlo.run(dataclasses.replace(study, config=cfg.mc), progress)
+    seed, n = int(analysis["seed"]), int(cfg.verify_samples)
+    # One compiled shape for the Monte Carlo and the hundreds of verification runs, and
+    # none larger than a verification run: padded to a larger chunk, each of them would
+    # evaluate its padding (roll_near_fovea: 8192 samples in 16384-row calls, half the
+    # study's time). The numbers do not depend on the chunk size (propagate.montecarlo).
+    chunk = -(-min(int(analysis["chunk_size"]), n) // BLOCK) * BLOCK
+    mc = montecarlo.run(dataclasses.replace(study, config=cfg.mc,
+                                            analysis={**analysis, "chunk_size": chunk}),
+                        progress)
     problem = common.problem_of(study)
     lin = mc.linear if mc.linear is not None else linearise(problem)
-    chunk = -(-int(analysis["chunk_size"]) // BLOCK) * BLOCK
-    seed, n = int(analysis["seed"]), int(cfg.verify_samples)
     ev = A.Evaluator(problem, n, seed, lin, chunk)
     search = A.Search(ev, ev.names, [study.sources[nm].cost for nm in ev.names],
                       {nm: REGISTRY[nm].unit for nm in ev.names},
