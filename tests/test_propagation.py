@@ -142,11 +142,11 @@ def test_where_the_linear_model_must_fail_trocar_switch():
 
     import jax
 
-    from errorlab.model.workflow import simulate
+    from errorlab.model.workflow import planned as plan_of  # the planner's half alone
 
     base = make_scenario([[160, 0]], [160, 0])
-    index = jax.jit(jax.vmap(lambda t: simulate(
-        dataclasses.replace(base, targets_deg=t[None], centre_deg=t)).plan.trocar_index))
+    index = jax.jit(jax.vmap(lambda t: plan_of(
+        dataclasses.replace(base, targets_deg=t[None], centre_deg=t)).trocar_index))
     th = np.linspace(155.0, 158.0, 301)  # the switch is near 156.3 deg (found once)
     idx = np.asarray(index(jnp.stack([th, np.zeros_like(th)], -1)))
     k = int(np.nonzero(np.diff(idx))[0][0])
@@ -157,11 +157,12 @@ def test_where_the_linear_model_must_fail_trocar_switch():
     col = PERTURBATION_FIELDS.index("trocar_detection_ring_mm")
 
     def planned(v):
-        plan = simulate(sc, perturbation_from_vector(v)).plan
+        plan = plan_of(sc, perturbation_from_vector(v))
         return plan.theta2_deg[0], plan.trocar_index
 
     theta2, chosen = (np.asarray(a) for a in jax.jit(jax.vmap(planned))(jnp.asarray(x)))
-    slope = float(jax.grad(lambda v: planned(v)[0])(jnp.zeros(21))[col])
+    # compiled: op by op, the gradient compiles each of its thousands of operations
+    slope = float(jax.jit(jax.grad(lambda v: planned(v)[0]))(jnp.zeros(21))[col])
     share = np.mean(chosen == chosen.max())
     assert 0.2 < share < 0.8, share  # the trocar switched in a good share of samples
     # The planned theta2 jumps by the angle between two trocars (about 7 deg) at the
