@@ -67,11 +67,11 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     processes are spawned, so a script that opens it needs the usual
     ``if __name__ == "__main__":`` guard."""
     check_out(out)
-    # matplotlib's import (about a second) overlaps the computation, which spends most of
-    # its time in XLA with the GIL released; the report then finds it imported. Inside
-    # ``report.saving.parallel()`` (the command line's runs) the figures are written by
-    # worker processes.
-    threading.Thread(target=_import_plotting, daemon=True).start()
+    # matplotlib's and pandas' imports (about a second and 0.4 s) overlap the
+    # computation, which spends most of its time in XLA with the GIL released; the
+    # tables and the report then find them imported. Inside ``report.saving.parallel()``
+    # (the command line's runs) the figures are written by worker processes.
+    threading.Thread(target=_import_tables_and_plotting, daemon=True).start()
     started = time.perf_counter()
     done = compute(study, progress=progress)
     # The report needs none of the compiled model: its memory goes back before the
@@ -86,7 +86,8 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     return done
 
 
-def _import_plotting() -> None:
+def _import_tables_and_plotting() -> None:
+    importlib.import_module("pandas")
     importlib.import_module("errorlab.report.figures.style")
 
 

@@ -13,14 +13,17 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .schema import shown_text
 
+if TYPE_CHECKING:  # pandas is imported where it is used (0.4 s at start-up)
+    import pandas as pd
 
 def _outputs(summary: dict) -> pd.DataFrame:
+    import pandas as pd
+
     rows = []
     for name, o in (summary.get("outputs") or {}).items():
         row = {"output": name, "unit": o.get("unit"), "mean": o.get("mean"), "sd": o.get("sd"),
@@ -35,6 +38,8 @@ def _outputs(summary: dict) -> pd.DataFrame:
 
 
 def _conditional(summary: dict) -> pd.DataFrame:
+    import pandas as pd
+
     rows = []
     for spec in (summary.get("tolerance") or {}).get("specs", []):
         for c in spec.get("conditional") or []:
@@ -49,6 +54,8 @@ def _conditional(summary: dict) -> pd.DataFrame:
 
 
 def _sobol(summary: dict) -> pd.DataFrame:
+    import pandas as pd
+
     idx = (summary.get("sobol") or {}).get("indices") or {}
     return pd.DataFrame([{"output": o, "source": s, **v} for o, per in idx.items()
                          for s, v in per.items()])
@@ -70,6 +77,8 @@ class Result(Mapping):
         self._cache: dict[str, pd.DataFrame] = {}
 
     def __getitem__(self, name: str) -> pd.DataFrame:
+        import pandas as pd
+
         if name not in self._cache:
             if name in self._csv:
                 self._cache[name] = pd.read_csv(self._csv[name])

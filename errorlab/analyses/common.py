@@ -8,10 +8,9 @@ once, when the runner writes it. Field names are the summary.json keys.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from .. import __version__
 from ..model.scene import PERTURBATION_FIELDS
@@ -30,6 +29,8 @@ from ..seed import MEASURED
 from ..sources import REGISTRY
 from ..study import Study
 
+if TYPE_CHECKING:  # pandas is imported where it is used (0.4 s at start-up)
+    import pandas as pd
 SCHEMA_VERSION = 2
 
 
@@ -384,6 +385,8 @@ def explain(lin: LinearResult, distributions: dict) -> list:
 # --- tables ------------------------------------------------------------------------------------
 
 def sensitivity_table(lin: LinearResult) -> pd.DataFrame:
+    import pandas as pd
+
     rows = []
     for k, o in enumerate(OUTPUTS):
         for i, n in enumerate(PERTURBATION_FIELDS):
@@ -397,6 +400,8 @@ def sensitivity_table(lin: LinearResult) -> pd.DataFrame:
 
 
 def per_target_table(study: Study, mc: MonteCarloResult) -> pd.DataFrame:
+    import pandas as pd
+
     rows = []
     t = np.asarray(study.scenario.targets_deg)
     pt = mc.per_target

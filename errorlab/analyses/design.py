@@ -24,11 +24,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
-import pandas as pd
 
 from ..outputs import FLAG_NAMES
 from ..propagate.descent import HOLD_SE, Settings, descend, sensitivity
@@ -41,6 +40,8 @@ from . import design_verify as V
 from .design_config import CONSTRAINTS, DESIGN, OBJECTIVE, REGION, VARIABLES, estimate, parse
 from .interface import Analysis, register
 
+if TYPE_CHECKING:  # pandas is imported where it is used (0.4 s at start-up)
+    import pandas as pd
 VERIFY_SEED_OFFSET = 1_000_003  # fresh draws, as the tolerance kind's verification
 
 
@@ -206,6 +207,8 @@ def _verify(study: Study, base: DesignProblem, best: DesignProblem, u_best, draw
 
 
 def _points(cfg, base: np.ndarray, opt: np.ndarray) -> pd.DataFrame:
+    import pandas as pd
+
     t = cfg.cases.targets_deg
     rows = [{"case": c, "target": j, "theta_deg": t[c, j, 0], "phi_deg": t[c, j, 1],
              "weight": cfg.cases.weights[c, j], "baseline": base[c, j], "optimum": opt[c, j],
@@ -319,6 +322,8 @@ def summary(study: Study, r: Result) -> dict:
 
 
 def tables(study: Study, r: Result) -> dict:
+    import pandas as pd
+
     s = r.summary
     names = list(s.variables)
     path = pd.DataFrame([{"stage": p.stage, "iteration": p.iteration,

@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pandas as pd
 
 from ..anatomy import Landmarks, landmarks
 from ..model.scene import perturbation_from_vector
@@ -34,6 +33,8 @@ from ..study import BYTES_PER_ROW, Study
 from . import common, mapreport
 from .interface import Analysis, Cost, no_lines, register
 
+if TYPE_CHECKING:  # pandas is imported where it is used (0.4 s at start-up)
+    import pandas as pd
 MAP = {
     "theta_max_deg": Number("largest angle from the posterior pole", 40.0, "deg", low=0.0,
                             high=90.0, low_open=True),
@@ -230,6 +231,8 @@ def fundus_map(problem, points_deg: np.ndarray, n_samples: int, seed: int,
     The linear ellipse is J Sigma_x J^T with J by central differences (step 1e-4 SD,
     truncation error ~1e-8 relative) in the same compiled batch as the samples: jacfwd
     of the vmapped map would compile the model once more (about 20 s on 2 cores)."""
+    import pandas as pd
+
     x = jnp.asarray(perturbation_samples(problem, n_samples, seed))
     steps, cols = difference_rows(problem)
     steps = jnp.asarray(steps)

@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from ..errors import InputError
 from ..model.scene import PERTURBATION_FIELDS
@@ -257,6 +256,8 @@ def summary(study: Study, r: Result) -> dict:
 
 
 def tables(study: Study, r: Result) -> dict:
+    import pandas as pd
+
     out = {"per_target": common.per_target_table(study, r.mc)}
     if r.linear is not None:
         out["sensitivities"] = common.sensitivity_table(r.linear)

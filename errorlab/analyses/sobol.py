@@ -11,12 +11,11 @@ independent copula variables.
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pandas as pd
 
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import simulate
@@ -32,6 +31,8 @@ from ..study import Study, analysis_key
 from . import common
 from .interface import Analysis, Cost, no_lines, register
 
+if TYPE_CHECKING:  # pandas is imported where it is used (0.4 s at start-up)
+    import pandas as pd
 CHUNK = 65536  # model rows per compiled call
 CONFIDENCE = 0.95
 
@@ -99,6 +100,8 @@ def outputs_task(scenario, draws: Draws, nominal, u):
 
 
 def run(study: Study, progress: bool = False) -> Result:
+    import pandas as pd
+
     analysis = study.analysis
     problem = common.problem_of(study)
     n, seed, d = analysis["samples"], analysis["seed"], problem.dimension

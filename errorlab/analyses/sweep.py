@@ -8,10 +8,9 @@ sweeps every source the seed's findings are about, a verdict on each finding
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from ..model.pytree import replace
 from ..model.scene import BeliefModel
@@ -31,6 +30,8 @@ from ..sources import REGISTRY, value_range
 from ..study import FUNCTION1_SOURCES, Study, unknown_source, unused_without_image
 from .interface import Analysis, Cost, register
 
+if TYPE_CHECKING:  # pandas is imported where it is used (0.4 s at start-up)
+    import pandas as pd
 FINDINGS = {"belief_options": Flag("also state the seed's findings under every other value "
                                    "of each belief option (scenario.belief, docs/model.md "
                                    "9a), one option changed at a time", False)}

@@ -16,7 +16,6 @@ import dataclasses
 from typing import NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from ..errors import InputError
 from ..outputs import OUTPUT_NAMES, canonical
@@ -239,6 +238,8 @@ def summary(study: Study, r: Result) -> dict:
 
 
 def tables(study: Study, r: Result) -> dict:
+    import pandas as pd
+
     out = montecarlo.tables(study, r.mc)
     out["tolerance_allocation"] = pd.DataFrame(
         [{"spec": s.label, "source": nm, "unit": a.unit, **a._asdict()}

@@ -8,9 +8,10 @@ findings off the slopes).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax.numpy as jnp
 import numpy as np
-import pandas as pd
 
 from ..model.scene import PERTURBATION_FIELDS
 from ..model.workflow import Scenario
@@ -18,9 +19,13 @@ from ..outputs import JOINTS, OUTPUT_NAMES
 from ..sources import get_source
 from .problem import Problem
 
+if TYPE_CHECKING:  # pandas is imported where it is used (0.4 s at start-up)
+    import pandas as pd
 
 def run_sweep(scenario: Scenario, sweeps: dict) -> pd.DataFrame:
     """Long table: source, value, target, theta_deg, phi_deg and every output."""
+    import pandas as pd
+
     rows, names, values = [], [], []
     for name, vals in sweeps.items():
         get_source(name)
@@ -46,6 +51,8 @@ def run_sweep(scenario: Scenario, sweeps: dict) -> pd.DataFrame:
 def fit_lines(table: pd.DataFrame, outputs=JOINTS) -> pd.DataFrame:
     """Least-squares line per (source, target, output): slope, intercept, R^2, and the
     largest deviation from the line (a measure of nonlinearity)."""
+    import pandas as pd
+
     out = []
     for (src, tgt), g in table.groupby(["source", "target"], sort=False):
         x = g["value"].to_numpy()

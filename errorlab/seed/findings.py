@@ -14,13 +14,14 @@ docs/model.md section 9a.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from ..model.workflow import Scenario, make_scenario
 
+if TYPE_CHECKING:  # pandas is imported where it is used (0.4 s at start-up)
+    import pandas as pd
 SEED_TARGETS_DEG = ((170.0, 0.0), (170.0, 90.0), (170.0, 180.0), (170.0, 270.0))
 SEED_CENTRE_DEG = (180.0, 0.0)
 SEED_ANGLES_DEG = (-10.0, -5.0, -2.0, -1.0, 0.0, 1.0, 2.0, 5.0, 10.0)
