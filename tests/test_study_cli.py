@@ -287,3 +287,19 @@ def test_a_bad_figure_process_count_stops_the_run_before_any_work(tmp_path, monk
     assert len(err) == 1 and "ERRORLAB_FIGURE_PROCESSES = 'two'" in err[0], err
     assert "allowed: a whole number >= 0" in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_checking_a_study_imports_neither_pandas_nor_matplotlib():
+    """A study is read and checked (``errorlab check``, a run's start-up) without pandas'
+    0.4 s or matplotlib's second of imports: a run imports them in the background while it
+    computes (runner.run_study), and ``errorlab check`` never."""
+    import subprocess
+    import sys
+
+    code = ("import sys, contextlib, io; from errorlab.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    code = main(['check', 'studies/paper_validation.toml'])\n"
+            "print(code, 'pandas' in sys.modules, 'matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[1], check=True).stdout
+    assert out.split() == ["0", "False", "False"]
