@@ -7,9 +7,10 @@ resident memory for the rest of the run. ``release()`` asks the allocator to ret
 them (``malloc_trim``). Elsewhere than glibc it does nothing; it never changes a number.
 
 ``release_programs()`` also drops JAX's compiled programs (``jax.clear_caches``): a
-study's loaded programs hold about 240 MB (paper_validation) that its report does not
-need. A later computation in the same process loads them again from the compilation
-cache (0.3-0.6 s for each of the workflow's programs).
+study's loaded programs hold about 300 MB (paper_validation: 636 -> 306 MB resident)
+that its report does not need. Freeing them takes 0.15-0.3 s on the 2-core machine; a
+later computation in the same process loads them again from the compilation cache
+(0.3-0.6 s for each of the workflow's programs).
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import functools
-import gc
 
 
 @functools.cache
@@ -41,6 +41,5 @@ def release_programs() -> None:
     """Drop JAX's compiled programs and caches, then ``release()`` (module docstring)."""
     import jax
 
-    jax.clear_caches()
-    gc.collect()
+    jax.clear_caches()  # the executables go with their last reference: no gc pass
     release()
