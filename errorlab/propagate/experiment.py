@@ -18,10 +18,21 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
 from ..outputs import OUTPUT_NAMES
-from .problem import Problem
+from ..traced import cached
+from .problem import Draws, Problem
+
+
+def _normals_to_perturbations(draws: Draws, z):
+    return draws.from_normal(z)
+
+
+# One compiled program per Draws and shape, kept traced on disk: op by op, the marginals
+# and the copula cost 0.1 s per variant of a study in every run.
+_from_normal = cached(_normals_to_perturbations, "experiment_draws", static_argnums=(0,))
 
 
 class ExperimentDraws(NamedTuple):
@@ -51,7 +62,7 @@ def simulate_experiment(problem: Problem, scopes: dict, trials: int, replication
     t = int(np.asarray(problem.scenario.targets_deg).shape[0])
     rng = np.random.default_rng(seed)
     z = scoped_normals(problem.random_names, scopes, replications, trials, t, rng)
-    x = np.asarray(problem.perturbations_from_normal(z.reshape(-1, z.shape[-1])))
+    x = np.asarray(_from_normal(problem.draws, jnp.asarray(z.reshape(-1, z.shape[-1]))))
     return experiment_statistics(problem, x, replications, trials, chunk_size)
 
 

@@ -17,7 +17,6 @@ are identical for any chunk size; means and SDs agree to floating-point rounding
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
@@ -29,6 +28,7 @@ import numpy as np
 from ..devices import sharding_for
 from ..outputs import FLAG_NAMES, OUTPUT_NAMES
 from ..sources import SOURCE_INDEX
+from ..traced import cached
 from . import stats
 from .chunks import BLOCK, model_rows
 from .philox import block_normals, seed_key
@@ -65,17 +65,29 @@ def normal_draws(names, seed, block_ids):
     return block_normals(seed_key(seed), block_ids, ids, BLOCK)
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def draw_blocks(draws: Draws, block_ids, seed):
-    """The perturbation vectors of whole blocks of a random-sampler run (compiled once
-    per ``Draws``: equal distributions share it)."""
+def _draw_blocks(draws: Draws, block_ids, seed):
     return draws.from_normal(normal_draws(draws.names, seed, block_ids))
 
 
-@functools.partial(jax.jit, static_argnums=0)
+def _draw_unit(draws: Draws, u):
+    return draws.from_unit(u)
+
+
+# Compiled once per ``Draws`` (equal distributions share a program), and kept traced on
+# disk (errorlab.traced): a study's variants each have their own draws, and tracing the
+# generator and the marginals again cost 0.1 s per variant in every warm run.
+_draw_blocks_cached = cached(_draw_blocks, "draw_blocks", static_argnums=(0,))
+_draw_unit_cached = cached(_draw_unit, "draw_unit", static_argnums=(0,))
+
+
+def draw_blocks(draws: Draws, block_ids, seed):
+    """The perturbation vectors of whole blocks of a random-sampler run."""
+    return _draw_blocks_cached(draws, block_ids, seed)
+
+
 def draw_unit(draws: Draws, u):
     """The perturbation vectors of unit-cube points (the QMC samplers)."""
-    return draws.from_unit(u)
+    return _draw_unit_cached(draws, u)
 
 
 def perturbation_samples(problem: Problem, n: int, seed: int, sampler: str = "random",
