@@ -6,11 +6,13 @@ of it again; glibc's allocator keeps the freed pages, so every load raised a stu
 resident memory for the rest of the run. ``release()`` asks the allocator to return
 them (``malloc_trim``). Elsewhere than glibc it does nothing; it never changes a number.
 
-``release_programs()`` also drops JAX's compiled programs (``jax.clear_caches``): a
-study's loaded programs hold about 300 MB (paper_validation: 636 -> 306 MB resident)
-that its report does not need. Freeing them takes 0.15-0.3 s on the 2-core machine; a
-later computation in the same process loads them again from the compilation cache
-(0.3-0.6 s for each of the workflow's programs).
+``release_programs()`` also drops JAX's compiled programs (``jax.clear_caches``: every
+compiled function of the process, so only ``errorlab run`` calls it, through
+``runner.run_study(release_programs=True)``). A study's loaded programs hold about
+300 MB (paper_validation: 636 -> 306 MB resident) that its report does not need.
+Freeing them takes 0.15-0.3 s on the 2-core machine; a later computation in the same
+process loads them again from the compilation cache (0.3-0.6 s for each of the
+workflow's programs).
 """
 
 from __future__ import annotations

@@ -57,8 +57,14 @@ def compute(study: Study, progress: bool = False) -> Computed:
 
 
 def run_study(study: Study, out: str | Path, *, progress: bool = False,
-              command: str | None = None, timings: dict | None = None) -> Computed:
+              command: str | None = None, timings: dict | None = None,
+              release_programs: bool = False) -> Computed:
     """Run ``study`` and write summary.json, CSV tables, the study and the report.
+
+    ``release_programs``: drop JAX's compiled programs between the computation and the
+    report, so that the figures are drawn with their memory (about 300 MB) given back
+    (``errorlab.heap``). It clears every compiled function of the process, the caller's
+    own too, so only the command line sets it.
 
     ``out`` is checked before any work (``results.check_out``: errorlab replaces only its
     own result folders) and written atomically (``results.write_result``). The figures
@@ -74,9 +80,8 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     threading.Thread(target=_import_tables_and_plotting, daemon=True).start()
     started = time.perf_counter()
     done = compute(study, progress=progress)
-    # The report needs none of the compiled model: its memory goes back before the
-    # figures are drawn (errorlab.heap; the study's peak is then its computation's).
-    heap.release_programs()
+    if release_programs:  # the report needs none of the compiled model (errorlab.heap)
+        heap.release_programs()
     computed = time.perf_counter()
     done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
     write_result(out, lambda tmp: _write(tmp, study, done))

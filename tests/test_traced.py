@@ -115,3 +115,19 @@ def test_programs_released_are_loaded_again_with_the_same_numbers(folder):
     again = fun(scenario, jnp.int32(0), x)
     for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(again), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_run_study_releases_programs_only_when_asked(tmp_path, monkeypatch):
+    """``run_study`` from Python leaves the caller's compiled functions alone; the command
+    line asks for the release (``release_programs=True``)."""
+    from errorlab import heap, runner
+
+    calls = []
+    monkeypatch.setattr(heap, "release_programs", lambda: calls.append(True))
+    monkeypatch.setattr(runner, "compute", lambda study, progress=False: runner.Computed(
+        None, None, {}, {}))
+    monkeypatch.setattr(runner, "write_result", lambda out, write: None)
+    runner.run_study(None, tmp_path / "a")
+    assert calls == []
+    runner.run_study(None, tmp_path / "b", release_programs=True)
+    assert calls == [True]

@@ -82,7 +82,8 @@ def cmd_run(args) -> int:
     # The figure-writing workers start now and import matplotlib while the study runs.
     timings = {"start-up and checks": time.perf_counter() - _STARTED[0]}
     with _cluster(args, study, progress), saving.parallel():
-        done = run_study(study, out, progress=progress, command=cmd, timings=timings)
+        done = run_study(study, out, progress=progress, command=cmd, timings=timings,
+                         release_programs=True)
     print(f"wrote {out}/ (summary.json, tables, report) for study '{study.name}' "
           f"[{study.kind}]")
     for line in study.analysis_kind.lines(study, done.result):
