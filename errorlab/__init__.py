@@ -14,8 +14,9 @@ eye, scene, plan, robot, execute, workflow), ``sources`` (the error sources),
 numbers and findings, ``image`` the Function 1 front end on pictures.
 """
 
-from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+
+from .lazy import lazy_getattr
 
 try:
     __version__ = version("errorlab")
@@ -52,12 +53,7 @@ _PUBLIC = {
 _ALIASES = {"SOURCES": "REGISTRY"}
 
 
-def __getattr__(name: str):
-    if name in _PUBLIC:
-        value = getattr(import_module(_PUBLIC[name]), _ALIASES.get(name, name))
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'errorlab' has no attribute {name!r}")
+__getattr__ = lazy_getattr(globals(), _PUBLIC, _ALIASES)
 
 
 def __dir__():

@@ -11,18 +11,13 @@ The names below load their module on first use: the figure-saving workers import
 ``errorlab.report.figures`` (matplotlib only), not the document model and its imports.
 """
 
-from importlib import import_module
+from ..lazy import lazy_getattr
 
 _MODULE_OF = {"Page": "page", "write_report": "writer"}
 __all__ = ["Page", "write_report"]
 
 
-def __getattr__(name: str):
-    if name in _MODULE_OF:
-        value = getattr(import_module(f"{__name__}.{_MODULE_OF[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(globals(), {n: f"{__name__}.{m}" for n, m in _MODULE_OF.items()})
 
 
 def __dir__():

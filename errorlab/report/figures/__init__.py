@@ -11,7 +11,7 @@ The names below load their module (and matplotlib) on first use, so reading and
 checking a study never imports matplotlib.
 """
 
-from importlib import import_module
+from ...lazy import lazy_getattr
 
 _NAMES = {
     "calibration": ("plot_marginal", "posterior_figure"),
@@ -35,12 +35,7 @@ _NAMES = {
 _MODULE_OF = {name: module for module, names in _NAMES.items() for name in names}
 
 
-def __getattr__(name: str):
-    if name in _MODULE_OF:
-        value = getattr(import_module(f"{__name__}.{_MODULE_OF[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(globals(), {n: f"{__name__}.{m}" for n, m in _MODULE_OF.items()})
 
 
 def __dir__():
