@@ -45,6 +45,15 @@ def test_workers_write_the_files_this_process_writes(tmp_path, workers, report):
     assert not different
 
 
+@pytest.mark.skipif(not hasattr(os, "nice"), reason="POSIX niceness")
+def test_workers_run_below_the_command_s_cpu_priority(workers):
+    # The workers warm up while the study computes; at the command's own priority they
+    # take CPU from its XLA threads.
+    here = os.nice(0)
+    there = workers._pool.apply(os.nice, (0,))
+    assert there == min(19, here + saving.WORKER_NICENESS) > here or here == 19
+
+
 def _bad_figure() -> Figure:
     fig = Figure()
     fig.add_subplot().set_title(r"$\frac{$")  # unparsable mathtext: fails when drawn

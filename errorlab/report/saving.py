@@ -10,7 +10,9 @@ A worker writes the same bytes as this process would (tests/test_saving.py); a f
 that does not pickle is written here, with the same result.
 
 Outside ``parallel()``, with ``ERRORLAB_FIGURE_PROCESSES=0`` or on one CPU, every figure
-is written here, one after another. The workers ignore Ctrl-C: the command's signal
+is written here, one after another. The workers run at a lower CPU priority (niceness
++10) than the command, so that their warm-up does not slow the computation. The
+workers ignore Ctrl-C: the command's signal
 handler ends them (``terminate_all``) before it removes the unfinished result folder,
 so no worker writes into it afterwards; they never create folders.
 """
@@ -33,6 +35,7 @@ MAX_PROCESSES = 4  # a report has 2-12 figures; more workers only cost start-up 
 # not notice a killed worker by itself), and the figure is reported as not written.
 WAIT_S = 600
 ENV = "ERRORLAB_FIGURE_PROCESSES"
+WORKER_NICENESS = 10  # added to the workers' niceness (lower CPU priority; POSIX only)
 
 _CURRENT: contextvars.ContextVar = contextvars.ContextVar("figure_workers", default=None)
 _LIVE: list = []  # pools to end on a signal
@@ -158,6 +161,11 @@ def terminate_all() -> None:
 def _start_worker() -> None:
     # Ctrl-C reaches the whole process group; the parent decides and ends the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Below the study's own priority: while it computes, a worker's warm-up only takes
+    # what its XLA threads leave idle. On two cores, at the same priority, the workers'
+    # imports slowed paper_validation's computation by 0.6-1.7 s (six alternating runs).
+    if hasattr(os, "nice"):
+        os.nice(WORKER_NICENESS)
     import tempfile
 
     from .figures.style import new_figure, write_figure_files
