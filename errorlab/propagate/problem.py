@@ -198,8 +198,10 @@ def evaluate_rows_task(scenario: Scenario, nominal_trocar: int, x) -> tuple:
     compiled program."""
     from ..devices import sharding_for
 
-    x = jnp.asarray(x)
-    sharding = sharding_for(x.shape[0])
+    sharding = sharding_for(np.shape(x)[0])
+    # Committed to a device, as the Monte Carlo chunks (a compiled program's output) are:
+    # with one device an uncommitted array is another call signature, and the model's
+    # program (0.4-0.9 s to load) would be loaded a second time for the experiments.
     ev = evaluate_jit(scenario, jnp.int32(nominal_trocar),
-                      jax.device_put(x, sharding) if sharding is not None else x)
+                      jax.device_put(x, sharding if sharding is not None else jax.devices()[0]))
     return ev.outputs, ev.flags
