@@ -4,6 +4,7 @@ their derivatives."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from jax.test_util import check_grads
 
 from errorlab.model import fastmath
@@ -50,3 +51,39 @@ def test_derivatives_are_the_analytic_ones():
     check_grads(lambda a, b: fastmath.atan2(a, b), (0.3, -0.8), order=1)
     check_grads(fastmath.asin, (0.4,), order=1)
     assert abs(float(jax.grad(fastmath.sin)(0.3)) - np.cos(0.3)) <= 2.3e-16
+
+
+def _primitives(fn, *args):
+    # a new function each time: JAX keeps the trace of a function it has seen, and the
+    # switch acts when a function is traced
+    return {e.primitive.name for e in jax.make_jaxpr(lambda *a: fn(*a))(*args).jaxpr.eqns}
+
+
+def test_inside_native_the_functions_are_xla_s_own_and_outside_the_polynomials():
+    x = jnp.asarray(RNG.uniform(-7, 7, 1000))
+    y = jnp.asarray(RNG.normal(size=1000))
+    with fastmath.native():
+        s, c = fastmath.sincos(x)
+        assert {"sin", "cos"} <= _primitives(fastmath.sincos, x)
+        assert "atan2" in _primitives(fastmath.atan2, y, x)
+        a = fastmath.atan2(y, x)
+        g = jax.grad(lambda t: fastmath.sin(t) * fastmath.atan(t))(0.3)
+    np.testing.assert_array_equal(s, jnp.sin(x))
+    np.testing.assert_array_equal(c, jnp.cos(x))
+    np.testing.assert_array_equal(a, jnp.arctan2(y, x))
+    assert float(g) == pytest.approx(np.cos(0.3) * np.arctan(0.3) + np.sin(0.3) / 1.09,
+                                     rel=1e-15)
+    # outside the block again: the polynomials, within their accuracy of the above
+    assert not {"sin", "cos", "atan2"} & (_primitives(fastmath.sincos, x)
+                                          | _primitives(fastmath.atan2, y, x))
+    np.testing.assert_allclose(fastmath.sincos(x)[0], s, rtol=0, atol=4.5e-16)
+    np.testing.assert_allclose(fastmath.atan2(y, x), a, rtol=0, atol=4.5e-16)
+
+
+def test_native_ends_with_its_block_even_on_an_error():
+    try:
+        with fastmath.native():
+            raise KeyError("x")
+    except KeyError:
+        pass
+    assert "sin" not in _primitives(fastmath.sin, 0.5)

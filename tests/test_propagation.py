@@ -262,3 +262,24 @@ def test_non_finite_outputs_of_a_chunk_are_reported_with_their_count():
     outs[60] = np.nan
     reducer.absorb(reducer.reduce(jnp.asarray(outs), jnp.asarray(flags), 50), 50, 64, outs)
     assert int(reducer.per_target.count) == 114
+
+
+def test_the_linearisation_s_one_point_program_agrees_with_the_vectorised_model(problem):
+    """The Jacobian's program uses XLA's own trigonometry (``fastmath.native``), the
+    Monte Carlo model the polynomials: the value at the linearisation point and the
+    Jacobian agree to rounding (forward-mode through the polynomials for the latter)."""
+    import jax
+
+    from errorlab.propagate.problem import evaluate_scenario
+
+    lin = linearise(problem)
+    x0 = jnp.asarray(problem.nominal_vector())
+    ev = problem.evaluate_jit(x0[None])
+    np.testing.assert_allclose(lin.mean, np.asarray(ev.outputs[0]), rtol=0, atol=1e-12)
+    jac = jax.jit(jax.jacfwd(lambda v: evaluate_scenario(
+        problem.scenario, problem.nominal_trocar, v[None]).outputs[0]))(x0)
+    signed = [OUTPUTS.index(o) for o in ("theta2_error_deg", "theta4_error_deg",
+                                         "depth_error_mm")]  # norms: from their vectors
+    np.testing.assert_allclose(lin.jacobian[:, signed], np.asarray(jac)[:, signed],
+                               rtol=1e-10, atol=1e-12)
+    assert np.abs(lin.jacobian[:, signed]).max() > 0.1

@@ -99,16 +99,23 @@ def fitted_experiment(study: Study, setting: Setting, outputs: list) -> FittedEx
                             np.array([getattr(m, o)[1] for o in outputs]))
 
 
+# deg or mm: a spread below this is the linearisation's rounding (1e-17 to 1e-33 where
+# no source moves an output), not a source's effect
+SPREAD_NOISE = 1e-9
+
+
 def check_spread(study: Study, setting: Setting, design, base_sd, outputs: list) -> None:
     """Refuse a fitted output that no source can spread (its measured SD would have
     zero likelihood at every parameter value): found from the linearisation, so after
-    parsing but before any sampling, and nothing is written."""
+    parsing but before any sampling, and nothing is written. A spread below
+    SPREAD_NOISE counts as none."""
     sd = np.asarray(source_moments(study.config.parameters,
                                    np.ones(len(study.config.parameters)), base_sd,
                                    np.zeros_like(base_sd))[0])
     mom = statistic_moments(*point_moments(design, sd, np.zeros_like(sd)))
     for k, o in enumerate(outputs):
-        if not (float(mom.q_mean[k]) > 0 and float(mom.mean_var[k]) > 0):
+        if not (float(mom.q_mean[k]) > SPREAD_NOISE**2
+                and float(mom.mean_var[k]) > SPREAD_NOISE**2):
             raise InputError(
                 f"{study.path}: calibration.outputs = {o!r} is not allowed (allowed: an "
                 f"output some random source of experiment {setting.experiment} moves; "

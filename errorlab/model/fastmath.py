@@ -8,9 +8,20 @@ and the Cephes minimax polynomials on [-pi/4, pi/4]; the tests check them agains
 NumPy to 4e-16 absolute on |x| <= 1e4. The pair is normalised at the end (see
 ``_sincos64``: a fusion matter, not an accuracy one). Derivatives are defined analytically
 (custom_jvp), so jax.grad sees d sin = cos dx exactly. float32 inputs use jnp.
+
+Programs that evaluate the model at one point (the nominal plan, the linearisation's
+Jacobian) gain nothing from vectorising, and the polynomials are most of their size:
+traced inside ``native()``, these functions are XLA's own (``jnp.sin``, ``jnp.cos``,
+``jnp.arctan2``), and such a program is about half the size, so it compiles and loads
+from the compilation cache in about half the time and memory. The two agree to within
+the polynomials' accuracy above (tests/test_fastmath.py).
 """
 
 from __future__ import annotations
+
+import contextlib
+import contextvars
+from collections.abc import Iterator
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +37,26 @@ _SIN = (1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.75573136213857
         -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1)
 _COS = (-1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7,
         2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2)
+
+
+_NATIVE: contextvars.ContextVar = contextvars.ContextVar("errorlab_native_math",
+                                                       default=False)
+
+
+@contextlib.contextmanager
+def native() -> Iterator[None]:
+    """Trace the functions of this module as XLA's own operations inside the block
+    (module docstring): for programs of one point, where vectorising gains nothing.
+
+    The choice is made when a function is traced, and JAX keeps the trace of a compiled
+    function: open the block inside the body of the function that is compiled (as
+    ``workflow.nominal_plan`` and ``linear.linearise`` do), not around a call of a
+    function compiled elsewhere."""
+    token = _NATIVE.set(True)
+    try:
+        yield
+    finally:
+        _NATIVE.reset(token)
 
 
 def _poly(z, coef):
@@ -60,19 +91,23 @@ def _sincos64(x):
     return SinCos(sin / n, cos / n)
 
 
-@jax.custom_jvp
 def sincos(x: ArrayLike) -> SinCos:
     """(sin x, cos x) of x [rad]."""
     x = jnp.asarray(x)
-    if x.dtype != jnp.float64:
+    if x.dtype != jnp.float64 or _NATIVE.get():
         return SinCos(jnp.sin(x), jnp.cos(x))
+    return _sincos_poly(x)
+
+
+@jax.custom_jvp
+def _sincos_poly(x):
     return _sincos64(x)
 
 
-@sincos.defjvp
+@_sincos_poly.defjvp
 def _sincos_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
-    s, c = sincos(x)
+    s, c = _sincos_poly(x)
     return SinCos(s, c), SinCos(c * dx, -s * dx)
 
 
@@ -114,12 +149,16 @@ def _atan64(x):
     return jnp.sign(x) * (y0 + z)
 
 
-@jax.custom_jvp
 def atan2(y: ArrayLike, x: ArrayLike) -> jax.Array:
     """atan2(y, x) in (-pi, pi]; float32 inputs use jnp."""
     y, x = jnp.asarray(y), jnp.asarray(x)
-    if jnp.result_type(y, x) != jnp.float64:
+    if jnp.result_type(y, x) != jnp.float64 or _NATIVE.get():
         return jnp.arctan2(y, x)
+    return _atan2_poly(y, x)
+
+
+@jax.custom_jvp
+def _atan2_poly(y, x):
     y, x = jnp.broadcast_arrays(y, x)
     x_zero = x == 0.0
     ratio = jnp.where(x_zero, 0.0, y / jnp.where(x_zero, 1.0, x))
@@ -131,11 +170,11 @@ def atan2(y: ArrayLike, x: ArrayLike) -> jax.Array:
     return jnp.where(x_zero, at_axis, out)
 
 
-@atan2.defjvp
+@_atan2_poly.defjvp
 def _atan2_jvp(primals, tangents):
     (y, x), (dy, dx) = primals, tangents
     r2 = x * x + y * y
-    return atan2(y, x), (x * dy - y * dx) / r2
+    return _atan2_poly(y, x), (x * dy - y * dx) / r2
 
 
 def atan(x: ArrayLike) -> jax.Array:

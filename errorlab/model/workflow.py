@@ -32,6 +32,7 @@ import numpy as np
 
 from ..traced import cached
 from ..types import ArrayLike, Points, PolarDeg, Scalar, TrocarPoints, Vec3
+from . import fastmath
 from .checks import is_concrete
 from .execute import Instrument, Outcome, World, bend_sincos, execute
 from .eye import (
@@ -333,13 +334,21 @@ def simulate_jit(scenario: Scenario, perturbation: Perturbation = Perturbation()
     return _simulate_jit(scenario, perturbation)
 
 
-# The nominal plan has a program of its own, the planner's half of ``simulate``: a run
-# needs the plan with no error, not its execution, and a program loaded from the
-# compilation cache costs time and resident memory in proportion to its size.
-_planned_jit = cached(planned, "planned")
+def _planned_native(scenario: Scenario, perturbation: Perturbation) -> Plan:
+    with fastmath.native():  # one point: XLA's own sin, cos and atan2 (fastmath)
+        return planned(scenario, perturbation)
+
+
+# The nominal plan has a program of its own, the planner's half of ``simulate``, of one
+# point and so with XLA's own trigonometry: a run needs the plan with no error, not its
+# execution, and a program loaded from the compilation cache costs time and resident
+# memory in proportion to its size.
+_planned_jit = cached(_planned_native, "planned")
 
 
 def nominal_plan(scenario: Scenario) -> Plan:
-    """The plan with no error (the world equals the belief): ``simulate_jit(scenario).plan``
-    from the planner's half of the model alone."""
+    """The plan with no error (the world equals the belief): ``simulate(scenario).plan``
+    from the planner's half of the model alone, traced with XLA's own sin, cos and atan2
+    (``fastmath.native``); it equals the vectorised model's plan to within 1e-15 and
+    the same discrete choices."""
     return _planned_jit(scenario, Perturbation())

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..cache import stored_table
+from ..model import fastmath
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import simulate
 from ..outputs import index
@@ -75,7 +76,13 @@ def _outputs_and_vectors(scenario, nominal_index, x):
 def _value_and_jacobian(scenario, nominal_index, x):
     """f(x) and its Jacobian from one forward-mode pass (jacfwd's pushforward with the
     primal kept), so the model is traced once; shared by every problem of the same
-    scenario structure (one compilation)."""
+    scenario structure (one compilation). One point, so traced with XLA's own sin, cos
+    and atan2 (``fastmath.native``): half the program, the same values to 1e-15."""
+    with fastmath.native():
+        return _pushforward_columns(scenario, nominal_index, x)
+
+
+def _pushforward_columns(scenario, nominal_index, x):
     def f(v):
         return _outputs_and_vectors(scenario, nominal_index, v)
 
