@@ -17,9 +17,11 @@ import numpy as np
 from ..errors import InputError
 from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
+from ..propagate.chunks import BLOCK
 from ..propagate.experiment import simulate_experiment
 from ..propagate.linear import linearise
-from ..propagate.montecarlo import MonteCarloResult, run_montecarlo
+from ..propagate.montecarlo import ChunkSource, MonteCarloResult, run_montecarlo
+from ..propagate.qmc import unit_samples
 from ..report import sections
 from ..schema import Choice, Integer, Number, as_table, check_table, reject, unknown_key
 from ..seed import MEASURED
@@ -144,9 +146,14 @@ def estimate(study: Study) -> Cost:
     for exp in (e for e in compared if e is not None):
         trials = design.get("trials") or MEASURED[exp].trials
         evaluations += design.get("replications", 4000) * trials * t * t
-    if analysis["convergence"]:
-        evaluations += (CONVERGENCE_REFERENCE + 3 * CONVERGENCE_REPEATS
-                        * sum(CONVERGENCE_SAMPLES)) * t
+    if analysis["convergence"]:  # its runs fill whole chunks of the study's shape
+        c = -(-analysis["chunk_size"] // BLOCK) * BLOCK  # (and whole blocks per device)
+
+        def padded(rows: int) -> int:
+            return -(-rows // c) * c
+
+        evaluations += (padded(CONVERGENCE_REFERENCE) + CONVERGENCE_REPEATS * (
+            2 * padded(max(CONVERGENCE_SAMPLES)) + padded(sum(CONVERGENCE_SAMPLES)))) * t
     if analysis.get("landing"):
         evaluations += min(n, 65536) * t
     memory = min(analysis["chunk_size"], n) * t * BYTES_PER_ROW
@@ -216,20 +223,46 @@ def experiment_comparison(study: Study, experiment: str | None, sources: dict, o
 
 def convergence_study(study: Study) -> list:
     """RMS error of the mean of every output vs N for random, sobol and lhs sampling,
-    measured against a 2**16-sample Sobol' reference (per-target outputs pooled)."""
+    measured against a 2**16-sample Sobol' reference (per-target outputs pooled).
+
+    Every run goes through the study's own compiled draws and model (its chunk shape),
+    so the study compiles no second model: a run of N random or Sobol' samples is the
+    first N samples of its seed's sequence, so one repeat's runs of every N are the
+    prefixes of one run of the largest N; the Latin hypercubes (one design per N) of a
+    repeat share its chunks."""
     problem, seed = common.problem_of(study), study.analysis["seed"]
-    n_max = max(CONVERGENCE_SAMPLES)
+    chunk = study.analysis["chunk_size"]
     ref = run_montecarlo(problem, CONVERGENCE_REFERENCE, seed=10_000 + seed, sampler="sobol",
-                         chunk_size=n_max).pooled["mean"]
+                         chunk_size=chunk).pooled["mean"]
     rows = []
     for sampler in ("random", "sobol", "lhs"):
+        means = [_run_means(problem, sampler, seed + 1 + r, chunk)
+                 for r in range(CONVERGENCE_REPEATS)]
         for n in CONVERGENCE_SAMPLES:
-            errs = [run_montecarlo(problem, n, seed=seed + 1 + r, sampler=sampler,
-                                   chunk_size=n_max).pooled["mean"] - ref
-                    for r in range(CONVERGENCE_REPEATS)]
-            e = np.sqrt(np.mean(np.square(errs), axis=0))
+            e = np.sqrt(np.mean(np.square([m[n] - ref for m in means]), axis=0))
             rows.append(ConvergenceRow(sampler, n, *map(float, e)))
     return rows
+
+
+def _run_means(problem, sampler: str, seed: int, chunk: int) -> dict:
+    """{N: the pooled mean of every output of the run of N samples} for
+    CONVERGENCE_SAMPLES (``convergence_study``)."""
+    n_max = max(CONVERGENCE_SAMPLES)
+    source = ChunkSource(problem, n_max, seed, sampler, chunk)
+    if sampler == "lhs":
+        designs = [unit_samples("lhs", n, problem.dimension, seed, n_total=n)
+                   for n in CONVERGENCE_SAMPLES]
+        outs = source.outputs_of_rows(sum(map(len, designs)), np.concatenate(designs))
+        ends = np.cumsum([len(d) for d in designs])
+        runs = dict(zip(CONVERGENCE_SAMPLES, np.split(outs, ends[:-1]), strict=True))
+    else:
+        outs = source.outputs_of_rows(n_max)
+        runs = {n: outs[:n] for n in CONVERGENCE_SAMPLES}
+    for n, o in runs.items():
+        if not np.all(np.isfinite(o)):
+            raise FloatingPointError(f"non-finite outputs in the convergence study's {sampler} "
+                                     f"run of {n} samples: the model left its domain")
+    return {n: o.reshape(-1, o.shape[-1]).mean(axis=0) for n, o in runs.items()}
 
 
 # --- summary, tables, report --------------------------------------------------------------------

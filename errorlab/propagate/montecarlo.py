@@ -147,6 +147,27 @@ class ChunkSource:
         return self._run(self._put(jnp.asarray(u), self._shard_rows), self.seed)
 
 
+    def outputs_of_rows(self, n: int, u=None) -> np.ndarray:
+        """(n, T, K) model outputs of this run's first n samples, or, with ``u`` (n, d),
+        of those unit-cube points (a "sobol" or "lhs" source), in this run's compiled
+        chunks: no other program is compiled. The first n samples of a "random" or
+        "sobol" run of any length are those of a run of n samples."""
+        parts = []
+        for start in range(0, n, self.chunk):
+            take = min(self.chunk, n - start)
+            if u is None:
+                _, outs, _ = self.at(start)
+            else:
+                part = np.asarray(u[start:start + take])
+                if take < self.chunk:  # padded to the compiled shape; discarded
+                    part = np.concatenate([part, np.full((self.chunk - take, part.shape[1]),
+                                                         0.5)])
+                _, outs, _ = self._run(self._put(jnp.asarray(part), self._shard_rows),
+                                       self.seed)
+            parts.append(np.asarray(outs)[:take])
+        return np.concatenate(parts)
+
+
 def _chunk_function(problem: Problem, sampler: str):
     """Draws -> perturbations -> outputs for one chunk: the draws and the model are the
     module-level compiled functions (the seed is an argument), so other seeds, sample
