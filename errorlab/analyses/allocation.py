@@ -72,7 +72,7 @@ class Evaluator:
         self.names = problem.random_names
         self.cols = np.array([PERTURBATION_FIELDS.index(n) for n in self.names])
         self.centre = np.array([problem.distributions[n].expectation for n in self.names])
-        self.x0 = perturbation_samples(problem, n, seed)
+        self.x0 = perturbation_samples(problem, n, seed, chunk_size=chunk)
         self.lin = lin
         # Gaussian surrogate draws of the sources' deviations, in units of their SD.
         rng = np.random.default_rng(seed + 7919)

@@ -57,8 +57,10 @@ def landing_at_targets(study, lin) -> Landing:
     analysis = study.analysis
     problem = common.problem_of(study)
     n = min(int(analysis["samples"]), LANDING_SAMPLES)
-    x = perturbation_samples(problem, n, analysis["seed"], analysis.get("sampler", "random"))
-    mean, cov = sample_covariance(landing_samples(study.scenario, x))
+    chunk = analysis.get("chunk_size", 16384)  # the run's compiled draws
+    x = perturbation_samples(problem, n, analysis["seed"], analysis.get("sampler", "random"),
+                             chunk_size=chunk)
+    mean, cov = sample_covariance(landing_samples(study.scenario, x, chunk))
     lin_cov = None
     if lin is not None:
         plan = nominal_plan(study.scenario)

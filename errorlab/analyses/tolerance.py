@@ -223,7 +223,7 @@ def run(study: Study, progress: bool = False) -> Result:
     search = A.Search(ev, ev.names, [study.sources[nm].cost for nm in ev.names],
                       {nm: REGISTRY[nm].unit for nm in ev.names},
                       np.array([study.sources[nm].floor for nm in ev.names]))
-    x_fresh = perturbation_samples(problem, n, seed + 1_000_003)
+    x_fresh = perturbation_samples(problem, n, seed + 1_000_003, chunk_size=chunk)
     specs = [A.solve_spec(search, spec, cfg.allocation, x_fresh, cfg.conditional)
              for spec in cfg.specs]
     curves = probability_curves(search, cfg.specs)

@@ -28,8 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..model import fastmath
 from ..model.scene import perturbation_from_vector
 from ..model.workflow import Scenario, simulate
+from ..traced import cached
 from .chunks import map_chunks
 
 LANDING_COMPONENTS = ("lateral_right_mm", "lateral_up_mm")
@@ -85,25 +87,30 @@ def components_at(scenario: Scenario, x):
     return landing_components(scenario, simulate(scenario, p), p)
 
 
-@jax.jit
 def _samples(scenario, x):
     return jax.vmap(lambda v: components_at(scenario, v))(x)
 
 
-@jax.jit
 def _jacobian(scenario, x0):
-    return jax.jacfwd(lambda v: components_at(scenario, v))(x0)
+    with fastmath.native():  # one point: XLA's own trigonometry (fastmath)
+        return jax.jacfwd(lambda v: components_at(scenario, v))(x0)
+
+
+# Kept traced on disk (errorlab.traced): tracing the model again cost about a second of
+# every run with analysis.landing.
+_samples_jit = cached(_samples, "landing_samples")
+_jacobian_jit = cached(_jacobian, "landing_jacobian")
 
 
 def landing_samples(scenario: Scenario, x, chunk: int = 16384) -> np.ndarray:
     """(n, T, 2) landing components for the perturbation vectors x (n, S)."""
-    return map_chunks(lambda part: _samples(scenario, jnp.asarray(part)), x,
+    return map_chunks(lambda part: _samples_jit(scenario, jnp.asarray(part)), x,
                       min(chunk, len(x)))
 
 
 def landing_jacobian(scenario: Scenario, x0) -> np.ndarray:
     """(T, 2, S) d (lateral_right, lateral_up) / d sources at x0 [mm per source unit]."""
-    return np.asarray(_jacobian(scenario, jnp.asarray(x0)))
+    return np.asarray(_jacobian_jit(scenario, jnp.asarray(x0)))
 
 
 def sample_covariance(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,7 +17,6 @@ are identical for any chunk size; means and SDs agree to floating-point rounding
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
@@ -91,16 +90,15 @@ def draw_unit(draws: Draws, u):
 
 
 def perturbation_samples(problem: Problem, n: int, seed: int, sampler: str = "random",
-                         start: int = 0) -> np.ndarray:
-    """The (n, 21) perturbation vectors of samples [start, start + n) of a run."""
-    draws = problem.draws
-    if sampler == "random":
-        b0, b1 = start // BLOCK, math.ceil((start + n) / BLOCK)
-        x = draw_blocks(draws, jnp.arange(b0, b1), seed)
-        return np.asarray(x[start - b0 * BLOCK: start - b0 * BLOCK + n])
-    u = unit_samples(sampler, n, problem.dimension, seed, start=start,
-                     n_total=start + n if sampler == "lhs" else None)
-    return np.asarray(draw_unit(draws, jnp.asarray(u)))
+                         start: int = 0, chunk_size: int = 16384) -> np.ndarray:
+    """The (n, S) perturbation vectors of samples [start, start + n) of a run, drawn in
+    the chunks of a run with ``chunk_size`` (the same compiled draws; the same numbers
+    for any chunk size)."""
+    source = ChunkSource(problem, start + n, seed, sampler, chunk_size)
+    first = start // source.chunk * source.chunk
+    parts = [np.asarray(source.perturbations_at(s))
+             for s in range(first, start + n, source.chunk)]
+    return np.concatenate(parts)[start - first:start - first + n]
 
 
 def threshold_array(thresholds: Mapping[str, Sequence[float]], n_targets: int):
@@ -134,17 +132,27 @@ class ChunkSource:
     def _put(a, sharding):
         return jax.device_put(a, sharding) if sharding is not None else a
 
-    def at(self, start: int):
+    def _input(self, start: int):
+        """The chunk's block ids (random) or unit-cube points, placed as compiled."""
         if self.sampler == "random":
             b0 = start // BLOCK
-            ids = self._put(jnp.arange(b0, b0 + self.blocks_per_chunk), self._shard_blocks)
-            return self._run(ids, self.seed)
+            return self._put(jnp.arange(b0, b0 + self.blocks_per_chunk), self._shard_blocks)
         if self.sampler == "lhs":
             u = _lhs_rows(self.problem, self.n_samples, self.seed, start, self.chunk)
         else:
             u = unit_samples(self.sampler, self.chunk, self.problem.dimension, self.seed,
                              start=start)
-        return self._run(self._put(jnp.asarray(u), self._shard_rows), self.seed)
+        return self._put(jnp.asarray(u), self._shard_rows)
+
+    def at(self, start: int):
+        return self._run(self._input(start), self.seed)
+
+    def perturbations_at(self, start: int):
+        """The chunk's (chunk, S) perturbation vectors alone (the draws' program)."""
+        draws = self.problem.draws
+        if self.sampler == "random":
+            return draw_blocks(draws, self._input(start), self.seed)
+        return draw_unit(draws, self._input(start))
 
 
     def outputs_of_rows(self, n: int, u=None) -> np.ndarray:
