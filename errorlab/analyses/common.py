@@ -384,14 +384,24 @@ def explain(lin: LinearResult, distributions: dict) -> list:
 
 # --- tables ------------------------------------------------------------------------------------
 
+ROUNDING = 1e-12  # relative to an output's largest sensitivity: rounding, not an effect
+
+
 def sensitivity_table(lin: LinearResult) -> pd.DataFrame:
+    """One row per (output, source, target) that the source moves (its sensitivity or
+    SD contribution above ROUNDING of the output's largest)."""
     import pandas as pd
 
     rows = []
     for k, o in enumerate(OUTPUTS):
+        # Rounding, not an effect: where a source moves an output not at all, the
+        # linearisation leaves 1e-17 to 1e-33 (XLA's trigonometry, fastmath.native).
+        j_noise = ROUNDING * np.abs(lin.jacobian[:, k, :]).max()
+        c_noise = ROUNDING * lin.contribution_sd[:, k, :].max()
         for i, n in enumerate(PERTURBATION_FIELDS):
             for t in range(lin.jacobian.shape[0]):
-                if lin.jacobian[t, k, i] == 0 and lin.contribution_sd[t, k, i] == 0:
+                if (abs(lin.jacobian[t, k, i]) <= j_noise
+                        and lin.contribution_sd[t, k, i] <= c_noise):
                     continue
                 rows.append({"output": o.name, "source": n, "target": t,
                              "per_unit": lin.jacobian[t, k, i],
