@@ -13,13 +13,23 @@ compiled function of the process, so only ``errorlab run`` calls it, through
 Freeing them takes 0.15-0.3 s on the 2-core machine; a later computation in the same
 process loads them again from the compilation cache (0.3-0.6 s for each of the
 workflow's programs).
+
+``between_parts()`` is for an analysis whose parts each compile programs of their own
+(the sweep kind's belief options: another belief is another model program): inside
+``programs_releasable()`` (``run_study(release_programs=True)``, so ``errorlab run``) it
+drops the finished part's programs, so the study holds one part's programs at a time
+(paper_error_sources: each option's model added 60-90 MB that stayed to the end);
+elsewhere it does nothing.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import ctypes
 import ctypes.util
 import functools
+from collections.abc import Iterator
 
 
 @functools.cache
@@ -45,3 +55,24 @@ def release_programs() -> None:
 
     jax.clear_caches()  # the executables go with their last reference: no gc pass
     release()
+
+
+_RELEASABLE: contextvars.ContextVar = contextvars.ContextVar("errorlab_releasable",
+                                                           default=False)
+
+
+@contextlib.contextmanager
+def programs_releasable(enabled: bool = True) -> Iterator[None]:
+    """Inside (with ``enabled``), ``between_parts()`` drops the compiled programs."""
+    token = _RELEASABLE.set(enabled)
+    try:
+        yield
+    finally:
+        _RELEASABLE.reset(token)
+
+
+def between_parts() -> None:
+    """Between two parts of an analysis that compile programs of their own: drop the
+    finished part's programs where that is allowed (module docstring), else nothing."""
+    if _RELEASABLE.get():
+        release_programs()

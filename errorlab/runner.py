@@ -79,7 +79,8 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     # (the command line's runs) the figures are written by worker processes.
     threading.Thread(target=_import_tables_and_plotting, daemon=True).start()
     started = time.perf_counter()
-    done = compute(study, progress=progress)
+    with heap.programs_releasable(release_programs):  # parts' programs (errorlab.heap)
+        done = compute(study, progress=progress)
     if release_programs:  # the report needs none of the compiled model (errorlab.heap)
         heap.release_programs()
     computed = time.perf_counter()

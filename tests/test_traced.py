@@ -131,3 +131,29 @@ def test_run_study_releases_programs_only_when_asked(tmp_path, monkeypatch):
     assert calls == []
     runner.run_study(None, tmp_path / "b", release_programs=True)
     assert calls == [True]
+
+
+def test_between_parts_releases_only_inside_a_releasable_computation(tmp_path, monkeypatch):
+    """An analysis's ``heap.between_parts()`` (the sweep kind, between belief options)
+    drops the programs only where ``run_study(release_programs=True)`` allows it, as
+    ``errorlab run`` does; from Python, or outside a study, it does nothing."""
+    from errorlab import heap, runner
+
+    calls = []
+    monkeypatch.setattr(heap, "release_programs", lambda: calls.append(True))
+    heap.between_parts()
+    assert calls == []
+
+    def compute(study, progress=False):
+        heap.between_parts()
+        heap.between_parts()
+        return runner.Computed(None, None, {}, {})
+
+    monkeypatch.setattr(runner, "compute", compute)
+    monkeypatch.setattr(runner, "write_result", lambda out, write: None)
+    runner.run_study(None, tmp_path / "a")
+    assert calls == []
+    runner.run_study(None, tmp_path / "b", release_programs=True)
+    assert calls == [True, True, True]  # twice between parts, once before the report
+    heap.between_parts()  # the computation is over: nothing
+    assert calls == [True, True, True]

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from .. import heap
 from ..model.pytree import replace
 from ..model.scene import BeliefModel
 from ..propagate.sweep import fit_lines, run_sweep
@@ -98,6 +99,7 @@ def run(study: Study, progress: bool = False) -> Result:
         belief = study.scenario.belief
         by_option.append(OptionFindings("(the study's)", "", True, findings))
         for option, value in option_alternatives(belief):
+            heap.between_parts()  # another belief, another model program (errorlab.heap)
             changed = replace(study.scenario,
                               belief=BeliefModel(**{**belief.__dict__, option: value}))
             alt = fit_lines(run_sweep(changed, study.config.sweeps))
