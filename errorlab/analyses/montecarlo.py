@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import heap
 from ..errors import InputError
 from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
@@ -198,7 +199,12 @@ def run(study: Study, progress: bool = False) -> Result:
         if vcmp is not None:
             comparisons.append(vcmp)
     conv = convergence_study(study) if analysis["convergence"] else None
-    landing = landing_at_targets(study, lin) if analysis.get("landing") else None
+    landing = None
+    if analysis.get("landing"):
+        # the landing study's model and Jacobian are programs of their own, and nothing
+        # after it needs the run's: one set loaded at a time (errorlab.heap)
+        heap.between_parts()
+        landing = landing_at_targets(study, lin)
     return Result(mc, lin, outputs, common.flag_fractions(mc), cmp, variants, comparisons,
                   conv, landing)
 
