@@ -559,3 +559,22 @@ def test_allocation_figure_leaves_out_the_sources_no_spec_allocates():
     specs = [specs[0]._replace(feasible=False), specs[1]]
     assert "Not shown, as no allocation meets it" in unallocated_caption(specs)
     assert specs[0].label in unallocated_caption(specs)
+
+
+def test_design_map_of_a_region_draws_its_three_fundus_panels():
+    """The design kind's map over a fundus region (baseline, optimum, difference): it
+    once passed ``boundaries=False`` to the fundus map, which read it as boundaries to
+    draw and failed, so the shipped design report had no map."""
+    import pandas as pd
+
+    rows = []
+    for theta in (180.0, 170.0, 160.0, 150.0):
+        for phi in ((0.0,) if theta == 180.0 else np.arange(0.0, 360.0, 45.0)):
+            base = 0.5 + 0.01 * (180.0 - theta)
+            rows.append({"case": 0, "target": len(rows), "theta_deg": theta, "phi_deg": phi,
+                         "weight": 1.0, "baseline": base, "optimum": base + 0.05,
+                         "difference": 0.05})
+    fig = F.design_map_figure(pd.DataFrame(rows), "P(tip <= 1 mm)", True)
+    polar = [ax for ax in fig.axes if ax.name == "polar"]
+    assert len(polar) == 3
+    assert all(ax.collections for ax in polar)  # each panel drew its grid

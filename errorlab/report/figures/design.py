@@ -124,7 +124,7 @@ def design_map_figure(points, label: str, region: bool) -> Figure:
         ax = fig.add_subplot(1, 3, i + 1, projection="polar")
         if region:
             plot_fundus_map(points, col, label=lab, cmap=cmap, vmin=v0, vmax=v1,
-                            boundaries=False, ax=ax)
+                            ax=ax)  # the verification grid has no plan boundaries
         else:
             plot_design_points(points, col, label=lab, cmap=cmap, vmin=v0, vmax=v1, ax=ax)
     return fig
