@@ -166,10 +166,7 @@ class ChunkSource:
             if u is None:
                 _, outs, _ = self.at(start)
             else:
-                part = np.asarray(u[start:start + take])
-                if take < self.chunk:  # padded to the compiled shape; discarded
-                    part = np.concatenate([part, np.full((self.chunk - take, part.shape[1]),
-                                                         0.5)])
+                part = _padded_unit_rows(np.asarray(u[start:start + take]), self.chunk)
                 _, outs, _ = self._run(self._put(jnp.asarray(part), self._shard_rows),
                                        self.seed)
             parts.append(np.asarray(outs)[:take])
@@ -275,9 +272,15 @@ def reducer_from_pilot(pilot: np.ndarray, thr: np.ndarray) -> ChunkReducer:
 
 def _lhs_rows(problem, n_total, seed, start, chunk):
     take = min(chunk, n_total - start)
-    u = unit_samples("lhs", take, problem.dimension, seed, start=start, n_total=n_total)
-    if take < chunk:  # pad to the compiled shape; the padding is discarded
-        u = np.concatenate([u, np.full((chunk - take, u.shape[1]), 0.5)], axis=0)
+    return _padded_unit_rows(unit_samples("lhs", take, problem.dimension, seed, start=start,
+                                          n_total=n_total), chunk)
+
+
+def _padded_unit_rows(u: np.ndarray, chunk: int) -> np.ndarray:
+    """Unit-cube rows padded with the cube's centre to the compiled chunk shape (the
+    padding is discarded)."""
+    if len(u) < chunk:
+        u = np.concatenate([u, np.full((chunk - len(u), u.shape[1]), 0.5)], axis=0)
     return u
 
 
