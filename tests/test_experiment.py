@@ -7,9 +7,6 @@ n = trials x targets points is a sample of N(0, sigma^2) when the source is draw
 target: mean ~ N(0, sigma^2 / n) and (n - 1) s^2 / sigma^2 ~ chi^2(n - 1). Drawn once
 per session, all n points are equal: mean ~ N(0, sigma^2) and s = 0."""
 
-import logging
-
-import jax
 import numpy as np
 import pytest
 from scipy import stats
@@ -77,15 +74,14 @@ def test_predictive_check():
     assert predictive_check(draws, 2000.0, 0.9).p_two_sided == 0.0
 
 
-def test_the_experiment_runs_the_monte_carlo_s_compiled_model(problem, caplog):
+def test_the_experiment_runs_the_monte_carlo_s_compiled_model(problem, compiled_programs):
     """One model program per study: the experiment's rows reach the model in the Monte
     Carlo chunks' shape and call signature, so nothing is compiled (or loaded from the
     cache) for them. JAX logs every compilation, cache loads included, under
     ``jax_log_compiles``."""
     run_montecarlo(problem, 1024, seed=1, chunk_size=1024)
-    with jax.log_compiles(True), caplog.at_level(logging.WARNING):
+    with compiled_programs() as found:
         simulate_experiment(problem, {"joint_offset_theta2_deg": "target"}, trials=4,
                             replications=16, seed=5, chunk_size=1024)  # 256 rows
-    model = [r.getMessage() for r in caplog.records if "Compiling jit(call)" in r.getMessage()
-             and f"float64[1024,{len(PERTURBATION_FIELDS)}]" in r.getMessage()]
+    model = [m for m in found if f"float64[1024,{len(PERTURBATION_FIELDS)}]" in m]
     assert not model, model[0][:200]

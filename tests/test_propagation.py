@@ -287,22 +287,17 @@ def test_the_linearisation_s_one_point_program_agrees_with_the_vectorised_model(
 
 @pytest.mark.parametrize("sampler", ["random", "sobol", "lhs"])
 def test_the_convergence_runs_use_the_run_s_programs_and_equal_separate_runs(problem,
-                                                                            sampler, caplog):
+                                                                            sampler,
+                                                                            compiled_programs):
     """The convergence study's runs of every N, taken from prefixes (random, Sobol') or
     packed designs (lhs) in the study's chunks, compile nothing and equal separate runs
     of N samples to rounding."""
-    import logging
-
-    import jax
-
     from errorlab.analyses.montecarlo import CONVERGENCE_SAMPLES, _run_means
 
     chunk = 2 * BLOCK
     run_montecarlo(problem, chunk, seed=3, sampler=sampler, chunk_size=chunk)
-    with jax.log_compiles(True), caplog.at_level(logging.WARNING):
+    with compiled_programs() as compiled:
         means = _run_means(problem, sampler, 3, chunk)
-    compiled = [r.getMessage()[:120] for r in caplog.records
-                if "Compiling jit(call)" in r.getMessage()]
     assert not compiled
     for n in CONVERGENCE_SAMPLES:
         want = run_montecarlo(problem, n, seed=3, sampler=sampler,
