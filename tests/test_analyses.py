@@ -283,3 +283,28 @@ def test_bench_times_a_study_cold_then_warm(tmp_path):
     assert r["study"] == "studies/small.toml"
     assert 0 < r["study_warm_s"] < r["study_cold_s"]
     assert r["study_peak_rss_mb"] > 100  # JAX alone is more
+
+
+def test_sensitivity_table_keeps_effects_and_drops_rounding():
+    """A row per (output, source, target) a source moves; an entry at rounding level
+    relative to the output's largest (what XLA's trigonometry leaves where a source has
+    no effect) is no row, and an output no source moves has none."""
+    from errorlab.analyses.common import sensitivity_table
+    from errorlab.model.scene import PERTURBATION_FIELDS
+    from errorlab.outputs import OUTPUT_NAMES
+    from errorlab.propagate.linear import LinearResult
+
+    t, k, s = 2, len(OUTPUT_NAMES), len(PERTURBATION_FIELDS)
+    jac = np.zeros((t, k, s))
+    jac[0, 0, 3] = 0.5       # an effect
+    jac[1, 0, 3] = 1e-9      # small, but 2e-9 of the largest: kept
+    jac[0, 0, 5] = 1e-33     # rounding: dropped
+    jac[1, 1, 7] = 1e-20     # output 1's only entry: its own scale, so kept
+    contribution = np.abs(jac) * 0.1
+    lin = LinearResult(tuple(PERTURBATION_FIELDS), np.zeros(s), np.zeros(s), np.zeros((t, k)),
+                       jac, None, None, contribution, None, None, None, None)
+    table = sensitivity_table(lin)
+    rows = set(zip(table["output"], table["source"], table["target"], strict=True))
+    o0, o1 = OUTPUT_NAMES[0], OUTPUT_NAMES[1]
+    assert rows == {(o0, PERTURBATION_FIELDS[3], 0), (o0, PERTURBATION_FIELDS[3], 1),
+                    (o1, PERTURBATION_FIELDS[7], 1)}
