@@ -349,6 +349,6 @@ _planned_jit = cached(_planned_native, "planned")
 def nominal_plan(scenario: Scenario) -> Plan:
     """The plan with no error (the world equals the belief): ``simulate(scenario).plan``
     from the planner's half of the model alone, traced with XLA's own sin, cos and atan2
-    (``fastmath.native``); it equals the vectorised model's plan to within 1e-15 and
-    the same discrete choices."""
+    (``fastmath.native``); it equals the vectorised model's plan to rounding (tested
+    to 1e-12) and makes the same discrete choices."""
     return _planned_jit(scenario, Perturbation())

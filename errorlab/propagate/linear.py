@@ -77,7 +77,8 @@ def _value_and_jacobian(scenario, nominal_index, x):
     """f(x) and its Jacobian from one forward-mode pass (jacfwd's pushforward with the
     primal kept), so the model is traced once; shared by every problem of the same
     scenario structure (one compilation). One point, so traced with XLA's own sin, cos
-    and atan2 (``fastmath.native``): half the program, the same values to 1e-15."""
+    and atan2 (``fastmath.native``): a third fewer instructions, the same values to
+    rounding (tested to 1e-12)."""
     with fastmath.native():
         return _pushforward_columns(scenario, nominal_index, x)
 
