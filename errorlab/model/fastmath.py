@@ -12,8 +12,9 @@ NumPy to 4e-16 absolute on |x| <= 1e4. The pair is normalised at the end (see
 Programs that evaluate the model at one point (the nominal plan, the linearisation's
 Jacobian) gain nothing from vectorising, and the polynomials are most of their size:
 traced inside ``native()``, these functions are XLA's own (``jnp.sin``, ``jnp.cos``,
-``jnp.arctan2``), and such a program is about half the size, so it compiles and loads
-from the compilation cache in about half the time and memory. The two agree to within
+``jnp.arctan2``), and such a program is smaller (the nominal plan's 4.4 times, the
+Jacobian's by a third), so it compiles and loads from the compilation cache faster and
+in less memory. The two agree to within
 the polynomials' accuracy above (tests/test_fastmath.py).
 """
 
