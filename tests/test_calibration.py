@@ -21,6 +21,7 @@ from errorlab.propagate.inference import (
     Parameter,
     Posterior,
     Prior,
+    _closure_digest,
     log_likelihood,
     nuts_sampler,
     run_nuts,
@@ -186,6 +187,46 @@ def test_recovers_known_parameters_from_data_the_model_simulated():
     prior_sd = [p.prior.scipy().std() for p in PARAMS]
     contraction = 1 - flat.std(axis=0) / prior_sd
     assert contraction[0] > 0.9 and contraction[2] > 0.5, contraction
+
+
+@pytest.mark.slow  # two NUTS compilations, ~11 s with a cold cache
+def test_nuts_draws_from_the_kept_program_equal_the_plain_jit(tmp_path, monkeypatch):
+    """The NUTS program written to disk and read back (a later run) gives the draws of
+    the same program without a cache, bit for bit."""
+    from errorlab import traced
+
+    rng = np.random.default_rng(5)
+    exp, base_sd = fitted_design(rng, trials=4)
+    xm, xs = simulate_summary(rng, exp, base_sd, np.array([1.0, 1.0, 0.2]))
+    fitted = [FittedExperiment(exp, base_sd, np.zeros(F), xm, xs)]
+    settings = dict(chains=2, warmup=60, samples=40)
+    monkeypatch.setattr(traced, "_folder", lambda: None)
+    plain = nuts_sampler(PARAMS, fitted, **settings)(3, [(xm, xs)])
+    monkeypatch.setattr(traced, "_folder", lambda: tmp_path)
+    written = nuts_sampler(PARAMS, fitted, **settings)(3, [(xm, xs)])
+    read = nuts_sampler(PARAMS, fitted, **settings)(3, [(xm, xs)])
+    assert len(list(tmp_path.glob("nuts-*.bin"))) == 1
+    for post in (written, read):
+        np.testing.assert_array_equal(post.samples, plain.samples)
+        assert post.divergences == plain.divergences
+    assert plain.samples.shape == (2, 40, 3)
+    assert not np.array_equal(plain.samples[0], plain.samples[1])  # two chains, two keys
+
+
+def test_the_nuts_program_is_named_by_its_constants():
+    """The NUTS program holds the priors and designs as constants: another prior or
+    another design is another program; other data (an argument) is the same one."""
+    rng = np.random.default_rng(5)
+    exp, base_sd = fitted_design(rng, trials=4)
+    xm, xs = simulate_summary(rng, exp, base_sd, np.array([1.0, 1.0, 0.2]))
+    fitted = [FittedExperiment(exp, base_sd, np.zeros(F), xm, xs)]
+    other_prior = [PARAMS[0]._replace(prior=Prior("lognormal", 1.0, 0.5)), *PARAMS[1:]]
+    other_design = [fitted[0]._replace(base_sd=base_sd * 2)]
+    names = {_closure_digest(p, f) for p, f in
+             [(PARAMS, fitted), (other_prior, fitted), (PARAMS, other_design)]}
+    assert len(names) == 3
+    assert _closure_digest(list(PARAMS), [fitted[0]._replace(measured_mean=xm + 1)]) == \
+        _closure_digest(PARAMS, fitted)  # the data are an argument, not a constant
 
 
 @pytest.mark.slow

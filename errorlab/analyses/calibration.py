@@ -18,6 +18,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from .. import heap
 from ..errors import InputError
 from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
@@ -159,6 +160,7 @@ def run(study: Study, progress: bool = False) -> Result:
     cfg = study.config
     fitted = [fitted_experiment(study, cfg.settings[e], cfg.outputs) for e in cfg.fit]
     post = run_nuts(cfg.parameters, fitted, **cfg.nuts)
+    heap.between_parts()  # the fit's Jacobians and NUTS are done (errorlab.heap)
     values = thinned(post, cfg.predictive_draws)
     comparisons = []
     for i, e in enumerate(cfg.fit + cfg.predict):

@@ -10,13 +10,14 @@ A parameter changes the sources of every experiment it is used in:
 
 The posterior is p(params | data) ∝ prior(params) x the product over the fitted
 experiments of ``summary_likelihood.experiment_loglik`` (the reported mean and SD of
-each output). NUTS runs ``chains`` chains one after the other from an explicit seed;
-R-hat (split Gelman-Rubin) and the effective sample size come from
-``numpyro.diagnostics``.
+each output). NUTS runs ``chains`` chains one after the other, in one compiled
+program, from an explicit seed; R-hat (split Gelman-Rubin) and the effective sample
+size come from ``numpyro.diagnostics``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import NamedTuple
 
@@ -118,33 +119,71 @@ def log_likelihood(parameters, values, fitted, measured=None) -> jnp.ndarray:
 def nuts_sampler(parameters, fitted, *, chains: int, warmup: int, samples: int):
     """A function (seed, measured) -> Posterior: NUTS over the parameters for the
     fitted experiments' designs, the data an argument, so that refitting other data of
-    the same shape reuses one compilation (the coverage test). Chains run one after
-    the other."""
+    the same shape reuses one compilation (the coverage test).
+
+    The chains run one after the other inside one compiled program (a ``lax.map`` over
+    the chains' keys: NumPyro's ``chain_method`` hook), and that program's trace is kept
+    on disk (``errorlab.traced``), so that a later run neither traces nor compiles it.
+    NumPyro's own "sequential" method initialises each chain op by op and lowers its
+    loop once per chain, each chain's copy kept loaded: for the seed's calibration
+    (4 chains, warm cache) its NUTS took 5.9 s, against 1.4 s this way. The draws
+    differ from that method's in rounding, then by Monte Carlo error, as any change of
+    the log density's arithmetic makes them. The same seed gives the same draws, from
+    the kept program or without a cache (tests/test_calibration.py)."""
     import numpyro
-    from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
     from numpyro.infer import MCMC, NUTS
+
+    from .. import traced
 
     def model(measured):
         values = jnp.stack([numpyro.sample(p.name, p.prior.numpyro()) for p in parameters])
         numpyro.factor("summary_likelihood",
                        log_likelihood(parameters, values, fitted, measured))
 
-    mcmc = MCMC(NUTS(model), num_warmup=warmup, num_samples=samples, num_chains=chains,
-                chain_method="sequential", progress_bar=False, jit_model_args=True)
+    def one_after_another(chain):
+        return lambda keys: jax.lax.map(chain, keys)
+
+    def run(key, measured):
+        mcmc = MCMC(NUTS(model), num_warmup=warmup, num_samples=samples, num_chains=chains,
+                    chain_method=one_after_another, progress_bar=False, jit_model_args=True)
+        mcmc.run(key, measured, extra_fields=("diverging",))
+        got = mcmc.get_samples(group_by_chain=True)
+        draws = jnp.stack([got[p.name] for p in parameters], axis=-1)
+        return draws, mcmc.get_extra_fields(group_by_chain=True)["diverging"]
+
+    # the program's constants (priors, designs) are not its arguments: they name it
+    program = traced.cached(run, f"nuts-{_closure_digest(parameters, fitted)}-"
+                                 f"{chains}x{warmup}+{samples}")
 
     def sample(seed: int, measured) -> Posterior:
+        from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
+
         measured = [(jnp.asarray(m, float), jnp.asarray(s, float)) for m, s in measured]
-        mcmc.run(jax.random.PRNGKey(seed), measured, extra_fields=("diverging",))
-        got = mcmc.get_samples(group_by_chain=True)
-        draws = np.stack([np.asarray(got[p.name]) for p in parameters], axis=-1)
+        draws, diverging = program(jax.random.PRNGKey(seed), measured)
+        draws = np.asarray(draws)
         rhat = np.array([float(split_gelman_rubin(draws[..., i]))
                          for i in range(len(parameters))])
         ess = np.array([float(effective_sample_size(draws[..., i]))
                         for i in range(len(parameters))])
-        div = int(np.sum(np.asarray(mcmc.get_extra_fields()["diverging"])))
-        return Posterior(tuple(p.name for p in parameters), draws, rhat, ess, div)
+        return Posterior(tuple(p.name for p in parameters), draws, rhat, ess,
+                         int(np.sum(np.asarray(diverging))))
 
     return sample
+
+
+def _closure_digest(parameters, fitted) -> str:
+    """A hash of what the NUTS program holds as constants: the parameters (names,
+    kinds, sources, priors) and each fitted experiment's design and base moments."""
+    h = hashlib.sha256(repr(tuple(parameters)).encode())
+    for f in fitted:
+        d = f.design
+        h.update(f"{d.trials}x{d.targets}".encode())
+        for a in (d.points_mean, d.jacobian, d.active, d.blocks, d.x0, f.base_sd,
+                  f.base_mean):
+            a = np.ascontiguousarray(a)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()[:16]
 
 
 def run_nuts(parameters, fitted, *, seed: int, chains: int, warmup: int,
