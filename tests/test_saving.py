@@ -54,6 +54,34 @@ def test_workers_run_below_the_command_s_cpu_priority(workers):
     assert there == min(19, here + saving.WORKER_NICENESS) > here or here == 19
 
 
+class _MarksItsTeardown:
+    """Writes to a file when the interpreter tears it down (a module global at exit);
+    it holds what it needs, as the interpreter's own names may be gone by then."""
+
+    def __init__(self, path: str):
+        self.fd, self.write = os.open(path, os.O_WRONLY | os.O_CREAT), os.write
+
+    def __del__(self):
+        self.write(self.fd, b"torn down")
+
+
+def _keep_till_exit(path: str) -> int:
+    global _KEPT
+    _KEPT = _MarksItsTeardown(path)
+    return os.getpid()
+
+
+def test_a_worker_ends_without_the_interpreter_s_teardown(tmp_path):
+    """Closing the pool waits for its workers to end; a worker skips tearing down
+    matplotlib's modules (seconds of a report), so nothing of it is torn down."""
+    here = tmp_path / "here"
+    _MarksItsTeardown(str(here))  # the marker works (collected at once)
+    assert here.read_text() == "torn down"
+    with saving.parallel(1) as w:
+        w._pool.apply(_keep_till_exit, (str(tmp_path / "worker"),))
+    assert (tmp_path / "worker").read_text() == ""
+
+
 def _bad_figure() -> Figure:
     fig = Figure()
     fig.add_subplot().set_title(r"$\frac{$")  # unparsable mathtext: fails when drawn

@@ -19,6 +19,7 @@ so no worker writes into it afterwards; they never create folders.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import contextvars
 import multiprocessing
@@ -166,6 +167,11 @@ def _start_worker() -> None:
     # imports slowed paper_validation's computation by 0.6-1.7 s (six alternating runs).
     if hasattr(os, "nice"):
         os.nice(WORKER_NICENESS)
+    # At its end a worker has nothing to flush or clean up (each job closes its files
+    # before it returns, and multiprocessing's own exit handlers have run by then), so it
+    # skips the interpreter's teardown of matplotlib's modules: 0.2-0.6 s that the
+    # command waited for at the end of every report (closing the pool), 0.01 s this way.
+    atexit.register(os._exit, 0)
     import tempfile
 
     from .figures.style import new_figure, write_figure_files
