@@ -106,6 +106,29 @@ def test_gradient_matches_finite_differences_of_the_smoothed_objective(small, te
     assert np.count_nonzero(np.abs(np.asarray(jac["score"])) > 1e-6) >= 2
 
 
+def test_the_design_programs_are_named_by_their_constants(small):
+    """The gradient and discrete programs hold the scenario, the cases, the variables
+    and the objective as constants, and are kept on disk under a hash of them: another
+    value of any of them is another program."""
+    import dataclasses
+
+    problem, _ = small
+    base = problem._constants_digest
+    assert base == dataclasses.replace(problem)._constants_digest  # the same constants
+    sc = problem.scenario
+    others = [
+        dataclasses.replace(problem, scenario=dataclasses.replace(
+            sc, layout=dataclasses.replace(sc.layout, ring_radius_mm=sc.layout.ring_radius_mm
+                                           + 0.1))),
+        dataclasses.replace(problem, cases=problem.cases._replace(
+            weights=problem.cases.weights * 0.5)),
+        dataclasses.replace(problem, variables=problem.variables[:-1]),
+        dataclasses.replace(problem, objective=problem.objective._replace(
+            limits=tuple(2 * v for v in problem.objective.limits))),
+    ]
+    assert len({base, *(p._constants_digest for p in others)}) == 5
+
+
 # --- the smoothing bias -----------------------------------------------------------------------
 
 def _abs_normal_cdf(x, mu, s):

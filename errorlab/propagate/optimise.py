@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import math
 from typing import NamedTuple
 
@@ -34,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import traced
 from ..model.scene import perturbation_from_vector
 from ..model.workflow import Scenario, simulate
 from ..outputs import BY_NAME, FLAG_NAMES, index
@@ -294,8 +296,24 @@ class DesignProblem:
     @functools.cached_property
     def gradient(self):
         """({score, penalty, rates[, per_sample]}: their derivatives in u, aux) at (u, x,
-        temperature, scale), compiled once per problem. Ascent: score - penalty."""
-        return jax.jit(jax.jacfwd(self._value, has_aux=True))
+        temperature, scale), compiled once per problem and kept traced on disk
+        (``errorlab.traced``). Ascent: score - penalty."""
+        return traced.cached(jax.jacfwd(self._value, has_aux=True),
+                             f"design_gradient-{self._constants_digest}")
+
+    @functools.cached_property
+    def _constants_digest(self) -> str:
+        """A hash of what the programs hold as constants (the scenario's arrays and
+        static fields, the cases, variables and objective): it names them on disk."""
+        h = hashlib.sha256(repr((self.variables, self.objective)).encode())
+        for tree in (self.scenario, self.cases):
+            leaves, treedef = jax.tree_util.tree_flatten(tree)
+            h.update(str(treedef).encode())
+            for leaf in leaves:
+                a = np.ascontiguousarray(leaf)
+                h.update(f"{a.dtype}{a.shape}".encode())
+                h.update(a.tobytes())
+        return h.hexdigest()[:16]
 
     # --- the discrete path -----------------------------------------------------------------
 
@@ -316,7 +334,7 @@ class DesignProblem:
 
     @functools.cached_property
     def _discrete_jit(self):
-        return jax.jit(self._discrete)
+        return traced.cached(self._discrete, f"design_discrete-{self._constants_digest}")
 
     def stage_draws(self, stage: int) -> StageDraws:
         """The common random numbers of a stage: its own blocks of the study's stream."""
