@@ -121,12 +121,12 @@ class Evaluator:
                 p = np.where(s > 0, norm.cdf((lim - mu) / s) - norm.cdf((-lim - mu) / s),
                              (np.abs(mu) <= lim).astype(float))
             return float(p.min())
-        dx = self.g * sd  # (n, 21)
+        dx = self.g * sd  # (n, F)
         ok = np.ones((dx.shape[0], lin.jacobian.shape[0]), dtype=bool)
         for o, lim in zip(spec.outputs, spec.limits, strict=True):
             k = index(o)
             if o in NORMS:
-                jv = lin.vector_jacobian[NORMS.index(o)]  # (T, 3, 21)
+                jv = lin.vector_jacobian[NORMS.index(o)]  # (T, 3, F)
                 t = jv.shape[0]
                 d = (dx @ jv.reshape(t * 3, -1).T).reshape(-1, t, 3)  # BLAS, not einsum
                 d += lin.vector_nominal[NORMS.index(o)][None]

@@ -455,8 +455,8 @@ def variance_budget(lin: LinearResult, name: str, mc: OutputStats | None = None
     sd, cov_x = lin.source_sd, lin.source_covariance
     norm = name in NORMS
     if norm:
-        jv = lin.vector_jacobian[NORMS.index(name)]  # (T, 3, 21)
-        per = np.sum(jv**2, axis=1) * sd**2  # (T, 21)
+        jv = lin.vector_jacobian[NORMS.index(name)]  # (T, 3, F)
+        per = np.sum(jv**2, axis=1) * sd**2  # (T, F)
         linear_total = np.einsum("tai,ij,taj->t", jv, cov_x, jv)
         nominal = np.sum(lin.vector_nominal[NORMS.index(name)] ** 2, axis=-1)
     else:

@@ -163,7 +163,7 @@ def _alone(scenario, target):
 
 def _at_point(scenario, target, x, steps, threshold_mm):
     """Statistics of the errors, the landing components' samples and their Jacobian,
-    and the nominal plan with ``target`` planned alone. ``steps`` (2d, 21): the rows
+    and the nominal plan with ``target`` planned alone. ``steps`` (2d, F): the rows
     x0 +- h_i e_i of the central differences, evaluated with the samples in one batch."""
     s = _alone(scenario, target)
     nominal = simulate(s).plan
@@ -208,7 +208,7 @@ def _sd_corr(cov) -> tuple:
 
 
 def difference_rows(problem, step: float = FD_STEP) -> tuple[np.ndarray, np.ndarray]:
-    """(rows (2d, 21), columns (d,)): x0 + h_i e_i then x0 - h_i e_i for the d random
+    """(rows (2d, F), columns (d,)): x0 + h_i e_i then x0 - h_i e_i for the d random
     sources, h_i = step x SD_i (the linearisation point x0: every source at its
     expectation)."""
     from ..model.scene import PERTURBATION_FIELDS

@@ -40,22 +40,25 @@ NORMS = ("tip_error_mm", "visible_centre_error_mm")
 
 
 class LinearResult(NamedTuple):
+    """F = len(PERTURBATION_FIELDS) sources, T targets, K outputs."""
+
     names: tuple  # every registry source, the columns of the Jacobians
-    x0: np.ndarray  # (21,) linearisation point
-    source_sd: np.ndarray  # (21,) SDs (0 for fixed sources)
+    x0: np.ndarray  # (F,) linearisation point
+    source_sd: np.ndarray  # (F,) SDs (0 for fixed sources)
     mean: np.ndarray  # (T, K) outputs at x0
-    jacobian: np.ndarray  # (T, K, 21) d output / d source, physical units
+    jacobian: np.ndarray  # (T, K, F) d output / d source, physical units
     covariance: np.ndarray  # (T, K, K) J Sigma_x J^T
     sd: np.ndarray  # (T, K) first-order SD (norm outputs: from their vector)
-    contribution_sd: np.ndarray  # (T, K, 21) |J| sigma (norm outputs: |J_d[:, i]| sigma_i)
+    contribution_sd: np.ndarray  # (T, K, F) |J| sigma (norm outputs: |J_d[:, i]| sigma_i)
     first_order_mean: np.ndarray  # (T, K) = mean, except norm outputs: E|d| under N(d0, S_d)
-    vector_jacobian: np.ndarray  # (2, T, 3, 21) d vector / d source for NORMS
+    vector_jacobian: np.ndarray  # (2, T, 3, F) d vector / d source for NORMS
     vector_nominal: np.ndarray  # (2, T, 3) the vectors at x0
-    source_covariance: np.ndarray  # (21, 21) Sigma_x
+    source_covariance: np.ndarray  # (F, F) Sigma_x
 
 
 def source_covariance(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
-    """(sd, Sigma_x) over all 21 sources: D C D with the problem's correlation."""
+    """(sd, Sigma_x) over all F = len(PERTURBATION_FIELDS) sources: D C D with the
+    problem's correlation."""
     sd = np.array([problem.distributions[n].sd_equivalent if n in problem.distributions else 0.0
                    for n in PERTURBATION_FIELDS])
     corr = np.eye(len(PERTURBATION_FIELDS))
@@ -137,14 +140,14 @@ def linearise(problem: Problem) -> LinearResult:
     (mean, vec0), (jac, jac_v) = _value_and_jacobian(
         problem.scenario, jnp.int32(problem.nominal_trocar), x0)
     mean, vec0 = np.array(mean), np.asarray(vec0)
-    jac, jac_v = np.array(jac), np.asarray(jac_v)  # (T, K, 21), (T, 2, 3, 21)
+    jac, jac_v = np.array(jac), np.asarray(jac_v)  # (T, K, F), (T, 2, 3, F)
     sd, cov_x = source_covariance(problem)
     first_mean = mean.copy()
     contribution = np.abs(jac) * sd[None, None, :]
     norm_sd = {}
     for j, name in enumerate(NORMS):
         k = index(name)
-        jv = jac_v[:, j]  # (T, 3, 21)
+        jv = jac_v[:, j]  # (T, 3, F)
         first_mean[:, k], norm_sd[k] = norm_moments(
             vec0[:, j], np.einsum("tai,ij,tbj->tab", jv, cov_x, jv))
         # The norm's own row of J is undefined at d = 0: use the vector's component along

@@ -161,7 +161,7 @@ def weighted_quantile_jnp(values: jax.Array, weights: jax.Array, level: float) -
 
 
 class StageDraws(NamedTuple):
-    x: jax.Array  # (N, 21)
+    x: jax.Array  # (N, F)
     stage: int
 
 

@@ -53,7 +53,7 @@ def trial_arrays(trial, nominal_index):
 
 
 def evaluate_scenario(scenario: Scenario, nominal_index, x) -> Evaluation:
-    """Outputs and flags of the workflow for perturbation vectors x (n, 21)."""
+    """Outputs and flags of the workflow for perturbation vectors x (n, F)."""
     def one(v):
         return trial_arrays(simulate(scenario, perturbation_from_vector(v)), nominal_index)
 
@@ -82,7 +82,7 @@ class Draws:
         return tuple(n for n, _ in self.random)
 
     def from_normal(self, z):
-        """(n, d) independent standard normals -> (n, 21) perturbation vectors."""
+        """(n, d) independent standard normals -> (n, F) perturbation vectors."""
         z = jnp.asarray(z)
         if self.cholesky is not None:
             z = z @ jnp.asarray(np.array(self.cholesky)).T
@@ -95,7 +95,7 @@ class Draws:
         return jax.lax.optimization_barrier(jnp.stack(cols, axis=-1))
 
     def from_unit(self, u):
-        """(n, d) points of the unit cube (QMC) -> (n, 21) perturbation vectors."""
+        """(n, d) points of the unit cube (QMC) -> (n, F) perturbation vectors."""
         return self.from_normal(ndtri(jnp.asarray(u)))
 
 
@@ -164,15 +164,15 @@ class Problem:
                      tuple(float(v) for v in fixed), chol)
 
     def perturbations_from_normal(self, z):
-        """(n, d) independent standard normals -> (n, 21) perturbation vectors."""
+        """(n, d) independent standard normals -> (n, F) perturbation vectors."""
         return self.draws.from_normal(z)
 
     def perturbations_from_unit(self, u):
-        """(n, d) points of the unit cube (QMC) -> (n, 21) perturbation vectors."""
+        """(n, d) points of the unit cube (QMC) -> (n, F) perturbation vectors."""
         return self.draws.from_unit(u)
 
     def evaluate(self, x) -> Evaluation:
-        """Outputs and flags for perturbation vectors x (n, 21) (vmapped simulate)."""
+        """Outputs and flags for perturbation vectors x (n, F) (vmapped simulate)."""
         return evaluate_scenario(self.scenario, self.nominal_trocar, jnp.asarray(x))
 
     def evaluate_jit(self, x) -> Evaluation:
