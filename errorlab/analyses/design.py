@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from .. import heap
 from ..outputs import FLAG_NAMES
 from ..propagate.descent import HOLD_SE, Settings, descend, sensitivity
 from ..propagate.montecarlo import BLOCK, draw_blocks
@@ -236,6 +237,7 @@ def run(study: Study, progress: bool = False) -> Result:
     runs, chosen = _optimise_sides(study, draws, progress)
     problem, d, res = runs[chosen]
     sens = sensitivity(problem, d)
+    heap.between_parts()  # the smoothed objective's programs are done (errorlab.heap)
     baseline_side = int(study.scenario.layout.side)
     base = (runs[baseline_side][0] if baseline_side in runs
             else design_problem(study, baseline_side, draws))
