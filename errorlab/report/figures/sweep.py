@@ -54,22 +54,26 @@ def plot_sweep(table, fits, source: str, *, outputs: Sequence[str] = ANGLES,
     """
     ax = axes_for(ax, 2.0)
     sub = table[table["source"] == source]
-    fsub = fits[fits["source"] == source] if fits is not None else None
     targets = list(dict.fromkeys(sub["target"]))
+    by_target = dict(tuple(sub.groupby("target", sort=False)))  # one pass, not one per target
+    lines = {}  # (target, output) -> (slope, intercept) of its first fit row
+    if fits is not None:
+        fsub = fits[fits["source"] == source]
+        for t, o, slope, icpt in zip(fsub["target"], fsub["output"], fsub["slope"],
+                                     fsub["intercept"], strict=True):
+            lines.setdefault((t, o), (slope, icpt))
     x_all = sub["value"].to_numpy(dtype=float)
     xs = np.linspace(x_all.min(), x_all.max(), 2) if x_all.size else np.zeros(2)
     for j, t in enumerate(targets):
-        g = sub[sub["target"] == t].sort_values("value")
+        g = by_target[t].sort_values("value")
         for out in outputs:
             c = JOINT_COLOUR.get(out, CYCLE[j % len(CYCLE)])
             ax.plot(g["value"], g[out], ls="none", marker=MARKERS[j % len(MARKERS)], ms=2.2,
                     mfc="none", mew=0.6, color=c)
-            f = None
-            if fsub is not None:
-                f = fsub[(fsub["target"] == t) & (fsub["output"] == out)]
-            if f is not None and len(f):
-                ax.plot(xs, f["slope"].iloc[0] * xs + f["intercept"].iloc[0], color=c,
-                        ls=LINESTYLES[j % len(LINESTYLES)], lw=0.9)
+            if (t, out) in lines:
+                slope, icpt = lines[(t, out)]
+                ax.plot(xs, slope * xs + icpt, color=c, ls=LINESTYLES[j % len(LINESTYLES)],
+                        lw=0.9)
     ax.axhline(0, color="0.8", lw=0.5, zorder=0)
     ys = sub[list(outputs)].to_numpy(dtype=float) if len(sub) else np.zeros(1)
     if np.nanmax(np.abs(ys)) < FLAT:  # rounding noise only: do not magnify it
