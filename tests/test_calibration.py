@@ -302,3 +302,27 @@ def test_an_output_no_source_moves_is_refused_before_sampling(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "calibration.outputs = 'depth_error_mm'" in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("prior", [Prior("halfnormal", 2.0), Prior("lognormal", 1.0, 1.5),
+                                   Prior("normal", 0.0, 1.0)])
+def test_the_prior_line_spans_the_posterior_figure_s_axis(prior):
+    """The marginal panel's prior is drawn over the whole x axis (the prior's central
+    mass and the posterior's range), also where the posterior reaches beyond that mass."""
+    from types import SimpleNamespace
+
+    from errorlab.analyses.calibration_report import marginal_panel
+    from errorlab.report import figures as Fig
+
+    draws = prior.scipy().rvs(size=4000, random_state=1) * 3.0  # wider than the prior
+    p = Parameter("a", "sd", ("robot_alignment_z_deg",), prior, "deg")
+    r = SimpleNamespace(posterior=SimpleNamespace(samples=draws.reshape(2, -1, 1)),
+                        summary=SimpleNamespace(parameters={"a": SimpleNamespace(
+                            posterior_interval=list(np.quantile(draws, [0.05, 0.95])))}))
+    panel = marginal_panel(None, r, 0, p)
+    ax = Fig.plot_marginal(panel["draws"], panel["prior_x"], panel["prior_density"],
+                           panel["interval"], label="a", log=panel["log"])
+    line = next(ln for ln in ax.get_lines() if ln.get_label() == "prior")
+    x = line.get_xdata()
+    assert (x.min(), x.max()) == pytest.approx(ax.get_xlim(), rel=1e-12)
+    assert x.max() > prior.scipy().ppf(0.975)  # beyond the prior's central mass

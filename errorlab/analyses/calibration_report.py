@@ -54,10 +54,16 @@ def report(page, study, r) -> None:
 
 def marginal_panel(study, r, i: int, p) -> dict:
     prior = p.prior.scipy()
+    draws = r.posterior.samples[..., i].reshape(-1)
     lo, hi = prior.ppf([(1 - PRIOR_MASS) / 2, (1 + PRIOR_MASS) / 2])
-    x = np.linspace(lo, hi, 200)
+    # the prior's line spans the whole axis (its central mass and the posterior's range,
+    # as plot_marginal sets it), not only the central mass
+    lo = min(float(lo), float(np.quantile(draws, 0.001)))
+    hi = max(float(hi), float(np.quantile(draws, 0.999)))
+    log = p.prior.kind == "lognormal"
+    x = np.geomspace(lo, hi, 200) if log else np.linspace(lo, hi, 200)
     unit = "" if p.unit == "1" else f" [{p.unit}]"
-    return {"draws": r.posterior.samples[..., i].reshape(-1), "prior_x": x,
+    return {"draws": draws, "prior_x": x,
             "prior_density": prior.pdf(x),
             "interval": r.summary.parameters[p.name].posterior_interval,
-            "label": f"{p.name}{unit}", "log": p.prior.kind == "lognormal"}
+            "label": f"{p.name}{unit}", "log": log}
