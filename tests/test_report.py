@@ -578,3 +578,25 @@ def test_design_map_of_a_region_draws_its_three_fundus_panels():
     polar = [ax for ax in fig.axes if ax.name == "polar"]
     assert len(polar) == 3
     assert all(ax.collections for ax in polar)  # each panel drew its grid
+
+
+def test_a_kind_s_run_row_under_a_default_label_replaces_that_row(tmp_path, monkeypatch):
+    """The Run table's own rows (targets, their directions) give way, in place, to a
+    kind's row with the same label (the design kind's region grid); the kind's other
+    rows follow."""
+    from errorlab.analyses import interface
+    from errorlab.report import writer
+
+    study = _study("linear")
+    kind = interface.get("linear")
+    rows = [("targets", 25, "grid points"), ("a kind's own row", 7, "")]
+    monkeypatch.setitem(interface._KINDS, "linear", kind._replace(
+        report=lambda page, s, r: None, run_rows=lambda s, r: rows))
+    writer.write_report(tmp_path, study, _header(study), None, {})
+    text = (tmp_path / "index.md").read_text()
+    run = text[text.index("**Run**"):].split("\n\n")[1]
+    lines = [ln for ln in run.splitlines() if ln.startswith("| ") and "quantity" not in ln]
+    assert lines[0] == "| targets | 25 | grid points |"
+    assert lines[1].startswith("| target directions")
+    assert lines[-1] == "| a kind's own row | 7 |  |"
+    assert sum(ln.startswith("| targets |") for ln in lines) == 1

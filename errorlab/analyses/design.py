@@ -346,7 +346,16 @@ def report(page, study: Study, r: Result) -> None:
 
 def run_rows(study: Study, r: Result) -> list:
     cfg = study.config
-    return [("design variables", len(cfg.variables), ""),
+    region = []
+    if cfg.region is not None:  # the region's grid replaces the scenario's targets
+        g = cfg.region
+        region = [("targets", int(np.prod(cfg.cases.weights.shape)),
+                   "grid points of the region, each planned as its own target"),
+                  ("target directions (θ, φ)",
+                   f"every {g['pole_angle_step_deg']:g}° from the posterior pole (θ = 180°) "
+                   f"to {g['pole_angle_max_deg']:g}° from it, every {g['phi_step_deg']:g}° "
+                   f"in φ", "deg")]
+    return region + [("design variables", len(cfg.variables), ""),
             ("o'clock sides evaluated", ", ".join(map(str, cfg.sides)), ""),
             ("planning cases x targets", int(np.prod(cfg.cases.weights.shape)), ""),
             ("draws per stage", cfg.samples, ""), ("stages", len(cfg.temperatures), ""),

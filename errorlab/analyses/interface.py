@@ -19,7 +19,8 @@ The life of a study of kind K, and the function of K that does each step:
    converts them to JSON once, when it writes); ``K.tables(study, result)``: its CSV
    tables (pandas DataFrames).
 5. ``K.report(page, study, result)``: K's report sections and figures;
-   ``K.run_rows(study, result)``: its rows of the report's "Run" table.
+   ``K.run_rows(study, result)``: its rows of the report's "Run" table (a row labelled
+   as one of the table's own rows, e.g. "targets", replaces that row).
 6. ``K.lines(study, result)``: what ``errorlab run`` prints.
 
 Composition replaces shared branches: the tolerance kind calls the Monte Carlo kind's

@@ -26,7 +26,12 @@ def _header(page: Page, study, header, result, command: str | None) -> None:
     if "sources" in kind.uses:
         random = sum(s.distribution.random for s in study.sources.values())
         rows.append(("error sources named", len(study.sources), f"{random} random"))
-    rows += list(kind.run_rows(study, result))
+    own = list(kind.run_rows(study, result))
+    # a kind's row under one of these labels replaces it where it stands (the design
+    # kind's region grid instead of the scenario's targets)
+    replaces = {r[0]: r for r in own if r[0] in {row[0] for row in rows}}
+    rows = [replaces.get(row[0], row) for row in rows]
+    rows += [r for r in own if r[0] not in replaces]
     page.table(key_value_table("Run", rows))
 
 
