@@ -600,3 +600,24 @@ def test_a_kind_s_run_row_under_a_default_label_replaces_that_row(tmp_path, monk
     assert lines[1].startswith("| target directions")
     assert lines[-1] == "| a kind's own row | 7 |  |"
     assert sum(ln.startswith("| targets |") for ln in lines) == 1
+
+
+def test_a_probability_several_specs_require_is_one_dashed_line():
+    """Specs that require the same probability get one dark grey dashed line (coloured
+    ones would hide each other); a probability of one spec keeps that spec's colour."""
+    from matplotlib.colors import to_hex
+
+    from errorlab.analyses import conditional as C
+    from errorlab.report.figures.tolerance import SHARED_LINE, spec_colour
+
+    scales = list(C.CURVE_SCALES)
+    specs = [{"label": "A", "probability": 0.95}, {"label": "B", "probability": 0.95},
+             {"label": "C", "probability": 0.9}]
+    p = {sp["label"]: {"s_deg": [0.5] * len(scales)} for sp in specs}
+    curves = C.ProbabilityCurves(scales, 1024, {"s_deg": 1.0}, {"s_deg": "deg"},
+                                 {"s_deg": 0.0}, specs, p)
+    ax = F.plot_probability(curves, "s_deg")
+    dashed = [(ln.get_ydata()[0], to_hex(ln.get_color())) for ln in ax.get_lines()
+              if ln.get_linestyle() == "--"]
+    assert sorted(dashed) == sorted([(0.95, to_hex(SHARED_LINE)),
+                                     (0.9, to_hex(spec_colour(2)))])

@@ -3,6 +3,7 @@ allocation. One colour per spec throughout (``spec_colour``)."""
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 
 import numpy as np
@@ -28,6 +29,7 @@ from .style import (
 )
 
 SPEC_COLOURS = (BLUE, ORANGE, GREEN, PURPLE, SKY, "#999999", BLACK, YELLOW)
+SHARED_LINE = "0.25"  # the required probability that several specs share
 
 
 def spec_colour(k: int) -> str:
@@ -39,7 +41,7 @@ def spec_colour(k: int) -> str:
 def plot_probability(curves, source: str, *, marks=None, ax: Axes | None = None) -> Axes:
     """P(spec) against the SD of ``source`` (as a multiple of its current SD), the
     others held, one line per spec with its probability as a dashed line of the same
-    colour.
+    colour (dark grey, drawn once, where several specs require the same probability).
 
     curves: ``ProbabilityCurves`` (scales, current_sd, unit, floor, specs [{label,
     probability}], probability {spec: {source: [P per scale]}}); marks: {spec label:
@@ -47,11 +49,17 @@ def plot_probability(curves, source: str, *, marks=None, ax: Axes | None = None)
     """
     ax = axes_for(ax, 2.2)
     x = np.asarray(curves.scales, dtype=float)
+    # a probability that several specs require is one line, not coinciding coloured ones
+    sharing = Counter(sp["probability"] for sp in curves.specs)
+    drawn = set()
     for k, sp in enumerate(curves.specs):
         colour = spec_colour(k)
         ax.plot(x, curves.probability[sp["label"]][source], color=colour, marker="o", ms=2.0,
                 lw=1.0, label=sp["label"])
-        ax.axhline(sp["probability"], color=colour, lw=0.7, ls="--")
+        if sp["probability"] not in drawn:
+            ax.axhline(sp["probability"], lw=0.7, ls="--",
+                       color=colour if sharing[sp["probability"]] == 1 else SHARED_LINE)
+            drawn.add(sp["probability"])
         m = (marks or {}).get(sp["label"])
         if m is not None and m.feasible and np.isfinite(m.scale) and m.scale <= x.max():
             ax.plot([m.scale], [sp["probability"]], marker="o", ms=4, mfc="white",
