@@ -621,3 +621,17 @@ def test_a_probability_several_specs_require_is_one_dashed_line():
               if ln.get_linestyle() == "--"]
     assert sorted(dashed) == sorted([(0.95, to_hex(SHARED_LINE)),
                                      (0.9, to_hex(spec_colour(2)))])
+
+
+def test_the_scale_bar_goes_where_nothing_is_drawn():
+    """Points everywhere on the map but in one free sector (60°-120° of clock angle):
+    the 1 mm bar of the landing-ellipse map is placed inside that sector, off every point."""
+    from errorlab.report.figures.fundus import scale_bar_place
+
+    r_max, length = 50.0, 4.7
+    t, r = np.meshgrid(np.radians(np.arange(0.0, 360.0, 3.0)), np.arange(2.0, 48.0, 2.0))
+    free = (t > np.radians(60.0)) & (t < np.radians(120.0))
+    angle, a0 = scale_bar_place([(t[~free], r[~free])], r_max, length)
+    assert 60.0 < np.degrees(angle) < 120.0
+    assert 0.0 < a0 and a0 + length <= 0.95 * r_max
+    assert scale_bar_place([], r_max, length) == pytest.approx((np.radians(240.0), 30.0))

@@ -77,6 +77,9 @@ def _orient(ax, r_max: float) -> None:
     ax.yaxis.set_major_formatter(mpl.ticker.FuncFormatter(degrees))
     ax.set_rlabel_position(112.5)
     ax.tick_params(axis="y", labelsize=7, colors="0.15")
+    # the clock labels clear the trocar marks drawn just outside the rim ("90° (3)" sat
+    # under the main trocar's)
+    ax.tick_params(axis="x", pad=14)
     ax.text(np.radians(112.5), r_max * 1.12, "180° − θ", fontsize=7, ha="left",
             va="center", color="0.2")
 
@@ -209,6 +212,29 @@ def fundus_figure(height_in: float = 3.6):
     return fig, fig.add_subplot(gs[0], projection="polar"), fig.add_subplot(gs[1])
 
 
+def scale_bar_place(drawn, r_max: float, length: float) -> tuple[float, float]:
+    """(clock angle [rad], inner radius [deg]) of a radial scale bar of ``length`` map
+    degrees: among radii along every 15° of clock angle, the one whose bar (its ends and
+    middle) is farthest from the ``drawn`` polylines ((angle [rad], radius) pairs, as
+    ``polar_xy`` gives them), on the map's plane."""
+    if not drawn:
+        return np.radians(240.0), 0.6 * r_max
+    t = np.concatenate([np.asarray(a, float) for a, _ in drawn])
+    r = np.concatenate([np.asarray(b, float) for _, b in drawn])
+    pts = np.stack([r * np.sin(t), r * np.cos(t)], axis=-1)
+    best, place = -1.0, (np.radians(240.0), 0.6 * r_max)
+    for angle in np.radians(np.arange(0.0, 360.0, 15.0)):
+        for a0 in (0.3, 0.45, 0.6, 0.75) * np.asarray(r_max):
+            if a0 + length > 0.95 * r_max:
+                continue
+            ends = np.array([a0, a0 + 0.5 * length, a0 + length])
+            bar = np.stack([ends * np.sin(angle), ends * np.cos(angle)], axis=-1)
+            gap = float(np.min(np.linalg.norm(pts[:, None, :] - bar[None], axis=-1)))
+            if gap > best:
+                best, place = gap, (float(angle), float(a0))
+    return place
+
+
 @styled
 def plot_landing_ellipses(ellipses, *, r_max: float, deg_per_mm: float, boundaries=None,
                           landmarks=None, note: str | None = None,
@@ -241,11 +267,13 @@ def plot_landing_ellipses(ellipses, *, r_max: float, deg_per_mm: float, boundari
         handles += draw_boundaries(ax, boundaries)
     if landmarks is not None:
         handles += draw_landmarks(ax, landmarks, r_max)
-    # scale bar: 1 mm on the retina, along the 240° radius
-    a0 = 0.6 * r_max
-    ax.plot([np.radians(240.0)] * 2, [a0, a0 + deg_per_mm], color=BLACK, lw=1.8,
+    # scale bar: 1 mm on the retina, along a radius, where it is farthest from the
+    # ellipses and the targets (it was drawn on top of one)
+    drawn = [polar_xy(line) for e in ellipses for line in (e["mc"][1], [e["target"]])]
+    angle, a0 = scale_bar_place(drawn, r_max, deg_per_mm)
+    ax.plot([angle] * 2, [a0, a0 + deg_per_mm], color=BLACK, lw=1.8,
             solid_capstyle="butt", zorder=6)
-    ax.text(np.radians(240.0) + 3.0 / (a0 + 0.5 * deg_per_mm), a0 + 0.5 * deg_per_mm,
+    ax.text(angle + 3.0 / (a0 + 0.5 * deg_per_mm), a0 + 0.5 * deg_per_mm,
             "1 mm", fontsize=6.5, ha="center", va="center", zorder=6)
     _key(ax, side, handles, note)
     return ax
