@@ -151,9 +151,10 @@ def nuts_sampler(parameters, fitted, *, chains: int, warmup: int, samples: int):
         draws = jnp.stack([got[p.name] for p in parameters], axis=-1)
         return draws, mcmc.get_extra_fields(group_by_chain=True)["diverging"]
 
-    # the program's constants (priors, designs) are not its arguments: they name it
+    # the program's constants (priors, designs) are not its arguments: they name it, as
+    # does NumPyro's version (its sampler is in the program; errorlab's key has JAX's)
     program = traced.cached(run, f"nuts-{_closure_digest(parameters, fitted)}-"
-                                 f"{chains}x{warmup}+{samples}")
+                                 f"{chains}x{warmup}+{samples}-numpyro{numpyro.__version__}")
 
     def sample(seed: int, measured) -> Posterior:
         from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
