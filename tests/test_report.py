@@ -635,3 +635,19 @@ def test_the_scale_bar_goes_where_nothing_is_drawn():
     assert 60.0 < np.degrees(angle) < 120.0
     assert 0.0 < a0 and a0 + length <= 0.95 * r_max
     assert scale_bar_place([], r_max, length) == pytest.approx((np.radians(240.0), 30.0))
+
+
+@pytest.mark.parametrize("second", [0.95, 0.9])
+def test_the_tolerance_caption_speaks_of_a_shared_line_only_when_there_is_one(tmp_path,
+                                                                               second):
+    from errorlab.analyses import tolreport
+    from errorlab.report.page import Page
+
+    specs, curves = _tolerance_result()
+    curves = curves._replace(specs=[curves.specs[0], {**curves.specs[1],
+                                                      "probability": second}])
+    page = Page(tmp_path, "t")
+    tolreport._probability_figure(page, tolerance.Result(None, specs, [], curves))
+    caption = next(b.caption for b in page.doc.blocks if hasattr(b, "caption"))
+    assert ("dark grey where several specs require the same probability" in caption) == (
+        second == 0.95)

@@ -97,13 +97,16 @@ def _conditional_table(page, s) -> None:
 def _probability_figure(page, r) -> None:
     c = r.curves
     marks = {s.label: {tuple(k.sources): k for k in s.conditional} for s in r.specs}
+    required = [sp["probability"] for sp in c.specs]
+    shared = ("dark grey where several specs require the same probability; "
+              if len(set(required)) < len(required) else "")
     page.figure(
         "tolerance_probability", lambda: F.probability_figure(c, marks),
         f"P(spec) against the SD of each source (as a multiple of its current SD; its "
         f"current SD and unit in the panel title), the other sources held at their current "
         f"SDs, one colour per spec, with the spec's probability as a dashed line of the "
-        f"same colour (dark grey where several specs require the same probability; grey "
-        f"band: below the source's floor); Monte Carlo, {c.samples:,} "
+        f"same colour ({shared}grey band: below the source's floor); Monte Carlo, "
+        f"{c.samples:,} "
         f"samples at each of the {len(c.scales)} SDs of every source (the same draws "
         "throughout, so every curve passes through the current budget's P at 1, the "
         "dotted line). Where a curve stays below its dashed line even at 0, no SD of that "
