@@ -44,6 +44,24 @@ def code_hash() -> str:
     return h.hexdigest()[:16]
 
 
+def constants_digest(text: str, *trees) -> str:
+    """A hash of what a program holds as constants rather than as arguments: ``text``
+    (e.g. the repr of its settings) and the structure (static fields included) and array
+    values of ``trees``. ``cached`` keys a program by its arguments only, so such a
+    program's name must carry this."""
+    import numpy as np
+
+    h = hashlib.sha256(text.encode())
+    for tree in trees:
+        leaves, treedef = jax.tree_util.tree_flatten(tree)
+        h.update(str(treedef).encode())
+        for leaf in leaves:
+            a = np.ascontiguousarray(leaf)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
 def _folder() -> Path | None:
     path = jax.config.jax_compilation_cache_dir
     return Path(path) / "traced" if path else None

@@ -17,7 +17,6 @@ size come from ``numpyro.diagnostics``.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from typing import NamedTuple
 
@@ -174,17 +173,12 @@ def nuts_sampler(parameters, fitted, *, chains: int, warmup: int, samples: int):
 
 def _closure_digest(parameters, fitted) -> str:
     """A hash of what the NUTS program holds as constants: the parameters (names,
-    kinds, sources, priors) and each fitted experiment's design and base moments."""
-    h = hashlib.sha256(repr(tuple(parameters)).encode())
-    for f in fitted:
-        d = f.design
-        h.update(f"{d.trials}x{d.targets}".encode())
-        for a in (d.points_mean, d.jacobian, d.active, d.blocks, d.x0, f.base_sd,
-                  f.base_mean):
-            a = np.ascontiguousarray(a)
-            h.update(f"{a.dtype}{a.shape}".encode())
-            h.update(a.tobytes())
-    return h.hexdigest()[:16]
+    kinds, sources, priors) and each fitted experiment's design and base moments (not
+    its data: those are the program's argument)."""
+    from .. import traced
+
+    return traced.constants_digest(repr(tuple(parameters)),
+                                   *[(f.design, f.base_sd, f.base_mean) for f in fitted])
 
 
 def run_nuts(parameters, fitted, *, seed: int, chains: int, warmup: int,

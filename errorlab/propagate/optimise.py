@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import math
 from typing import NamedTuple
 
@@ -305,15 +304,8 @@ class DesignProblem:
     def _constants_digest(self) -> str:
         """A hash of what the programs hold as constants (the scenario's arrays and
         static fields, the cases, variables and objective): it names them on disk."""
-        h = hashlib.sha256(repr((self.variables, self.objective)).encode())
-        for tree in (self.scenario, self.cases):
-            leaves, treedef = jax.tree_util.tree_flatten(tree)
-            h.update(str(treedef).encode())
-            for leaf in leaves:
-                a = np.ascontiguousarray(leaf)
-                h.update(f"{a.dtype}{a.shape}".encode())
-                h.update(a.tobytes())
-        return h.hexdigest()[:16]
+        return traced.constants_digest(repr((self.variables, self.objective)),
+                                       self.scenario, self.cases)
 
     # --- the discrete path -----------------------------------------------------------------
 
