@@ -1,15 +1,22 @@
 """Test configuration: float64 on, as at every errorlab entry point, and the persistent
 compilation cache of the test run in the repository's .cache/ (gitignored), so that a
 second run of the suite, and the command-line calls inside it, load their compiled
-programs instead of compiling them again."""
+programs instead of compiling them again. XLA is configured as on the command line
+(``errorlab.devices.configure_xla``), but with one device."""
 
 import contextlib
 import logging
 import os
 from pathlib import Path
 
-import jax
-import pytest
+from errorlab.devices import configure_xla
+
+# XLA's emitters as the command line has them (one device: the tests compile for one)
+if not configure_xla(n_devices=1):
+    raise RuntimeError("JAX was imported before tests/conftest.py could configure XLA")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 os.environ.setdefault("ERRORLAB_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".cache"))
 

@@ -145,8 +145,8 @@ def test_two_host_devices_bench_and_sharded_reduction():
 
     script = textwrap.dedent("""
         import sys
-        from errorlab.devices import configure_host_devices
-        configure_host_devices(2)
+        from errorlab.devices import configure_xla
+        configure_xla(2)
         import jax
         import errorlab
         from errorlab.cache import enable_compilation_cache

@@ -71,3 +71,18 @@ def test_row_maps_on_a_cluster_equal_the_local_ones(problem, client):
 def test_an_unreachable_scheduler_is_one_line():
     with pytest.raises(InputError, match="cannot reach the scheduler"):
         connect("tcp://127.0.0.1:9", timeout="1s")
+
+
+def test_workers_with_other_xla_emitters_are_refused(monkeypatch):
+    """A worker whose XLA compiles with other emitters than this process would return
+    other bits: connect() refuses it in one line, naming the flag to start it with."""
+    from errorlab import devices
+    from errorlab.propagate import executor
+
+    mine = devices.emitter_flag_in_effect()
+    if not mine:
+        pytest.skip("this process runs XLA's default emitters (untested jaxlib)")
+    monkeypatch.setattr(executor, "worker_env", lambda: dict(executor.WORKER_ENV))
+    with pytest.raises(InputError, match=f"--workers 1: a Dask worker's XLA_FLAGS give no "
+                       f"emitter flag, this process's {mine}"):
+        connect(workers=1)

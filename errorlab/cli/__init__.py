@@ -324,7 +324,7 @@ _STARTED = [time.perf_counter()]  # when the command began (set again by main)
 
 
 def main(argv=None) -> int:
-    from ..devices import configure_host_devices
+    from ..devices import configure_xla, emitter_flag_in_effect, jaxlib_note
 
     _STARTED[0] = time.perf_counter()
     # First of all, so that an interrupt during the start-up is handled too.
@@ -332,7 +332,8 @@ def main(argv=None) -> int:
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)} \
         if main_thread else {}
     try:
-        configure_host_devices()
+        if configure_xla() and not emitter_flag_in_effect():
+            print(f"errorlab: note: {jaxlib_note()}", file=sys.stderr)
         args = build_parser().parse_args(argv)
         enable_x64()
         return args.func(args)

@@ -37,6 +37,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from ..devices import emitter_flag_in_effect
 from ..errors import InputError
 from ..outputs import FLAG_NAMES
 
@@ -45,6 +46,14 @@ from ..outputs import FLAG_NAMES
 # and its arrays would otherwise become float32.
 WORKER_ENV = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "JAX_ENABLE_X64": "1"}
+
+
+def worker_env() -> dict:
+    """WORKER_ENV with this process's XLA emitter flag (``devices``): a worker's results
+    must be the local run's to the last bit."""
+    env = dict(WORKER_ENV)
+    env["XLA_FLAGS"] = f"{env['XLA_FLAGS']} {emitter_flag_in_effect()}".strip()
+    return env
 CHUNKS_PER_TASK = 4
 ROW_CHUNKS_PER_TASK = 4
 RETRIES = 3
@@ -234,16 +243,27 @@ def connect(scheduler: str | None = None, workers: int | None = None,
                              "ADDRESS'") from None
     else:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               env=dict(WORKER_ENV), dashboard_address=None)
+                               env=worker_env(), dashboard_address=None)
         client = Client(cluster)
-    client.run(_check_worker)
+    problems = sorted({p for p in client.run(_check_worker, emitter_flag_in_effect()).values()
+                       if p})
+    if problems:
+        client.close()
+        where = f"--scheduler {scheduler}" if scheduler is not None else f"--workers {workers}"
+        raise InputError(f"{where}: {problems[0]} (README, 'Beyond one machine')")
     return client
 
 
-def _check_worker() -> None:
-    """Refuse workers that would compute in float32 (started without JAX_ENABLE_X64=1)."""
+def _check_worker(client_flags: str) -> str | None:
+    """Why this worker would not compute the client's numbers, or None: float32 (started
+    without JAX_ENABLE_X64=1), or other XLA emitters than the client's."""
     import jax
 
     if not jax.config.jax_enable_x64:
-        raise RuntimeError("a Dask worker computes in float32: start the workers with "
-                           "JAX_ENABLE_X64=1 (README, 'Beyond one machine')")
+        return "a Dask worker computes in float32: start the workers with JAX_ENABLE_X64=1"
+    mine = emitter_flag_in_effect()
+    if mine != client_flags:
+        return (f"a Dask worker's XLA_FLAGS give {mine or 'no emitter flag'}, this "
+                f"process's {client_flags or 'none'} (allowed: the same; start the workers "
+                f"with XLA_FLAGS=\"{client_flags} ...\")")
+    return None
