@@ -53,6 +53,9 @@ def release_programs() -> None:
     """Drop JAX's compiled programs and caches, then ``release()`` (module docstring)."""
     import jax
 
+    from . import traced
+
+    traced.wait_ahead()  # a program still being made ahead would be kept
     jax.clear_caches()  # the executables go with their last reference: no gc pass
     release()
 

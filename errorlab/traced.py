@@ -19,12 +19,14 @@ are the same (tests/test_traced.py checks it).
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import hashlib
 import importlib
 import json
 import os
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -82,32 +84,94 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
     jitted = jax.jit(fun, static_argnums=static_argnums)
     programs: dict = {}
 
-    def call(*args):
-        folder = _folder()
-        if folder is None:
-            return jitted(*args)
+    def key_of(args) -> tuple[str, list, object, tuple]:
         static = tuple(args[i] for i in static_argnums)
         dynamic = [a for i, a in enumerate(args) if i not in static_argnums]
         leaves, treedef = jax.tree_util.tree_flatten(dynamic)
-        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
-            return jitted(*args)  # inside another transformation: trace as usual
         key_text = "|".join([name, code_hash(), jax.__version__, jax.default_backend(),
                              str(jax.config.jax_enable_x64), str(len(jax.devices())),
                              str(treedef), repr(static), *map(_describe, leaves)])
-        key = hashlib.sha256(key_text.encode()).hexdigest()[:32]
+        return hashlib.sha256(key_text.encode()).hexdigest()[:32], leaves, treedef, static
+
+    def prepare(folder, key, leaves, treedef, static):
+        # jit of the program's call: later calls take JAX's fast dispatch path
+        program = jax.jit(_load_or_export(folder / f"{name}-{key}.bin", fun, static_argnums,
+                                          static, treedef, leaves).call)
+        out = program(*leaves)  # compiled or loaded from the compilation cache
+        heap.release()  # what loading it allocated and freed (errorlab.heap)
+        programs[key] = program
+        return out
+
+    def call(*args):
+        folder = _folder()
+        if folder is None or _has_tracer(args):
+            return jitted(*args)  # no cache, or inside another transformation: as usual
+        key, leaves, treedef, static = key_of(args)
         program = programs.get(key)
+        if program is None or _PENDING:
+            _wait(key)  # made ready ahead (``ahead``), or being made: wait for it
+            program = programs.get(key)
         if program is None:
-            # jit of the program's call: later calls take JAX's fast dispatch path
-            program = programs[key] = jax.jit(_load_or_export(
-                folder / f"{name}-{key}.bin", fun, static_argnums, static, treedef, leaves).call)
-            out = program(*leaves)  # compiled or loaded from the compilation cache
-            heap.release()  # what loading it allocated and freed (errorlab.heap)
-            return out
+            return prepare(folder, key, leaves, treedef, static)
         return program(*leaves)
+
+    def ahead(*args) -> None:
+        """Make the program for these arguments ready in a background thread (traced,
+        compiled, run once), while the caller goes on: a later call with arguments of
+        the same shapes finds it ready. The program is the one the call would make: the
+        same numbers, bit for bit. A program kept traced on disk is left alone: its
+        compiled code is in the cache too, and loading it beside another program's load
+        would only raise the peak memory (two parses at once)."""
+        folder = _folder()
+        if folder is None or _has_tracer(args):
+            return
+        key, leaves, treedef, static = key_of(args)
+        if key not in programs and not (folder / f"{name}-{key}.bin").exists():
+            _submit(key, prepare, folder, key, leaves, treedef, static)
 
     call.__wrapped__ = fun
     call.jitted = jitted
+    call.ahead = ahead
     return call
+
+
+def _has_tracer(args) -> bool:
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(args))
+
+
+# Programs made ready ahead (``cached(...).ahead``): one background thread, which runs
+# while the caller's thread waits in XLA (compiling, or computing on the devices), since
+# XLA releases Python's lock. One thread: two programs compiling beside the caller's
+# would share the same cores.
+_PENDING: dict = {}
+_POOL: list = []
+_LOCK = threading.Lock()
+
+
+def _submit(key: str, fn, *args) -> None:
+    with _LOCK:
+        if key in _PENDING:
+            return
+        if not _POOL:
+            _POOL.append(concurrent.futures.ThreadPoolExecutor(
+                max_workers=1, thread_name_prefix="errorlab-ahead"))
+        _PENDING[key] = _POOL[0].submit(fn, *args)
+
+
+def _wait(key: str) -> None:
+    with _LOCK:
+        future = _PENDING.pop(key, None)
+    if future is not None:
+        # A failure ahead is not reported here: the call makes the program itself,
+        # raising the error where it belongs.
+        concurrent.futures.wait([future])
+
+
+def wait_ahead() -> None:
+    """Wait for every program being made ahead (before dropping compiled programs)."""
+    with _LOCK:
+        futures = list(_PENDING.values())
+    concurrent.futures.wait(futures)
 
 
 def _arguments(static_argnums, static, dynamic):

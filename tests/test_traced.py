@@ -157,3 +157,70 @@ def test_between_parts_releases_only_inside_a_releasable_computation(tmp_path, m
     assert calls == [True, True, True]  # twice between parts, once before the report
     heap.between_parts()  # the computation is over: nothing
     assert calls == [True, True, True]
+
+
+def test_a_program_made_ahead_is_the_calls_program(folder):
+    """``ahead`` traces and compiles in a background thread; the later call uses that
+    program (no second trace) and computes the plain jit's numbers bit for bit."""
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    traces = []
+
+    def counted(sc, i, xx):
+        traces.append(1)
+        return evaluate_scenario(sc, i, xx)
+
+    want = jax.jit(evaluate_scenario)(scenario, jnp.int32(0), x)
+    fun = traced.cached(counted, "evaluate_ahead")
+    fun.ahead(scenario, jnp.int32(0), x)
+    got = fun(scenario, jnp.int32(0), x)  # waits for the background thread if it must
+    assert len(traces) == 1 and not traced._PENDING
+    assert len(list(folder.glob("evaluate_ahead-*.bin"))) == 1
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # kept on disk: a fresh process's ahead leaves it to the call (no parallel load)
+    again = traced.cached(counted, "evaluate_ahead")
+    again.ahead(scenario, jnp.int32(0), x)
+    assert not traced._PENDING
+
+
+def test_a_failure_ahead_is_raised_by_the_call(folder):
+    def refuses(sc, i, xx):
+        raise ValueError("not this input")
+
+    fun = traced.cached(refuses, "refuses_ahead")
+    args = (make_scenario(TARGETS_DEG), jnp.int32(0), _x())
+    fun.ahead(*args)
+    traced.wait_ahead()
+    with pytest.raises(ValueError, match="not this input"):
+        fun(*args)
+    assert not traced._PENDING
+
+
+def test_a_studys_programs_made_ahead_are_all_used(folder):
+    """programs_ahead (analyses/montecarlo.py) guesses the shapes of the linearisation,
+    the simulated experiments and the variants' draws: every program it makes is one the
+    study then calls (a wrong guess would compile a program for nothing)."""
+    from errorlab.runner import compute
+    from errorlab.study import parse_study
+
+    made = []
+    submit = traced._submit
+    traced_submit = lambda key, *a: (made.append(key), submit(key, *a))  # noqa: E731
+    import unittest.mock as mock
+
+    study = parse_study({
+        "study": {"kind": "montecarlo"},
+        "scenario": {"targets_deg": [[160, 80], [170, 100]], "centre_deg": [165, 90]},
+        "sources": {"joint_offset_theta2_deg": {"sd": 0.2, "scope": "target"},
+                    "robot_alignment_z_deg": {"sd": 1.0, "scope": "session"}},
+        "analysis": {"samples": 2048, "seed": 1, "compare_linear": True,
+                     "chunk_size": 1024},
+        "compare": {"experiment": "function5", "trials": 2, "replications": 100},
+        "variants": {"phantom": {"experiment": "silicon_phantom",
+                                 "sources": {"trocar_roll_deg": {"sd": 2.4}}}},
+    })
+    with mock.patch.object(traced, "_submit", traced_submit):
+        compute(study)
+    # the linearisation, two experiments' draws, the variant's draws
+    assert len(made) == 4
+    assert not traced._PENDING, "made ahead and never called"

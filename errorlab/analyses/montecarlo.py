@@ -19,8 +19,8 @@ from ..errors import InputError
 from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
 from ..propagate.chunks import BLOCK
-from ..propagate.experiment import simulate_experiment
-from ..propagate.linear import linearise
+from ..propagate.experiment import simulate_experiment, simulate_experiment_ahead
+from ..propagate.linear import linearise, linearise_ahead
 from ..propagate.montecarlo import ChunkSource, MonteCarloResult, run_montecarlo
 from ..propagate.qmc import unit_samples
 from ..report import sections
@@ -184,6 +184,7 @@ def run_sources(study: Study, sources: dict, progress: bool) -> MonteCarloResult
 
 def run(study: Study, progress: bool = False) -> Result:
     analysis, cfg = study.analysis, study.config
+    programs_ahead(study)
     mc = run_sources(study, study.sources, progress)
     lin = linearise(common.problem_of(study)) if analysis["compare_linear"] else None
     outputs = common.output_stats(study, mc, lin)
@@ -207,6 +208,28 @@ def run(study: Study, progress: bool = False) -> Result:
         landing = landing_at_targets(study, lin)
     return Result(mc, lin, outputs, common.flag_fractions(mc), cmp, variants, comparisons,
                   conv, landing)
+
+
+def programs_ahead(study: Study) -> None:
+    """The programs the study needs after its first Monte Carlo run (the linearisation,
+    the simulated experiments, the variants' draws), made in a background thread while
+    that run compiles and computes, in the order they are needed (``traced``; the same
+    programs, so the same numbers). A cold run's compilations then overlap."""
+    analysis, cfg = study.analysis, study.config
+    if analysis["compare_linear"]:
+        linearise_ahead(common.problem_of(study))
+    parts = [(cfg.compare, study.sources)]
+    parts += [(v.experiment, v.sources) for v in cfg.variants.values()]
+    for i, (experiment, sources) in enumerate(parts):
+        problem = common.problem_of(study, sources)
+        if i:  # the variant's own run
+            ChunkSource(problem, analysis["samples"], analysis["seed"], analysis["sampler"],
+                        analysis["chunk_size"]).ahead()
+        if experiment is not None:
+            design = cfg.design
+            simulate_experiment_ahead(problem, design.get("trials")
+                                      or MEASURED[experiment].trials,
+                                      design.get("replications", 4000))
 
 
 def experiment_comparison(study: Study, experiment: str | None, sources: dict, outputs: dict,

@@ -66,6 +66,13 @@ def simulate_experiment(problem: Problem, scopes: dict, trials: int, replication
     return experiment_statistics(problem, x, replications, trials, chunk_size)
 
 
+def simulate_experiment_ahead(problem: Problem, trials: int, replications: int) -> None:
+    """Make ``simulate_experiment``'s draws program ready in the background (``traced``)."""
+    t = int(np.asarray(problem.scenario.targets_deg).shape[0])
+    _from_normal.ahead(problem.draws,
+                       jnp.zeros((replications * trials * t, len(problem.random_names))))
+
+
 def experiment_statistics(problem: Problem, x: np.ndarray, replications: int, trials: int,
                           chunk_size: int = 16384) -> ExperimentDraws:
     """The experiment's mean and SD per replicate from its perturbation rows x

@@ -134,6 +134,13 @@ def norm_moments(d0: np.ndarray, cov: np.ndarray):
     return mean, np.sqrt(np.clip(second - mean**2, 0.0, None))
 
 
+def linearise_ahead(problem: Problem) -> None:
+    """Make ``linearise``'s program (the Jacobian at one point) ready in the background
+    while the caller computes something else (``traced``: the same numbers)."""
+    _value_and_jacobian.ahead(problem.scenario, jnp.int32(problem.nominal_trocar),
+                              jnp.asarray(problem.nominal_vector()))
+
+
 def linearise(problem: Problem) -> LinearResult:
     """First-order propagation of the problem's sources (see module docstring)."""
     x0 = jnp.asarray(problem.nominal_vector())

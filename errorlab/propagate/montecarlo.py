@@ -147,6 +147,12 @@ class ChunkSource:
     def at(self, start: int):
         return self._run(self._input(start), self.seed)
 
+    def ahead(self) -> None:
+        """Make a random-sampler run's draws program ready in the background
+        (``traced``); the model's is shared by every run of the problem's scenario."""
+        if self.sampler == "random":
+            _draw_blocks_cached.ahead(self.problem.draws, self._input(0), self.seed)
+
     def perturbations_at(self, start: int):
         """The chunk's (chunk, S) perturbation vectors alone (the draws' program)."""
         draws = self.problem.draws
