@@ -210,12 +210,15 @@ def test_a_studys_programs_made_ahead_are_all_used(folder):
 
     study = parse_study({
         "study": {"kind": "montecarlo"},
-        "scenario": {"targets_deg": [[160, 80], [170, 100]], "centre_deg": [165, 90]},
+        # five targets and 1280-row chunks: shapes no other test compiles, so that this
+        # process holds none of the four programs yet
+        "scenario": {"targets_deg": [[160, 80], [170, 100], [165, 90], [160, 100],
+                                     [170, 80]], "centre_deg": [165, 90]},
         "sources": {"joint_offset_theta2_deg": {"sd": 0.2, "scope": "target"},
                     "robot_alignment_z_deg": {"sd": 1.0, "scope": "session"}},
         "analysis": {"samples": 2048, "seed": 1, "compare_linear": True,
-                     "chunk_size": 1024},
-        "compare": {"experiment": "function5", "trials": 2, "replications": 100},
+                     "chunk_size": 1280},
+        "compare": {"experiment": "function5", "trials": 3, "replications": 100},
         "variants": {"phantom": {"experiment": "silicon_phantom",
                                  "sources": {"trocar_roll_deg": {"sd": 2.4}}}},
     })
