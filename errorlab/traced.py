@@ -84,10 +84,13 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
     jitted = jax.jit(fun, static_argnums=static_argnums)
     programs: dict = {}
 
-    def key_of(args) -> tuple[str, list, object, tuple]:
+    def key_of(args) -> tuple[str, list, object, tuple] | None:
+        """(key, leaves, treedef, static), or None inside another transformation."""
         static = tuple(args[i] for i in static_argnums)
         dynamic = [a for i, a in enumerate(args) if i not in static_argnums]
         leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+            return None
         key_text = "|".join([name, code_hash(), jax.__version__, jax.default_backend(),
                              str(jax.config.jax_enable_x64), str(len(jax.devices())),
                              str(treedef), repr(static), *map(_describe, leaves)])
@@ -104,9 +107,10 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
 
     def call(*args):
         folder = _folder()
-        if folder is None or _has_tracer(args):
+        found = key_of(args) if folder is not None else None
+        if found is None:
             return jitted(*args)  # no cache, or inside another transformation: as usual
-        key, leaves, treedef, static = key_of(args)
+        key, leaves, treedef, static = found
         program = programs.get(key)
         if program is None or _PENDING:
             _wait(key)  # made ready ahead (``ahead``), or being made: wait for it
@@ -123,9 +127,10 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
         compiled code is in the cache too, and loading it beside another program's load
         would only raise the peak memory (two parses at once)."""
         folder = _folder()
-        if folder is None or _has_tracer(args):
+        found = key_of(args) if folder is not None else None
+        if found is None:
             return
-        key, leaves, treedef, static = key_of(args)
+        key, leaves, treedef, static = found
         if key not in programs and not (folder / f"{name}-{key}.bin").exists():
             _submit(key, prepare, folder, key, leaves, treedef, static)
 
@@ -133,10 +138,6 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
     call.jitted = jitted
     call.ahead = ahead
     return call
-
-
-def _has_tracer(args) -> bool:
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(args))
 
 
 # Programs made ready ahead (``cached(...).ahead``): one background thread, which runs
