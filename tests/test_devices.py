@@ -104,3 +104,21 @@ def test_the_two_emitters_agree_to_rounding(tmp_path):
     np.testing.assert_array_equal(np.isnan(got["false"]), np.isnan(got["true"]))
     np.testing.assert_allclose(got["false"], got["true"], rtol=0, atol=1e-11,
                                equal_nan=True)
+
+
+def test_an_untested_jaxlib_keeps_xlas_default_and_the_command_line_says_so():
+    """XLA aborts on a flag it does not know, so on a jaxlib errorlab has not measured
+    the flag is not set; the command line says so in one note line, and runs."""
+    code = ("import os, sys; import errorlab.devices as d; d._EMITTER_JAXLIB = ((0, 1), (0, 2))\n"
+            "from errorlab.cli import main\n"
+            "rc = main(['sources'])\n"
+            "print('FLAGS', os.environ.get('XLA_FLAGS', ''), 'RC', rc)")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, text=True,
+                          capture_output=True)
+    assert done.returncode == 0, done.stderr
+    notes = [line for line in done.stderr.splitlines() if line.startswith("errorlab: note:")]
+    assert len(notes) == 1 and "XLA's default emitters" in notes[0], done.stderr
+    assert "jaxlib 0." in notes[0]
+    last = done.stdout.splitlines()[-1]
+    assert "RC 0" in last and "fusion_emitters" not in last
