@@ -184,3 +184,44 @@ def test_load_result_gives_the_tables(ran):
         r["sweep"]
     with pytest.raises(errorlab.InputError, match="not an errorlab result"):
         errorlab.load_result(out / "figures")
+
+
+def test_map_programs_are_loaded_not_traced_again(ran, monkeypatch):
+    """The map's two programs (the grid points' statistics and the boundaries' margins)
+    are kept traced on disk (``errorlab.traced``): a process that has not traced them
+    (here: fresh wrappers, whose in-memory programs are empty) loads them and traces
+    nothing, and computes the run's numbers bit for bit. With a plain ``jax.jit`` nothing
+    is kept and the fresh wrappers would trace."""
+    import jax
+
+    from errorlab import traced
+    from errorlab.analyses import common
+    from errorlab.analyses import map as map_kind
+
+    _, done, summary = ran
+    traces = []
+
+    def counted(fun):
+        def wrapper(*args):
+            traces.append(fun.__name__)
+            return fun(*args)
+        return wrapper
+
+    monkeypatch.setattr(map_kind, "_at_points", traced.cached(
+        jax.vmap(counted(map_kind._at_point), in_axes=(None, 0, None, None, None)),
+        "map_points"))
+    monkeypatch.setattr(map_kind, "_margins", traced.cached(
+        jax.vmap(counted(map_kind._margins_at), in_axes=(None, 0)), "map_margins"))
+    study = parse_study(STUDY)
+    cfg, analysis = study.config, study.analysis
+    pts, _, _ = map_kind.grid(cfg.theta_max_deg, cfg.theta_step_deg, cfg.phi_step_deg)
+    df = map_kind.fundus_map(common.problem_of(study), pts, analysis["samples"],
+                             analysis["seed"], cfg.threshold_mm)
+    bounds = map_kind.boundaries(study.scenario, cfg.theta_max_deg)
+    assert traces == []
+    for column in df.columns:
+        np.testing.assert_array_equal(df[column].to_numpy(),
+                                      done.tables["map"][column].to_numpy(), err_msg=column)
+    assert [bounds.reachable, bounds.tilt_limit] == [
+        summary["map"]["boundaries"]["reachable"],
+        summary["map"]["boundaries"]["tilt_limit"]]

@@ -30,6 +30,7 @@ from ..propagate.linear import source_covariance
 from ..propagate.montecarlo import perturbation_samples
 from ..schema import Number, check_table, reject
 from ..study import BYTES_PER_ROW, Study
+from ..traced import cached
 from . import common, mapreport
 from .interface import Analysis, Cost, no_lines, register
 
@@ -196,8 +197,10 @@ def _at_point(scenario, target, x, steps, threshold_mm):
             "landing_cov": cov, "jacobian": jac, "plan": plan}
 
 
-# One compiled function for every map of the same scenario structure and sample count.
-_at_points = jax.jit(jax.vmap(_at_point, in_axes=(None, 0, None, None, None)))
+# One program for every map of the same scenario structure, sample count and block of
+# points, kept traced on disk (``errorlab.traced``): tracing the vmapped workflow with its
+# central differences took about 5 s of every run of fundus_map, warm cache or not.
+_at_points = cached(jax.vmap(_at_point, in_axes=(None, 0, None, None, None)), "map_points")
 
 
 def _sd_corr(cov) -> tuple:
@@ -300,7 +303,7 @@ def _margins_at(scenario, target):
     return tilt, jnp.maximum(jnp.maximum(visible, working), depth)
 
 
-_margins = jax.jit(jax.vmap(_margins_at, in_axes=(None, 0)))
+_margins = cached(jax.vmap(_margins_at, in_axes=(None, 0)), "map_margins")
 
 
 def boundaries(scenario, theta_max_deg: float, step_deg: float = FINE_STEP_DEG) -> Boundaries:
