@@ -103,13 +103,15 @@ class Evaluator:
 
     def linear_probability(self, spec: Spec, scales) -> float:
         """Worst-target P(spec) under the linear model with SDs base_sd * scales."""
-        from scipy.stats import norm  # scipy.stats costs 0.7 s to import: only here
-
         lin = self.lin
         sd = np.zeros(len(PERTURBATION_FIELDS))
         sd[self.cols] = self.base_sd * np.asarray(scales)
         if len(spec.outputs) == 1 and spec.outputs[0] not in NORMS:
-            # one signed output: y ~ N(y0, J Sigma J^T) exactly under the linear model
+            # one signed output: y ~ N(y0, J Sigma J^T) exactly under the linear model.
+            # ndtr is scipy.stats.norm.cdf's own function, without scipy.stats' import
+            # (0.5-0.9 s of a warm run that needs nothing else of it).
+            from scipy.special import ndtr
+
             _, cov0 = source_covariance(self.problem)
             base = np.where(self.full_sd > 0, self.full_sd, 1.0)
             corr = cov0 / np.outer(base, base)
@@ -118,23 +120,29 @@ class Evaluator:
             s = np.sqrt(np.einsum("ti,ij,tj->t", j, cov, j))
             mu, lim = lin.mean[:, index(spec.outputs[0])], spec.limits[0]
             with np.errstate(divide="ignore", invalid="ignore"):
-                p = np.where(s > 0, norm.cdf((lim - mu) / s) - norm.cdf((-lim - mu) / s),
+                p = np.where(s > 0, ndtr((lim - mu) / s) - ndtr((-lim - mu) / s),
                              (np.abs(mu) <= lim).astype(float))
             return float(p.min())
-        dx = self.g * sd  # (n, F)
+        # Only the sources with a spread enter the products: the others would add exact
+        # zeros. A one-source search (most calls) then multiplies one column, not F.
+        nz = np.flatnonzero(sd)
+        dx = self.g[:, nz] * sd[nz]  # (n, m)
         ok = np.ones((dx.shape[0], lin.jacobian.shape[0]), dtype=bool)
         for o, lim in zip(spec.outputs, spec.limits, strict=True):
             k = index(o)
             if o in NORMS:
-                jv = lin.vector_jacobian[NORMS.index(o)]  # (T, 3, F)
+                jv = lin.vector_jacobian[NORMS.index(o)][:, :, nz]  # (T, 3, m)
                 t = jv.shape[0]
                 d = (dx @ jv.reshape(t * 3, -1).T).reshape(-1, t, 3)  # BLAS, not einsum
                 d += lin.vector_nominal[NORMS.index(o)][None]
-                ok &= np.sum(d * d, axis=-1) <= lim * lim
+                # the squared norm as np.sum(d * d, axis=-1) adds it, without a reduction
+                # over an axis of 3 (the slow part of the call)
+                ok &= d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2] \
+                    <= lim * lim
             else:
-                y = lin.mean[None, :, k] + dx @ lin.jacobian[:, k, :].T
+                y = lin.mean[None, :, k] + dx @ lin.jacobian[:, k, nz].T
                 ok &= np.abs(y) <= lim
-        return float(ok.mean(axis=0).min())
+        return float((np.count_nonzero(ok, axis=0) / ok.shape[0]).min())
 
 
 def pass_count(spec: Spec, outs: np.ndarray) -> tuple[int, int]:
