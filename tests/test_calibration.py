@@ -150,12 +150,13 @@ def test_likelihood_gradient_matches_finite_differences():
     xm, xs = simulate_summary(rng, exp, base_sd, [2.0, 1.0, 0.5])
     fitted = [FittedExperiment(exp, base_sd, np.zeros(F), xm, xs)]
 
-    def f(v):
-        return log_likelihood(PARAMS, v, fitted)
+    # compiled, as the sampler evaluates it (op by op: about 130 programs of their own)
+    f = jax.jit(lambda v: log_likelihood(PARAMS, v, fitted))
+    grad = jax.jit(jax.grad(f))
 
     for v in ([2.0, 1.0, 0.5], [0.7, 2.5, -0.3]):
         v = jnp.asarray(v)
-        g = np.asarray(jax.grad(f)(v))
+        g = np.asarray(grad(v))
         h = 1e-6
         fd = [(float(f(v + h * e)) - float(f(v - h * e))) / (2 * h) for e in np.eye(3)]
         np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-7)

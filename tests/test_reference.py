@@ -160,7 +160,10 @@ def _jax(params, perts):
         ),
         through_image=p["through_image"],
     )
-    trial = jax.vmap(lambda x: simulate(scenario, perturbation_from_vector(x)))(jnp.asarray(perts))
+    # One compiled program (as errorlab runs the model), not the model's operations one by
+    # one: op by op, each operation compiles a program of its own (about 300, 6 s).
+    trial = jax.jit(lambda sc, xs: jax.vmap(lambda x: simulate(sc, perturbation_from_vector(x)))(
+        xs))(scenario, jnp.asarray(perts))
     plan, outcome = trial.plan, trial.outcome
     out = {
         key: getattr(plan, key)

@@ -196,6 +196,9 @@ def test_a_failure_ahead_is_raised_by_the_call(folder):
     assert not traced._PENDING
 
 
+# slow: it compiles a study's four programs in shapes of its own (7-10 s of the cold
+# suite); the mechanism itself is tested above in the fast set
+@pytest.mark.slow
 def test_a_studys_programs_made_ahead_are_all_used(folder):
     """programs_ahead (analyses/montecarlo.py) guesses the shapes of the linearisation,
     the simulated experiments and the variants' draws: every program it makes is one the
