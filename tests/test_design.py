@@ -361,6 +361,19 @@ def test_pooled_differences_are_tested_on_their_mean_not_their_signs():
     assert "sign-flip" in r.method
 
 
+def test_the_sign_flip_test_needs_no_scipy_stats(monkeypatch):
+    """Only the exact sign test uses scipy.stats (0.7-1 s to import, most of a warm run's
+    start of the design kind's verification): with it unimportable, the sign-flip test
+    of pooled differences still runs; the exact test is what asks for it."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "scipy.stats", None)  # any import of it now fails
+    p, test = V.symmetry_test(np.array([0.04, -0.02, 0.03, 0.05, -0.01]), flips=64)
+    assert "sign-flip" in test and 0 < p <= 1
+    with pytest.raises(ImportError):
+        V.symmetry_test(np.array([1.0, -1.0, 1.0]))
+
+
 @pytest.mark.slow
 def test_sign_flip_test_holds_its_level():
     """Under "no difference" (d_i symmetric about 0) the test rejects at 0.05 about 5 % of

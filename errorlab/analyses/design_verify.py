@@ -114,12 +114,13 @@ def symmetry_test(d: np.ndarray, flips: int = SIGN_FLIPS, seed: int = 0) -> tupl
     """(two-sided p, name) of "no difference" from paired differences d_i: the exact sign
     test where every d_i is -1, 0 or 1 (McNemar's exact test), else the sign-flip
     randomisation test of mean(d) (under the null each d_i is as likely as -d_i)."""
-    from scipy.stats import binomtest  # scipy.stats costs 0.7 s to import: only here
-
     nonzero = d[d != 0]
     if nonzero.size == 0:
         return 1.0, "exact sign test"
     if np.all(np.abs(nonzero) == 1):
+        # scipy.stats costs 0.7-1 s to import: only where its test is used
+        from scipy.stats import binomtest
+
         return float(binomtest(int(np.sum(nonzero > 0)), nonzero.size).pvalue), \
             "exact sign test"
     rng = np.random.default_rng(seed)
