@@ -193,6 +193,25 @@ def held():
     return compute(parse_study(HELD)).summary["tolerance"]
 
 
+def test_the_search_runs_no_verification_twice(monkeypatch):
+    """A conditional search that has just counted a run's passes (the probability it
+    reports) takes the spec's verdict from those counts: no run of the full model on the
+    same scales and draws follows another (each is hundreds of model evaluations)."""
+    from errorlab.analyses import allocation as A
+
+    runs = []
+    outputs = A.Evaluator.outputs
+
+    def recorded(self, scales, x0=None):
+        runs.append((tuple(np.asarray(scales, dtype=float)), id(x0)))
+        return outputs(self, scales, x0)
+
+    monkeypatch.setattr(A.Evaluator, "outputs", recorded)
+    compute(parse_study(HELD))
+    assert len(runs) > 20
+    assert all(a != b for a, b in zip(runs, runs[1:], strict=False))
+
+
 def test_conditional_tolerance_by_hand(held):
     tight, loose, combined = held["specs"]
     # |theta2| <= 1 at 95 % needs an SD of 1/1.96 = 0.51 deg; the other source alone

@@ -153,6 +153,12 @@ def pass_count(spec: Spec, outs: np.ndarray) -> tuple[int, int]:
     return int(ok.sum(axis=0).min()), outs.shape[0]
 
 
+def meets(spec: Spec, k: int, n: int) -> bool:
+    """Whether k passes of n meet the spec with a margin of 2 standard errors."""
+    p = spec.probability
+    return k / n >= p + 2 * np.sqrt(p * (1 - p) / n)
+
+
 def bisect(pred, start: float = 1.0, iters: int = 40, rtol: float = 1e-4,
             factor: float = 4.0) -> float:
     """Largest s > 0 with pred(s) True, for pred decreasing in s (geometric bisection).
@@ -271,9 +277,7 @@ class Search(NamedTuple):
 
 def mc_meets(ev: Evaluator, spec: Spec, scales) -> bool:
     """Whether the full model meets the spec with a margin of 2 standard errors."""
-    k, n = ev.mc_pass(spec, scales)
-    p = spec.probability
-    return k / n >= p + 2 * np.sqrt(p * (1 - p) / n)
+    return meets(spec, *ev.mc_pass(spec, scales))
 
 
 def single_source_sd(search: Search, spec: Spec, i: int) -> SourceTolerance:

@@ -30,6 +30,7 @@ from .allocation import (
     allocation_weights,
     bisect,
     mc_meets,
+    meets,
     pass_count,
     verify,
     wilson,
@@ -82,7 +83,7 @@ def _blocking(search: Search, spec: Spec, idx, floors) -> tuple[list, bool]:
         scales[i] = floors[i]
         k, n = search.ev.mc_pass(spec, scales)
         out.append(Blocking(search.names[i], k / n))
-        if mc_meets(search.ev, spec, scales):
+        if meets(spec, k, n):  # the same run's counts (mc_meets would run it again)
             return out, False
     return out, True
 
@@ -123,7 +124,7 @@ def conditional_sd(search: Search, spec: Spec, group, x_fresh) -> Conditional:
         return x
 
     k0, n0 = ev.mc_pass(spec, scales(0.0))
-    feasible = mc_meets(ev, spec, scales(0.0))
+    feasible = meets(spec, k0, n0)  # the same run's counts
     scale, blocking, hopeless, verification = 0.0, [], False, None
     if feasible:
         scale = bisect(lambda s: mc_meets(ev, spec, scales(s)), iters=30, rtol=1e-3,
