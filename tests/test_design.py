@@ -362,9 +362,9 @@ def test_pooled_differences_are_tested_on_their_mean_not_their_signs():
 
 
 def test_the_sign_flip_test_needs_no_scipy_stats(monkeypatch):
-    """Only the exact sign test uses scipy.stats (0.7-1 s to import, most of a warm run's
-    start of the design kind's verification): with it unimportable, the sign-flip test
-    of pooled differences still runs; the exact test is what asks for it."""
+    """Only the exact sign test uses scipy.stats (0.7-1 s to import; the shipped design
+    study runs the sign-flip test): with it unimportable, the sign-flip test of pooled
+    differences still runs; the exact test is what asks for it."""
     import sys
 
     monkeypatch.setitem(sys.modules, "scipy.stats", None)  # any import of it now fails
