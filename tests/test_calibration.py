@@ -59,6 +59,11 @@ def test_iid_likelihood_is_the_gaussian_mean_and_chi2_of_scipy():
     idx = {FIELD["joint_offset_theta2_deg"]: "target", FIELD["instrument_offset_x_mm"]: "target"}
     exp = design(rng, trials=4, targets=4, scopes=idx)
     n = 16
+
+    @jax.jit  # compiled, as the sampler evaluates it (op by op: about 50 programs)
+    def loglik(sd, mu, xbar, s):
+        return summary_loglik(statistic_moments(*point_moments(exp, sd, mu)), xbar, s, n)
+
     for _ in range(5):
         sd = np.zeros(F)
         mu = np.zeros(F)
@@ -66,8 +71,7 @@ def test_iid_likelihood_is_the_gaussian_mean_and_chi2_of_scipy():
             sd[i] = rng.uniform(0.2, 2.0)
             mu[i] = rng.normal()
         xbar, s = rng.normal(), rng.uniform(0.3, 3.0)
-        m, sigma = point_moments(exp, sd, mu)
-        got = float(summary_loglik(statistic_moments(m, sigma), xbar, s, n)[0])
+        got = float(loglik(sd, mu, xbar, s)[0])
         jrow = exp.jacobian[0, 0]
         mean = float(jrow @ mu)
         var = float(np.sum((jrow * sd) ** 2))

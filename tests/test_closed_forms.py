@@ -94,7 +94,9 @@ def test_bend_sincos_is_sincos_of_the_bend_angle(instrument):
 def test_initial_position_from_a_sincos_pair_equals_from_the_angle(mode):
     robot = RobotModel(initial_position=mode)
     g = jnp.asarray(RNG.uniform(-0.4, 0.4, 300))
-    by_angle = jax.vmap(lambda a: initial_position(robot, a))(g)
-    by_pair = jax.vmap(lambda a: initial_position_sincos(robot, SinCos(jnp.sin(a), jnp.cos(a))))(g)
+    # compiled, as the model runs them (op by op: about 25 one-operation programs each)
+    by_angle = jax.jit(jax.vmap(lambda a: initial_position(robot, a)))(g)
+    by_pair = jax.jit(jax.vmap(
+        lambda a: initial_position_sincos(robot, SinCos(jnp.sin(a), jnp.cos(a)))))(g)
     np.testing.assert_allclose(by_pair.position_mm, by_angle.position_mm, atol=1e-12)
     np.testing.assert_array_equal(by_pair.at_stroke_limit, by_angle.at_stroke_limit)

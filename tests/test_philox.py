@@ -107,7 +107,9 @@ def test_draws_follow_the_documented_counter_layout():
     names = ("trocar_roll_deg", "kappa_deg", "microscope_level_y_deg")
     problem = Problem(make_scenario([[150.0, 140.0]]), {n: REGISTRY[n].default for n in names})
     seed = 2**33 + 12345
-    z = np.asarray(normal_draws(problem.random_names, seed, jnp.array([3])))  # 3072..4095
+    # compiled, as a run draws them (op by op: about 60 one-operation programs)
+    draws = jax.jit(normal_draws, static_argnums=(0,))
+    z = np.asarray(draws(problem.random_names, seed, jnp.array([3])))  # 3072..4095
     key = (np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32))
     for col, name in enumerate(problem.random_names):
         for k in (3 * BLOCK, 3 * BLOCK + 1, 3 * BLOCK + 777):
