@@ -15,8 +15,11 @@ from errorlab.report import saving
 from errorlab.report.html import FigureBlock, Para
 from errorlab.report.page import Page
 
-# The figure families with tick formatters (predictive, fundus, log axes) among them.
-REPORTS = (TR.test_montecarlo_report_with_comparison_convergence_and_variant,
+# The figure families with tick formatters (predictive, fundus, log axes) among them. The
+# Monte Carlo report (five figures, each written twice: 9 s of the cold suite) is in the
+# slow set, which .ci/run runs too.
+REPORTS = (pytest.param(TR.test_montecarlo_report_with_comparison_convergence_and_variant,
+                        marks=pytest.mark.slow),
            TR.test_map_report, TR.test_sobol_report)
 
 
@@ -31,7 +34,9 @@ def _files(folder):
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-@pytest.mark.parametrize("report", REPORTS, ids=lambda f: f.__name__[5:])
+@pytest.mark.parametrize("report", REPORTS,
+                         ids=["montecarlo_report_with_comparison_convergence_and_variant",
+                              "map_report", "sobol_report"])
 def test_workers_write_the_files_this_process_writes(tmp_path, workers, report):
     with saving.parallel(0):
         report(tmp_path / "here")
