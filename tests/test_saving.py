@@ -34,9 +34,7 @@ def _files(folder):
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-@pytest.mark.parametrize("report", REPORTS,
-                         ids=["montecarlo_report_with_comparison_convergence_and_variant",
-                              "map_report", "sobol_report"])
+@pytest.mark.parametrize("report", REPORTS, ids=lambda f: f.__name__[5:])
 def test_workers_write_the_files_this_process_writes(tmp_path, workers, report):
     with saving.parallel(0):
         report(tmp_path / "here")
