@@ -212,6 +212,70 @@ def test_the_search_runs_no_verification_twice(monkeypatch):
     assert all(a != b for a, b in zip(runs, runs[1:], strict=False))
 
 
+@pytest.mark.parametrize("cols", [[0, 3, 4, 9], list(range(12))])
+def test_scaled_draws_are_the_formula_bit_for_bit(cols):
+    """The search's scaled draws, x = centre + s (x0 - centre) on the sources' columns and
+    x0 elsewhere, computed from deviations kept between calls (and without a copy when
+    every column is a source), equal the formula on fresh arrays, for the study's own
+    draws and for fresh ones, and leave both untouched."""
+    from errorlab.analyses import allocation as A
+
+    rng = np.random.default_rng(11)
+    ev = object.__new__(A.Evaluator)
+    ev.cols, ev.centre = np.array(cols), rng.normal(size=len(cols))
+    ev.x0 = rng.normal(size=(257, 12))
+    ev._dev, ev._all_columns = None, len(cols) == 12
+    kept, fresh = ev.x0.copy(), rng.normal(size=(257, 12))
+    for _ in range(3):
+        scales = rng.uniform(0.0, 3.0, size=len(cols))
+        scales[rng.integers(len(cols))] = 1.0
+        for x0 in (ev.x0, fresh):
+            want = np.array(x0)
+            want[:, cols] = ev.centre + scales * (x0[:, cols] - ev.centre)
+            got = ev._x(scales, x0)
+            assert got.tobytes() == want.tobytes()
+    assert ev.x0.tobytes() == kept.tobytes()
+
+
+@pytest.mark.parametrize("outputs", [("tip_error_mm",), ("tip_error_mm", "tip_gap_mm"),
+                                     ("theta2_error_deg", "depth_error_mm"),
+                                     ("visible_centre_error_mm", "tip_error_mm")])
+def test_one_source_linear_probability_counts_the_same_draws(outputs):
+    """With one source spread, the linear model's P(spec) from the interval of its draw
+    per target (sorted draws, bisection) equals the share of the surrogate draws whose
+    outputs meet the spec, computed draw by draw, over random linear models: sources
+    that barely act, act not at all on some targets, or decide every draw, and limits
+    that no draw, some or all of them meet."""
+    from types import SimpleNamespace
+
+    from errorlab.analyses import allocation as A
+    from errorlab.outputs import OUTPUT_NAMES
+
+    rng = np.random.default_rng(5)
+    t, f, k = 4, 6, len(OUTPUT_NAMES)
+    ev = object.__new__(A.Evaluator)
+    ev.g, ev._sorted = rng.standard_normal((3000, f)), {}
+    checked = 0
+    for trial in range(60):
+        jac = rng.normal(size=(t, k, f)) * 10.0 ** rng.uniform(-3, 0, size=(1, 1, f))
+        vjac = rng.normal(size=(2, t, 3, f)) * 10.0 ** rng.uniform(-3, 0, size=(1, 1, 1, f))
+        jac[1, :, 2], vjac[:, 1, :, 2] = 0.0, 0.0  # source 2 does not act on target 1
+        ev.lin = SimpleNamespace(jacobian=jac, mean=rng.normal(scale=0.3, size=(t, k)),
+                                 vector_jacobian=vjac,
+                                 vector_nominal=rng.normal(scale=0.3, size=(2, t, 3)))
+        spec = A.Spec(outputs, tuple(rng.uniform(0.3, 2.0, size=len(outputs))), 0.9)
+        src = trial % f
+        sd = np.zeros(f)
+        # the draw's effect on the outputs about their limits, 1/5 to 5 times
+        effect = max(np.abs(jac[:, :, src]).max(), np.abs(vjac[:, :, :, src]).max())
+        sd[src] = spec.limits[0] / effect * 10.0 ** rng.uniform(-0.7, 0.7)
+        fast = ev._one_source_probability(spec, src, sd[src])
+        slow = ev._surrogate_probability(spec, sd, np.array([src]))
+        assert fast == slow, (trial, fast, slow)
+        checked += 0.0 < slow < 1.0
+    assert checked >= 20  # a third of the cases or more are decided by the limits, not trivially
+
+
 def test_conditional_tolerance_by_hand(held):
     tight, loose, combined = held["specs"]
     # |theta2| <= 1 at 95 % needs an SD of 1/1.96 = 0.51 deg; the other source alone

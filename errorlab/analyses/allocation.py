@@ -86,10 +86,26 @@ class Evaluator:
         self.base_sd = np.array([problem.distributions[n].sd_equivalent for n in self.names])
         self.full_sd = np.zeros(len(PERTURBATION_FIELDS))
         self.full_sd[self.cols] = self.base_sd
+        self._dev = None  # x0's deviations from the centres (``_x``)
+        self._sorted: dict = {}  # field -> its surrogate draws, sorted
+        self._all_columns = np.array_equal(self.cols, np.arange(len(PERTURBATION_FIELDS)))
 
     def _x(self, scales, x0):
-        x = np.array(x0)
-        x[:, self.cols] = self.centre + scales * (x0[:, self.cols] - self.centre)
+        """x0 with the sources' deviations from their centres scaled: centre + scales
+        (x0 - centre). The deviations of the study's own draws are computed once (the
+        search scales them hundreds of times; the copy and the column gather were a
+        sixth of a verification run)."""
+        if x0 is self.x0:
+            if self._dev is None:
+                self._dev = x0[:, self.cols] - self.centre
+            dev = self._dev
+        else:
+            dev = x0[:, self.cols] - self.centre
+        scaled = self.centre + scales * dev
+        if self._all_columns:  # every field a random source: nothing to copy
+            return scaled
+        x = x0.copy()
+        x[:, self.cols] = scaled
         return x
 
     def outputs(self, scales, x0=None) -> np.ndarray:
@@ -124,8 +140,16 @@ class Evaluator:
                              (np.abs(mu) <= lim).astype(float))
             return float(p.min())
         # Only the sources with a spread enter the products: the others would add exact
-        # zeros. A one-source search (most calls) then multiplies one column, not F.
+        # zeros.
         nz = np.flatnonzero(sd)
+        if len(nz) == 1:  # a one-source search (most calls): intervals of one draw
+            return self._one_source_probability(spec, int(nz[0]), float(sd[nz[0]]))
+        return self._surrogate_probability(spec, sd, nz)
+
+    def _surrogate_probability(self, spec: Spec, sd, nz) -> float:
+        """Worst-target share of the surrogate draws of the sources ``nz`` (SDs ``sd``)
+        whose linear-model outputs meet the spec."""
+        lin = self.lin
         dx = self.g[:, nz] * sd[nz]  # (n, m)
         ok = np.ones((dx.shape[0], lin.jacobian.shape[0]), dtype=bool)
         for o, lim in zip(spec.outputs, spec.limits, strict=True):
@@ -143,6 +167,65 @@ class Evaluator:
                 y = lin.mean[None, :, k] + dx @ lin.jacobian[:, k, nz].T
                 ok &= np.abs(y) <= lim
         return float((np.count_nonzero(ok, axis=0) / ok.shape[0]).min())
+
+    def _one_source_probability(self, spec: Spec, f: int, sd: float) -> float:
+        """``linear_probability`` with one source (field f, SD sd) spread: every output
+        is then affine in its one surrogate draw g, y = b + g a, so the spec holds for g
+        in an interval per target (|y| <= L, or |b + g a|^2 <= L^2 for a norm: a
+        quadratic in g). P is the share of the sorted draws inside it, found by bisection
+        of the sorted column, instead of the outputs of every draw. It differs from
+        evaluating them only for a draw within rounding of an interval's end
+        (tests/test_analyses.py checks the two against each other)."""
+        lin = self.lin
+        t = lin.jacobian.shape[0]
+        lo, hi = np.full(t, -np.inf), np.full(t, np.inf)
+        for o, lim in zip(spec.outputs, spec.limits, strict=True):
+            if o in NORMS:
+                a = sd * lin.vector_jacobian[NORMS.index(o)][:, :, f]  # (T, 3)
+                b = lin.vector_nominal[NORMS.index(o)]
+                l, h = _quadratic_interval(np.sum(a * a, axis=1), np.sum(a * b, axis=1),
+                                           np.sum(b * b, axis=1) - lim * lim)
+            else:
+                k = index(o)
+                l, h = _affine_interval(sd * lin.jacobian[:, k, f], lin.mean[:, k], lim)
+            lo, hi = np.maximum(lo, l), np.minimum(hi, h)
+        g = self._sorted_draws(f)
+        inside = np.searchsorted(g, hi, side="right") - np.searchsorted(g, lo, side="left")
+        return float((np.where(lo <= hi, inside, 0) / len(g)).min())
+
+    def _sorted_draws(self, f: int) -> np.ndarray:
+        """The surrogate draws of field f, sorted (once per field)."""
+        if f not in self._sorted:
+            self._sorted[f] = np.sort(self.g[:, f])
+        return self._sorted[f]
+
+
+def _affine_interval(a, b, lim):
+    """Per entry, the interval of g with |b + g a| <= lim ((-inf, inf) or empty (inf,
+    -inf) where a = 0)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e1, e2 = (-lim - b) / a, (lim - b) / a
+    flat = a == 0
+    inside = np.abs(b) <= lim
+    lo = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(e1, e2))
+    hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(e1, e2))
+    return lo, hi
+
+
+def _quadratic_interval(a2, ab, c):
+    """Per entry, the interval of g with a2 g^2 + 2 ab g + c <= 0 for a2 >= 0 (empty as
+    (inf, -inf)); the roots in the form that does not cancel."""
+    disc = ab * ab - a2 * c
+    root = np.sqrt(np.maximum(disc, 0.0))
+    q = -(ab + np.where(ab >= 0, root, -root))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = q / a2
+        r2 = np.where(q == 0, r1, c / q)  # q = 0: the double root g = 0
+    flat = a2 == 0  # then ab = 0 too: all draws pass, or none
+    lo = np.where(flat, np.where(c <= 0, -np.inf, np.inf), np.minimum(r1, r2))
+    hi = np.where(flat, np.where(c <= 0, np.inf, -np.inf), np.maximum(r1, r2))
+    none = ~flat & (disc < 0)
+    return np.where(none, np.inf, lo), np.where(none, -np.inf, hi)
 
 
 def pass_count(spec: Spec, outs: np.ndarray) -> tuple[int, int]:
