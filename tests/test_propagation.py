@@ -303,3 +303,48 @@ def test_the_convergence_runs_use_the_run_s_programs_and_equal_separate_runs(pro
         want = run_montecarlo(problem, n, seed=3, sampler=sampler,
                               chunk_size=chunk).pooled["mean"]
         np.testing.assert_allclose(means[n], want, rtol=1e-12, atol=1e-15)
+
+
+def test_draws_in_a_shared_layout_equal_each_problems_own_bit_for_bit():
+    """A variant's draws through the layout of every part of its study (its parameters
+    as arrays, the sources random only elsewhere replaced by their fixed values) equal
+    ``Draws.from_normal`` of its own distributions compiled with them as constants, bit
+    for bit, for every kind of marginal; and the parts then share one compiled draws
+    program (the layout is the program's only static argument)."""
+    import dataclasses
+
+    import jax
+
+    from errorlab.propagate.montecarlo import draw_blocks, normal_draws
+    from errorlab.propagate.problem import shared_draw_columns
+
+    scenario = make_scenario(TARGETS, [180, 0])
+    parts = [dict(SMALL),
+             {**SMALL, "eye_tilt_x_deg": uniform(-0.1, 0.1),
+              "target_theta_deg": Distribution("normal", mean=1.65, sd=0.5),
+              "eye_radius_mm": Distribution("fixed", value=0.3)},
+             {**SMALL, "kappa_deg": Distribution("truncnormal", mean=0.5, sd=1.0, low=-1.0,
+                                                    high=2.5),
+              "trocar_roll_deg": normal(0.0), "robot_alignment_z_deg": normal(2.4)}]
+    columns = shared_draw_columns(parts)
+    assert [n for n, _, _ in columns] == [n for n in PERTURBATION_FIELDS
+                                       if any(p.get(n) is not None and p[n].random
+                                              for p in parts)]
+    ids = jnp.arange(3, 6)
+    layouts = set()
+    for dists in parts:
+        shared = Problem(scenario, dists, draw_columns=columns).draws
+        own = dataclasses.replace(shared, columns=None)
+        const = jax.jit(lambda b, s, d=own: d.from_normal(normal_draws(d.names, s, b)))
+        want = np.asarray(const(ids, 7))
+        got = np.asarray(draw_blocks(shared, ids, 7))
+        assert got.tobytes() == want.tobytes()
+        assert np.asarray(draw_blocks(own, ids, 7)).tobytes() == want.tobytes()
+        layouts.add(shared.layout)
+    assert len(layouts) == 1
+    # no shared layout where the sources are correlated or a source has two kinds
+    assert shared_draw_columns(parts, Correlation(("trocar_roll_deg", "trocar_yaw_deg"),
+                                                  np.array([[1, 0.5], [0.5, 1]]))) is None
+    assert shared_draw_columns([SMALL, {**SMALL, "eye_radius_mm": uniform(-1, 1)}]) is None
+    with pytest.raises(ValueError, match="draw_columns"):
+        Problem(scenario, parts[2], draw_columns=shared_draw_columns(parts[:2]))

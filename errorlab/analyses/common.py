@@ -90,11 +90,13 @@ class Header(NamedTuple):
     nominal_plan: NominalPlan
 
 
-def problem_of(study: Study, sources: dict | None = None) -> Problem:
-    """The study's propagation problem (``sources``: a variant's source specs)."""
+def problem_of(study: Study, sources: dict | None = None,
+               draw_columns: tuple | None = None) -> Problem:
+    """The study's propagation problem (``sources``: a variant's source specs;
+    ``draw_columns``: ``Problem.draw_columns``)."""
     specs = study.sources if sources is None else sources
     return Problem(study.scenario, {n: s.distribution for n, s in specs.items()},
-                   study.correlation)
+                   study.correlation, draw_columns)
 
 
 def plan_summary(study: Study) -> NominalPlan:

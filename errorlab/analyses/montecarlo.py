@@ -22,6 +22,7 @@ from ..propagate.chunks import BLOCK
 from ..propagate.experiment import simulate_experiment, simulate_experiment_ahead
 from ..propagate.linear import linearise, linearise_ahead
 from ..propagate.montecarlo import ChunkSource, MonteCarloResult, run_montecarlo
+from ..propagate.problem import shared_draw_columns
 from ..propagate.qmc import unit_samples
 from ..report import sections
 from ..schema import Choice, Integer, Number, as_table, check_table, reject, unknown_key
@@ -173,9 +174,20 @@ def estimate(study: Study) -> Cost:
 
 # --- run -------------------------------------------------------------------------------------
 
+def problem_of(study: Study, sources: dict | None = None):
+    """``common.problem_of``, its draws laid out for the study and all its variants
+    (``propagate.problem.shared_draw_columns``): the variants' runs and simulated
+    experiments use the base run's compiled draws, not one program each (the same
+    numbers; two programs fewer to compile or load per variant)."""
+    parts = [study.sources] + [v.sources for v in study.config.variants.values()]
+    columns = shared_draw_columns([{n: s.distribution for n, s in p.items()} for p in parts],
+                                  study.correlation)
+    return common.problem_of(study, sources, draw_columns=columns)
+
+
 def run_sources(study: Study, sources: dict, progress: bool) -> MonteCarloResult:
     analysis = study.analysis
-    return run_montecarlo(common.problem_of(study, sources), analysis["samples"], analysis["seed"],
+    return run_montecarlo(problem_of(study, sources), analysis["samples"], analysis["seed"],
                           sampler=analysis["sampler"], chunk_size=analysis["chunk_size"],
                           thresholds=analysis["thresholds"], quantiles=analysis["quantiles"],
                           keep_samples=analysis["keep_samples"] and sources is study.sources,
@@ -186,7 +198,7 @@ def run(study: Study, progress: bool = False) -> Result:
     analysis, cfg = study.analysis, study.config
     programs_ahead(study)
     mc = run_sources(study, study.sources, progress)
-    lin = linearise(common.problem_of(study)) if analysis["compare_linear"] else None
+    lin = linearise(problem_of(study)) if analysis["compare_linear"] else None
     outputs = common.output_stats(study, mc, lin)
     cmp = experiment_comparison(study, cfg.compare, study.sources, outputs, "base")
     comparisons = [cmp] if cmp is not None else []
@@ -217,11 +229,11 @@ def programs_ahead(study: Study) -> None:
     programs, so the same numbers). A cold run's compilations then overlap."""
     analysis, cfg = study.analysis, study.config
     if analysis["compare_linear"]:
-        linearise_ahead(common.problem_of(study))
+        linearise_ahead(problem_of(study))
     parts = [(cfg.compare, study.sources)]
     parts += [(v.experiment, v.sources) for v in cfg.variants.values()]
     for i, (experiment, sources) in enumerate(parts):
-        problem = common.problem_of(study, sources)
+        problem = problem_of(study, sources)
         if i:  # the variant's own run
             ChunkSource(problem, analysis["samples"], analysis["seed"], analysis["sampler"],
                         analysis["chunk_size"]).ahead()
@@ -239,7 +251,7 @@ def experiment_comparison(study: Study, experiment: str | None, sources: dict, o
     if experiment is None:
         return None
     design = study.config.design
-    problem = common.problem_of(study, sources)
+    problem = problem_of(study, sources)
     trials = design.get("trials") or MEASURED[experiment].trials
     draws = simulate_experiment(problem, {n: s.scope for n, s in sources.items()}, trials,
                                 design.get("replications", 4000),
@@ -259,7 +271,7 @@ def convergence_study(study: Study) -> list:
     first N samples of its seed's sequence, so one repeat's runs of every N are the
     prefixes of one run of the largest N; the Latin hypercubes (one design per N) of a
     repeat share its chunks."""
-    problem, seed = common.problem_of(study), study.analysis["seed"]
+    problem, seed = problem_of(study), study.analysis["seed"]
     chunk = study.analysis["chunk_size"]
     ref = run_montecarlo(problem, CONVERGENCE_REFERENCE, seed=10_000 + seed, sampler="sobol",
                          chunk_size=chunk).pooled["mean"]

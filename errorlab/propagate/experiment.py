@@ -23,16 +23,21 @@ import numpy as np
 
 from ..outputs import OUTPUT_NAMES
 from ..traced import cached
-from .problem import Draws, Problem
+from .problem import Draws, Problem, layout_from_normal
+
+# One compiled program per draws layout and shape (``problem.layout_from_normal``: a
+# study's variants share one), kept traced on disk: op by op, the marginals and the
+# copula cost 0.1 s per variant of a study in every run.
+_from_normal = cached(layout_from_normal, "experiment_draws", static_argnums=(0,))
 
 
-def _normals_to_perturbations(draws: Draws, z):
-    return draws.from_normal(z)
-
-
-# One compiled program per Draws and shape, kept traced on disk: op by op, the marginals
-# and the copula cost 0.1 s per variant of a study in every run.
-_from_normal = cached(_normals_to_perturbations, "experiment_draws", static_argnums=(0,))
+def _in_layout(draws: Draws, z: np.ndarray) -> np.ndarray:
+    """(n, d) normals of the random sources -> (n, layout columns): zeros in the columns
+    of sources that are not random here (their fixed values replace them)."""
+    names = draws.layout.names
+    out = np.zeros(z.shape[:-1] + (len(names),))
+    out[..., [names.index(n) for n in draws.names]] = z
+    return out
 
 
 class ExperimentDraws(NamedTuple):
@@ -62,15 +67,18 @@ def simulate_experiment(problem: Problem, scopes: dict, trials: int, replication
     t = int(np.asarray(problem.scenario.targets_deg).shape[0])
     rng = np.random.default_rng(seed)
     z = scoped_normals(problem.random_names, scopes, replications, trials, t, rng)
-    x = np.asarray(_from_normal(problem.draws, jnp.asarray(z.reshape(-1, z.shape[-1]))))
+    draws = problem.draws
+    x = np.asarray(_from_normal(draws.layout, draws.params(),
+                                jnp.asarray(_in_layout(draws, z.reshape(-1, z.shape[-1])))))
     return experiment_statistics(problem, x, replications, trials, chunk_size)
 
 
 def simulate_experiment_ahead(problem: Problem, trials: int, replications: int) -> None:
     """Make ``simulate_experiment``'s draws program ready in the background (``traced``)."""
     t = int(np.asarray(problem.scenario.targets_deg).shape[0])
-    _from_normal.ahead(problem.draws,
-                       jnp.zeros((replications * trials * t, len(problem.random_names))))
+    draws = problem.draws
+    _from_normal.ahead(draws.layout, draws.params(),
+                       jnp.zeros((replications * trials * t, len(draws.layout.columns))))
 
 
 def experiment_statistics(problem: Problem, x: np.ndarray, replications: int, trials: int,

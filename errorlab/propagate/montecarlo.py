@@ -31,7 +31,7 @@ from ..traced import cached
 from . import stats
 from .chunks import BLOCK, model_rows
 from .philox import block_normals, seed_key
-from .problem import Draws, Problem
+from .problem import DrawLayout, DrawParams, Draws, Problem, layout_from_normal
 from .qmc import unit_samples
 from .reduce import ChunkReducer
 
@@ -64,24 +64,26 @@ def normal_draws(names, seed, block_ids):
     return block_normals(seed_key(seed), block_ids, ids, BLOCK)
 
 
-def _draw_blocks(draws: Draws, block_ids, seed):
-    return draws.from_normal(normal_draws(draws.names, seed, block_ids))
+def _draw_blocks(layout: DrawLayout, params: DrawParams, block_ids, seed):
+    return layout_from_normal(layout, params, normal_draws(layout.names, seed, block_ids))
 
 
 def _draw_unit(draws: Draws, u):
     return draws.from_unit(u)
 
 
-# Compiled once per ``Draws`` (equal distributions share a program), and kept traced on
-# disk (errorlab.traced): a study's variants each have their own draws, and tracing the
-# generator and the marginals again cost 0.1 s per variant in every warm run.
+# Compiled once per ``DrawLayout`` (the sources drawn and their kinds; their parameters
+# are arguments, so a study's variants share one program: ``Problem.draw_columns``), and
+# kept traced on disk (errorlab.traced): tracing the generator and the marginals again
+# cost 0.1 s per variant in every warm run. The unit-cube draws (QMC) are compiled per
+# ``Draws``.
 _draw_blocks_cached = cached(_draw_blocks, "draw_blocks", static_argnums=(0,))
 _draw_unit_cached = cached(_draw_unit, "draw_unit", static_argnums=(0,))
 
 
 def draw_blocks(draws: Draws, block_ids, seed):
     """The perturbation vectors of whole blocks of a random-sampler run."""
-    return _draw_blocks_cached(draws, block_ids, seed)
+    return _draw_blocks_cached(draws.layout, draws.params(), block_ids, seed)
 
 
 def draw_unit(draws: Draws, u):
@@ -151,7 +153,9 @@ class ChunkSource:
         """Make a random-sampler run's draws program ready in the background
         (``traced``); the model's is shared by every run of the problem's scenario."""
         if self.sampler == "random":
-            _draw_blocks_cached.ahead(self.problem.draws, self._input(0), self.seed)
+            draws = self.problem.draws
+            _draw_blocks_cached.ahead(draws.layout, draws.params(), self._input(0),
+                                      self.seed)
 
     def perturbations_at(self, start: int):
         """The chunk's (chunk, S) perturbation vectors alone (the draws' program)."""

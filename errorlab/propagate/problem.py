@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtri
 
+from ..model.fastmath import ndtr
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import Scenario, nominal_plan, simulate
 from ..sources import Correlation, Distribution, check_correlation, get_source
@@ -61,6 +62,96 @@ def evaluate_scenario(scenario: Scenario, nominal_index, x) -> Evaluation:
     return Evaluation(outs, flags)
 
 
+class DrawLayout(NamedTuple):
+    """The columns of compiled draws, ((source, kind, constant), ...) in registry order
+    (``layout_column``), and the copula's Cholesky rows (None: independent). Hashable:
+    a static argument."""
+
+    columns: tuple
+    cholesky: tuple | None
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(n for n, _, _ in self.columns)
+
+
+def layout_column(name: str, dist: Distribution) -> tuple:
+    """(name, kind, constant) of a random source's column: a truncated normal is kept
+    whole as a constant of the program, since XLA folds its bounds' normal CDFs at
+    compile time, which an argument's would not be (its draws would differ from the
+    constant program's by about 1e-13 relative); the other kinds' parameters are
+    arguments (``DrawParams``)."""
+    return (name, dist.kind, dist if dist.kind == "truncnormal" else None)
+
+
+class DrawParams(NamedTuple):
+    """Arrays a compiled draws program takes: per column of its ``DrawLayout`` the
+    marginal's mean, sd, low, high and whether the source is random in this problem;
+    per perturbation field the value it has where it is not random."""
+
+    mean: np.ndarray
+    sd: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    random: np.ndarray  # bool
+    fixed: np.ndarray  # (F,)
+
+
+# the parameters of a column whose source is not random in a problem: any valid ones
+_PLACEHOLDER = {"normal": Distribution("normal", sd=1.0),
+                "uniform": Distribution("uniform", low=0.0, high=1.0),
+                "truncnormal": Distribution("uniform", low=0.0, high=1.0)}
+
+
+def _marginal(column: tuple, p: DrawParams, j: int, z):
+    """``Distribution.from_normal`` of column j, its parameters from p (the same
+    operations in the same order, so the same numbers)."""
+    _, kind, constant = column
+    if constant is not None:
+        return constant.from_normal(z)
+    if kind == "normal":
+        return p.mean[j] + p.sd[j] * z
+    return p.low[j] + (p.high[j] - p.low[j]) * ndtr(z)  # uniform
+
+
+def layout_from_normal(layout: DrawLayout, params: DrawParams, z):
+    """(n, len(layout.columns)) standard normals -> (n, F) perturbation vectors: what
+    ``Draws.from_normal`` computes, with the distributions' parameters as arrays, so
+    that problems whose draws share a layout (a study's variants) share one compiled
+    program. A column whose source is not random in the problem gives its field's fixed
+    value."""
+    z = jnp.asarray(z)
+    if layout.cholesky is not None:
+        z = z @ jnp.asarray(np.array(layout.cholesky)).T
+    column = {name: j for j, name in enumerate(layout.names)}
+    cols = []
+    for i, n in enumerate(PERTURBATION_FIELDS):
+        if n in column:
+            j = column[n]
+            drawn = _marginal(layout.columns[j], params, j, z[..., j])
+            cols.append(jnp.where(params.random[j], drawn, params.fixed[i]))
+        else:
+            cols.append(jnp.broadcast_to(params.fixed[i], z.shape[:-1]))
+    # Materialised, as in ``Draws.from_normal``.
+    return jax.lax.optimization_barrier(jnp.stack(cols, axis=-1))
+
+
+def shared_draw_columns(parts, correlation=None) -> tuple | None:
+    """The ``Problem.draw_columns`` of problems with these distributions ({source:
+    Distribution} each: a study's and its variants'): their random sources'
+    ``layout_column``, in registry order. None where they share no draws program: one
+    part, a correlation (its Cholesky factor is a constant of the program), or a source
+    that is of two kinds, or a truncated normal of two shapes (a constant)."""
+    if correlation is not None or len(parts) < 2:
+        return None
+    columns: dict = {}
+    for dists in parts:
+        for n, d in dists.items():
+            if d.random and columns.setdefault(n, layout_column(n, d)) != layout_column(n, d):
+                return None
+    return tuple(columns[n] for n in PERTURBATION_FIELDS if n in columns)
+
+
 # Module-level, so every problem with a scenario of the same structure (static fields,
 # shapes) shares one compiled model: the distributions only enter the draws.
 evaluate_jit = cached(evaluate_scenario, "evaluate")
@@ -76,10 +167,32 @@ class Draws:
     random: tuple  # ((name, Distribution), ...) in registry order
     fixed: tuple  # (value per registry source; 0 where not named)
     cholesky: tuple | None  # rows of the lower Cholesky factor over the random sources
+    # The columns of the compiled draws (``layout``, ``DrawLayout.columns``): the random
+    # sources of every part of a study (its variants'), so that the parts share one
+    # compiled program. None: this problem's random sources.
+    columns: tuple | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(n for n, _ in self.random)
+
+    @property
+    def layout(self) -> DrawLayout:
+        """The static half of the compiled draws (``layout_from_normal``)."""
+        columns = self.columns if self.columns is not None else tuple(
+            layout_column(n, d) for n, d in self.random)
+        return DrawLayout(columns, self.cholesky)
+
+    def params(self) -> DrawParams:
+        """The dynamic half: each column's parameters (placeholders where the column's
+        source is not random in this problem: its field's fixed value replaces it)."""
+        dist = dict(self.random)
+        columns = self.layout.columns
+        cols = [dist.get(n, _PLACEHOLDER[kind]) for n, kind, _ in columns]
+        return DrawParams(*(np.array([getattr(d, a) for d in cols], dtype=float)
+                            for a in ("mean", "sd", "low", "high")),
+                          np.array([n in dist for n, _, _ in columns], dtype=bool),
+                          np.array(self.fixed, dtype=float))
 
     def from_normal(self, z):
         """(n, d) independent standard normals -> (n, F) perturbation vectors."""
@@ -110,6 +223,9 @@ class Problem:
     scenario: Scenario
     distributions: dict
     correlation: Correlation | None = None
+    # The columns of the compiled draws (``Draws.columns``): ``draw_columns`` of every
+    # part of a study, so that its variants share one draws program. None: its own.
+    draw_columns: tuple | None = None
     nominal_trocar: int = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -123,6 +239,11 @@ class Problem:
                 if n not in self.random_names:
                     raise ValueError(f"correlated source {n!r} has no random distribution "
                                      "(allowed: sources with sd > 0 or a range)")
+        if self.draw_columns is not None:
+            own = [layout_column(n, self.distributions[n]) for n in self.random_names]
+            if not all(c in self.draw_columns for c in own) or self.correlation is not None:
+                raise ValueError("draw_columns must hold every random source with its kind, "
+                                 "and the sources must be uncorrelated")
         # The nominal trocar, once, outside any trace (the compiled nominal plan is shared
         # with nominal_plan()).
         object.__setattr__(self, "nominal_trocar",
@@ -161,7 +282,7 @@ class Problem:
             c[np.ix_(idx, idx)] = np.asarray(self.correlation.matrix, dtype=float)
             chol = tuple(map(tuple, np.linalg.cholesky(c)))
         return Draws(tuple((n, self.distributions[n]) for n in names),
-                     tuple(float(v) for v in fixed), chol)
+                     tuple(float(v) for v in fixed), chol, self.draw_columns)
 
     def perturbations_from_normal(self, z):
         """(n, d) independent standard normals -> (n, F) perturbation vectors."""
