@@ -194,22 +194,26 @@ def held():
 
 
 def test_the_search_runs_no_verification_twice(monkeypatch):
-    """A conditional search that has just counted a run's passes (the probability it
-    reports) takes the spec's verdict from those counts: no run of the full model on the
-    same scales and draws follows another (each is hundreds of model evaluations)."""
+    """No run of the full model on the study's draws repeats the scales of another
+    (each is hundreds of model evaluations): a conditional search that has just counted
+    a run's passes takes the spec's verdict from those counts, and the searches of
+    several specs, which run some scales again, take every spec's counts from the first
+    run of them."""
     from errorlab.analyses import allocation as A
 
     runs = []
     outputs = A.Evaluator.outputs
 
     def recorded(self, scales, x0=None):
-        runs.append((tuple(np.asarray(scales, dtype=float)), id(x0)))
+        own = x0 is None or x0 is self.x0
+        runs.append((tuple(np.asarray(scales, dtype=float)), "own" if own else id(x0)))
         return outputs(self, scales, x0)
 
     monkeypatch.setattr(A.Evaluator, "outputs", recorded)
     compute(parse_study(HELD))
-    assert len(runs) > 20
-    assert all(a != b for a, b in zip(runs, runs[1:], strict=False))
+    own = [r for r in runs if r[1] == "own"]
+    assert len(own) > 20 and len(runs) - len(own) >= 3  # the verifications on fresh draws
+    assert len(set(runs)) == len(runs)
 
 
 @pytest.mark.parametrize("cols", [[0, 3, 4, 9], list(range(12))])

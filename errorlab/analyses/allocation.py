@@ -66,8 +66,14 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 class Evaluator:
     """Full-model and linear-model P(spec) as functions of per-source scales."""
 
-    def __init__(self, problem: Problem, n: int, seed: int, lin, chunk: int):
+    def __init__(self, problem: Problem, n: int, seed: int, lin, chunk: int, specs=()):
         self.problem = problem
+        # The worst-target pass counts of every spec of the study (``specs``) for each
+        # set of scales run on the study's draws: the searches of several specs (their
+        # conditional searches and the sources they block) run the same scales again
+        # (tolerance_budget: 215 of 558 runs), and a run's counts do not change.
+        self.specs = tuple(specs)
+        self._counts: dict = {}
         self.chunk = chunk
         self.names = problem.random_names
         self.cols = np.array([PERTURBATION_FIELDS.index(n) for n in self.names])
@@ -114,8 +120,18 @@ class Evaluator:
         return self.problem.evaluate_rows(self._x(np.asarray(scales), x0), self.chunk).outputs
 
     def mc_pass(self, spec: Spec, scales, x0=None):
-        """(worst-target pass count, n) from the full model."""
-        return pass_count(spec, self.outputs(scales, x0))
+        """(worst-target pass count, n) from the full model (on the study's draws, or on
+        ``x0``), run once per set of scales and draws."""
+        x0 = self.x0 if x0 is None else x0
+        # keyed by the draws' identity too: the verifications' fresh draws (each spec's
+        # current budget is one run of them for all specs); the draws are kept
+        key = (id(x0), np.asarray(scales, dtype=float).tobytes())
+        counts = self._counts.get(key)
+        if counts is None or spec not in counts[1]:
+            outs = self.outputs(scales, x0)
+            counts = (x0, {sp: pass_count(sp, outs) for sp in (*self.specs, spec)})
+            self._counts[key] = counts
+        return counts[1][spec]
 
     def linear_probability(self, spec: Spec, scales) -> float:
         """Worst-target P(spec) under the linear model with SDs base_sd * scales."""

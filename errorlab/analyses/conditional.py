@@ -31,7 +31,6 @@ from .allocation import (
     bisect,
     mc_meets,
     meets,
-    pass_count,
     verify,
     wilson,
 )
@@ -162,20 +161,13 @@ def probability_curves(search: Search, specs, scales=CURVE_SCALES) -> Probabilit
     ev = search.ev
     m = len(search.names)
     prob = {sp.label: {} for sp in specs}
-    at_current = None
     for i, name in enumerate(search.names):
         rows = {sp.label: [] for sp in specs}
         for s in scales:
-            if s == 1.0 and at_current is not None:
-                outs = at_current
-            else:
-                x = np.ones(m)
-                x[i] = s
-                outs = ev.outputs(x)
-                if s == 1.0:
-                    at_current = outs
-            for sp in specs:
-                k, n = pass_count(sp, outs)
+            x = np.ones(m)
+            x[i] = s
+            for sp in specs:  # one run per scales: the counts of every spec (mc_pass)
+                k, n = ev.mc_pass(sp, x)
                 rows[sp.label].append(k / n)
         for sp in specs:
             prob[sp.label][name] = rows[sp.label]

@@ -232,9 +232,13 @@ def programs_ahead(study: Study) -> None:
         linearise_ahead(problem_of(study))
     parts = [(cfg.compare, study.sources)]
     parts += [(v.experiment, v.sources) for v in cfg.variants.values()]
+    base = problem_of(study).draws.layout
     for i, (experiment, sources) in enumerate(parts):
         problem = problem_of(study, sources)
-        if i:  # the variant's own run
+        # the variant's own run, unless it shares the base run's draws (``problem_of``),
+        # which the base run makes first: queued here, behind the linearisation, that
+        # program would keep the base run waiting
+        if i and problem.draws.layout != base:
             ChunkSource(problem, analysis["samples"], analysis["seed"], analysis["sampler"],
                         analysis["chunk_size"]).ahead()
         if experiment is not None:

@@ -219,7 +219,7 @@ def run(study: Study, progress: bool = False) -> Result:
                         progress)
     problem = common.problem_of(study)
     lin = mc.linear if mc.linear is not None else linearise(problem)
-    ev = A.Evaluator(problem, n, seed, lin, chunk)
+    ev = A.Evaluator(problem, n, seed, lin, chunk, cfg.specs)
     search = A.Search(ev, ev.names, [study.sources[nm].cost for nm in ev.names],
                       {nm: REGISTRY[nm].unit for nm in ev.names},
                       np.array([study.sources[nm].floor for nm in ev.names]))
