@@ -190,3 +190,52 @@ def test_a_report_that_fails_waits_for_its_figures_first(tmp_path, workers, monk
         writer.write_report(tmp_path, study, TR._header(study), None, {})
     assert (tmp_path / "figures" / "sent.png").is_file()
     assert (tmp_path / "figures" / "sent.pdf").is_file()
+
+
+def test_pdfs_embed_fonts_without_layout_tables_and_the_same_pages(tmp_path):
+    """With ``pdffonts.lean_subsetting`` (how errorlab writes PDFs) a figure's PDF has the
+    page content of matplotlib's own subsetting byte for byte, and its embedded font
+    the same glyphs (outlines, advance widths, characters) without the layout tables."""
+    import io
+    import re
+    import zlib
+
+    import matplotlib as mpl
+    from fontTools.ttLib import TTFont
+
+    from errorlab.report.figures import pdffonts
+    from errorlab.report.figures.style import STYLE, new_figure
+
+    assert pdffonts.available()  # else errorlab's PDFs are matplotlib's own (no test)
+
+    def pdf(lean):
+        fig = new_figure(3.5, 2.0)
+        ax = fig.add_subplot()
+        ax.plot([0, 1], [0, -1])
+        ax.set_xlabel("θ₂ error (deg) − AV Wa To ﬁ 10⁻³")
+        ax.set_title("tip_error_mm <= 0.5 mm: P = 93.8 %")
+        buf = io.BytesIO()
+        with mpl.rc_context({**STYLE, "pdf.compression": 0}), \
+                pdffonts.lean_subsetting(lean):
+            fig.savefig(buf, format="pdf", metadata={"Creator": None, "Producer": None,
+                                                     "CreationDate": None})
+        streams = re.findall(rb"stream\r?\n(.*?)\r?\nendstream", buf.getvalue(), re.S)
+        fonts = [TTFont(io.BytesIO(zlib.decompress(s) if s[:1] == b"x" else s))
+                 for s in streams if s[:4] in (b"\x00\x01\x00\x00", b"true")
+                 or s[:2] == b"x\x9c"]
+        return [s for s in streams if b" Tj" in s or b"TJ" in s], fonts
+
+    pages, fonts = pdf(True)
+    own_pages, own_fonts = pdf(False)
+    assert pages and pages == own_pages
+    assert len(fonts) == len(own_fonts) >= 1
+    for font, own in zip(fonts, own_fonts, strict=True):
+        assert not set(pdffonts.LAYOUT_TABLES) & set(font.keys())
+        assert set(pdffonts.LAYOUT_TABLES[:3]) <= set(own.keys())
+        glyphs = font.getGlyphOrder()
+        assert len(glyphs) > 10 and set(glyphs) <= set(own.getGlyphOrder())
+        for name in glyphs:
+            assert font["glyf"][name].getCoordinates(font["glyf"])[0] == \
+                own["glyf"][name].getCoordinates(own["glyf"])[0]
+            assert font["hmtx"][name] == own["hmtx"][name]
+        assert font.getBestCmap().items() <= own.getBestCmap().items()

@@ -19,6 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ...outputs import BY_NAME, axis_label
+from .pdffonts import lean_subsetting
 
 COLUMN_WIDTH_IN = 3.5
 FULL_WIDTH_IN = 6.8  # the report's content width (figures shown at full width)
@@ -128,8 +129,9 @@ def write_figure_files(fig: Figure, path_stem: Path, pad_inches: float = 0.03) -
         # laying out and drawing the figure twice more.
         bbox = fig.get_tightbbox(fig.canvas.get_renderer()).padded(pad_inches)
         fig.set_layout_engine("none")
-        fig.savefig(pdf, bbox_inches=bbox,
-                    metadata={"Creator": None, "Producer": None, "CreationDate": None})
+        with lean_subsetting():  # the same pages, the fonts without layout tables
+            fig.savefig(pdf, bbox_inches=bbox,
+                        metadata={"Creator": None, "Producer": None, "CreationDate": None})
     return [png, pdf]
 
 
