@@ -280,6 +280,25 @@ def test_one_source_linear_probability_counts_the_same_draws(outputs):
     assert checked >= 20  # a third of the cases or more are decided by the limits, not trivially
 
 
+def test_the_searchs_model_of_the_bounded_outputs_equals_the_whole_model(held):
+    """The tolerance search runs a program of the outputs its specs bound alone
+    (``Problem.evaluate_columns``: XLA leaves out the rest); on the study's rows they
+    equal the whole model's, bit for bit (the held study's programs, compiled by its
+    fixture)."""
+    from errorlab.analyses import allocation as A
+    from errorlab.analyses.common import problem_of
+    from errorlab.propagate.montecarlo import perturbation_samples
+
+    study = parse_study(HELD)
+    columns = A.spec_columns(study.config.specs)
+    assert len(columns) == 2
+    problem = problem_of(study)
+    x = perturbation_samples(problem, 8192, 4, chunk_size=8192)
+    got = problem.evaluate_columns(x, 8192, columns)
+    want = problem.evaluate_rows(x, 8192).outputs[..., list(columns)]
+    assert got.shape == want.shape and got.tobytes() == np.ascontiguousarray(want).tobytes()
+
+
 def test_conditional_tolerance_by_hand(held):
     tight, loose, combined = held["specs"]
     # |theta2| <= 1 at 95 % needs an SD of 1/1.96 = 0.51 deg; the other source alone

@@ -35,7 +35,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..model.scene import PERTURBATION_FIELDS
-from ..outputs import BY_NAME, index
+from ..outputs import BY_NAME, OUTPUT_NAMES, index
 from ..propagate.linear import NORMS, source_covariance
 from ..propagate.montecarlo import perturbation_samples
 from ..propagate.problem import Problem
@@ -52,6 +52,11 @@ class Spec(NamedTuple):
                  else f"{o} <= {lim:g} {BY_NAME[o].unit}"
                  for o, lim in zip(self.outputs, self.limits, strict=True)]
         return " and ".join(parts) + f" with probability >= {self.probability:.0%}"
+
+
+def spec_columns(specs) -> tuple[int, ...]:
+    """The outputs the specs bound, as sorted indices into OUTPUT_NAMES."""
+    return tuple(sorted({index(o) for sp in specs for o in sp.outputs}))
 
 
 def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -74,6 +79,9 @@ class Evaluator:
         # (tolerance_budget: 215 of 558 runs), and a run's counts do not change.
         self.specs = tuple(specs)
         self._counts: dict = {}
+        # The outputs the specs bound: the full model's runs compute those alone
+        # (``Problem.evaluate_columns``). Without specs (a caller's own use): all.
+        self.columns = spec_columns(self.specs) or tuple(range(len(OUTPUT_NAMES)))
         self.chunk = chunk
         self.names = problem.random_names
         self.cols = np.array([PERTURBATION_FIELDS.index(n) for n in self.names])
@@ -115,9 +123,11 @@ class Evaluator:
         return x
 
     def outputs(self, scales, x0=None) -> np.ndarray:
-        """(n, T, K) outputs of the full model with the sources' spreads scaled."""
+        """(n, T, len(columns)) outputs of the full model at ``columns`` with the
+        sources' spreads scaled."""
         x0 = self.x0 if x0 is None else x0
-        return self.problem.evaluate_rows(self._x(np.asarray(scales), x0), self.chunk).outputs
+        return self.problem.evaluate_columns(self._x(np.asarray(scales), x0), self.chunk,
+                                             self.columns)
 
     def mc_pass(self, spec: Spec, scales, x0=None):
         """(worst-target pass count, n) from the full model (on the study's draws, or on
@@ -129,7 +139,8 @@ class Evaluator:
         counts = self._counts.get(key)
         if counts is None or spec not in counts[1]:
             outs = self.outputs(scales, x0)
-            counts = (x0, {sp: pass_count(sp, outs) for sp in (*self.specs, spec)})
+            counts = (x0, {sp: pass_count(sp, outs, self.columns)
+                           for sp in (*self.specs, spec)})
             self._counts[key] = counts
         return counts[1][spec]
 
@@ -244,11 +255,13 @@ def _quadratic_interval(a2, ab, c):
     return np.where(none, np.inf, lo), np.where(none, -np.inf, hi)
 
 
-def pass_count(spec: Spec, outs: np.ndarray) -> tuple[int, int]:
-    """(worst-target count of samples that meet the spec, n) of outputs (n, T, K)."""
+def pass_count(spec: Spec, outs: np.ndarray, columns=None) -> tuple[int, int]:
+    """(worst-target count of samples that meet the spec, n) of outputs (n, T, K), or of
+    the outputs at ``columns`` (indices into OUTPUT_NAMES) alone."""
+    at = {c: j for j, c in enumerate(columns)} if columns is not None else None
     ok = np.ones(outs.shape[:2], dtype=bool)
     for o, lim in zip(spec.outputs, spec.limits, strict=True):
-        ok &= np.abs(outs[:, :, index(o)]) <= lim
+        ok &= np.abs(outs[:, :, index(o) if at is None else at[index(o)]]) <= lim
     return int(ok.sum(axis=0).min()), outs.shape[0]
 
 

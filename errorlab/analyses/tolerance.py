@@ -214,10 +214,12 @@ def run(study: Study, progress: bool = False) -> Result:
     # evaluate its padding (roll_near_fovea: 8192 samples in 16384-row calls, half the
     # study's time). The numbers do not depend on the chunk size (propagate.montecarlo).
     chunk = -(-min(int(analysis["chunk_size"]), n) // BLOCK) * BLOCK
+    problem = common.problem_of(study)
+    # the search's program (the bounded outputs alone) compiled while the study runs
+    problem.evaluate_columns_ahead(chunk, A.spec_columns(cfg.specs))
     mc = montecarlo.run(dataclasses.replace(study, config=cfg.mc,
                                             analysis={**analysis, "chunk_size": chunk}),
                         progress)
-    problem = common.problem_of(study)
     lin = mc.linear if mc.linear is not None else linearise(problem)
     ev = A.Evaluator(problem, n, seed, lin, chunk, cfg.specs)
     search = A.Search(ev, ev.names, [study.sources[nm].cost for nm in ev.names],

@@ -312,17 +312,56 @@ class Problem:
         return Evaluation(*map_rows(evaluate_rows_task, (self.scenario, self.nominal_trocar),
                                     np.asarray(x), model_rows(chunk_size)))
 
+    def evaluate_columns(self, x, chunk_size: int, columns: tuple) -> np.ndarray:
+        """(n, T, len(columns)) outputs at ``columns`` (indices into OUTPUT_NAMES) of
+        many rows: ``evaluate_rows(x, chunk_size).outputs[..., columns]``, from a program
+        that computes those outputs alone (``evaluate_columns_jit``)."""
+        from .chunks import model_rows
+        from .executor import map_rows
+
+        return map_rows(evaluate_columns_task, (self.scenario, self.nominal_trocar,
+                                                tuple(int(c) for c in columns)),
+                        np.asarray(x), model_rows(chunk_size))
+
+    def evaluate_columns_ahead(self, chunk_size: int, columns: tuple) -> None:
+        """Make ``evaluate_columns``' program ready in the background (``traced``)."""
+        from .chunks import model_rows
+
+        x = _put_rows(np.zeros((model_rows(chunk_size), len(PERTURBATION_FIELDS))))
+        evaluate_columns_jit.ahead(self.scenario, jnp.int32(self.nominal_trocar), x,
+                                   tuple(int(c) for c in columns))
+
+
+def _evaluate_columns(scenario: Scenario, nominal_index, x, columns: tuple):
+    return evaluate_scenario(scenario, nominal_index, x).outputs[..., list(columns)]
+
+
+# The outputs at ``columns`` alone (indices into OUTPUT_NAMES, static): XLA leaves out
+# what none of them needs (the tip error alone: no solve of the command that truly
+# reaches the target, no flags), 35 % of a call of the whole model; the same numbers.
+evaluate_columns_jit = cached(_evaluate_columns, "evaluate_columns", static_argnums=(3,))
+
+
+def _put_rows(x):
+    """x committed to the devices as the Monte Carlo chunks are (``evaluate_rows_task``)."""
+    from ..devices import sharding_for
+
+    sharding = sharding_for(np.shape(x)[0])
+    return jax.device_put(x, sharding if sharding is not None else jax.devices()[0])
+
+
+def evaluate_columns_task(scenario: Scenario, nominal_trocar: int, columns: tuple, x):
+    """The outputs at ``columns`` of perturbation rows x (``Problem.evaluate_columns``'s
+    unit of work)."""
+    return evaluate_columns_jit(scenario, jnp.int32(nominal_trocar), _put_rows(x), columns)
+
 
 def evaluate_rows_task(scenario: Scenario, nominal_trocar: int, x) -> tuple:
     """(outputs, flags) of perturbation rows x: the unit of work ``evaluate_rows`` maps.
     The rows are split over the devices as the Monte Carlo chunks are, so both use one
     compiled program."""
-    from ..devices import sharding_for
-
-    sharding = sharding_for(np.shape(x)[0])
     # Committed to a device, as the Monte Carlo chunks (a compiled program's output) are:
     # with one device an uncommitted array is another call signature, and the model's
     # program (0.4-0.9 s to load) would be loaded a second time for the experiments.
-    ev = evaluate_jit(scenario, jnp.int32(nominal_trocar),
-                      jax.device_put(x, sharding if sharding is not None else jax.devices()[0]))
+    ev = evaluate_jit(scenario, jnp.int32(nominal_trocar), _put_rows(x))
     return ev.outputs, ev.flags
