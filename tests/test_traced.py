@@ -196,13 +196,23 @@ def test_a_failure_ahead_is_raised_by_the_call(folder):
     assert not traced._PENDING
 
 
-# slow: it compiles a study's four programs in shapes of its own (7-10 s of the cold
-# suite); the mechanism itself is tested above in the fast set
+# slow: it compiles a study's programs in shapes of its own (7-10 s of the cold suite per
+# case); the mechanism itself is tested above in the fast set
 @pytest.mark.slow
-def test_a_studys_programs_made_ahead_are_all_used(folder):
+@pytest.mark.parametrize("variant, targets, programs", [
+    # the variant shares the base run's draws layout: its run and both experiments use
+    # the base run's programs; ahead: the linearisation and the experiments' draws
+    ({"trocar_roll_deg": {"sd": 2.4}}, 5, 2),
+    # a source of another kind in the variant: no shared layout; ahead: the
+    # linearisation, the two experiments' draws and the variant's draws
+    ({"robot_alignment_z_deg": {"distribution": "uniform", "low": -1.5, "high": 1.5,
+                                "scope": "session"}}, 6, 4),
+], ids=["shared-draws", "own-draws"])
+def test_a_studys_programs_made_ahead_are_all_used(folder, variant, targets, programs):
     """programs_ahead (analyses/montecarlo.py) guesses the shapes of the linearisation,
     the simulated experiments and the variants' draws: every program it makes is one the
-    study then calls (a wrong guess would compile a program for nothing)."""
+    study then calls (a wrong guess would compile a program for nothing), and none that
+    the base run makes itself is queued."""
     from errorlab.runner import compute
     from errorlab.study import parse_study
 
@@ -213,20 +223,19 @@ def test_a_studys_programs_made_ahead_are_all_used(folder):
 
     study = parse_study({
         "study": {"kind": "montecarlo"},
-        # five targets and 1280-row chunks: shapes no other test compiles, so that this
-        # process holds none of the four programs yet
+        # five or six targets and 1280-row chunks: shapes no other test (or case)
+        # compiles, so that this process holds none of the programs yet
         "scenario": {"targets_deg": [[160, 80], [170, 100], [165, 90], [160, 100],
-                                     [170, 80]], "centre_deg": [165, 90]},
+                                     [170, 80], [168, 95]][:targets],
+                     "centre_deg": [165, 90]},
         "sources": {"joint_offset_theta2_deg": {"sd": 0.2, "scope": "target"},
                     "robot_alignment_z_deg": {"sd": 1.0, "scope": "session"}},
         "analysis": {"samples": 2048, "seed": 1, "compare_linear": True,
                      "chunk_size": 1280},
         "compare": {"experiment": "function5", "trials": 3, "replications": 100},
-        "variants": {"phantom": {"experiment": "silicon_phantom",
-                                 "sources": {"trocar_roll_deg": {"sd": 2.4}}}},
+        "variants": {"phantom": {"experiment": "silicon_phantom", "sources": variant}},
     })
     with mock.patch.object(traced, "_submit", traced_submit):
         compute(study)
-    # the linearisation, two experiments' draws, the variant's draws
-    assert len(made) == 4
+    assert len(set(made)) == programs
     assert not traced._PENDING, "made ahead and never called"
