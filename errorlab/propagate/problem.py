@@ -7,8 +7,12 @@ marginals and a Gaussian copula (``Draws``). Sources not named are fixed at zero
 outputs and flags are those of ``errorlab.outputs``, in its order.
 
 Compilation: the model is one module-level jit (``evaluate_jit``), shared by every
-problem whose scenario has the same structure; the draws are one module-level jit per
-``Draws`` (a hashable value: equal distributions share one compiled function).
+problem whose scenario has the same structure, and a program of some of its outputs
+alone (``evaluate_columns_jit``, the tolerance search's). The random draws are compiled
+per ``DrawLayout`` (the sources drawn and their kinds; the parameters are arguments:
+``layout_from_normal``), so a study's variants share one program
+(``Problem.draw_columns``); the unit-cube draws per ``Draws`` (a hashable value: equal
+distributions share one compiled function).
 """
 
 from __future__ import annotations
