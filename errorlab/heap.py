@@ -56,6 +56,7 @@ def release_programs() -> None:
     from . import traced
 
     traced.wait_ahead()  # a program still being made ahead would be kept
+    traced.drop_programs()
     jax.clear_caches()  # the executables go with their last reference: no gc pass
     release()
 

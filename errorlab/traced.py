@@ -26,6 +26,7 @@ import hashlib
 import importlib
 import json
 import os
+import re
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -82,7 +83,8 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
     whose ``repr`` shows their value) returning a pytree of arrays whose nodes are
     tuples, NamedTuples or errorlab's pytree dataclasses."""
     jitted = jax.jit(fun, static_argnums=static_argnums)
-    programs: dict = {}
+    programs: dict = {}  # key: jax.stages.Compiled
+    _HELD.append(programs)
 
     def key_of(args) -> tuple[str, list, object, tuple] | None:
         """(key, leaves, treedef, static), or None inside another transformation."""
@@ -97,10 +99,29 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
         return hashlib.sha256(key_text.encode()).hexdigest()[:32], leaves, treedef, static
 
     def prepare(folder, key, leaves, treedef, static):
-        # jit of the program's call: later calls take JAX's fast dispatch path
-        program = jax.jit(_load_or_export(folder / f"{name}-{key}.bin", fun, static_argnums,
-                                          static, treedef, leaves).call)
-        out = program(*leaves)  # compiled or loaded from the compilation cache
+        executable = folder / f"{name}-{key}-{_xla_digest()}.xla"
+        program = _load_executable(executable)
+        if program is not None:
+            try:
+                out = program(*leaves)
+            except jax.errors.JaxRuntimeError as error:
+                if "NOT_FOUND: Function" not in str(error):
+                    raise
+                # code missing from the file (one written from a loaded program, which
+                # _compile prevents): removed, and the program made again
+                import warnings
+
+                executable.unlink(missing_ok=True)
+                warnings.warn(f"{executable}: incomplete compiled program; removed, "
+                              "loading the program again", stacklevel=3)
+                program = None
+        if program is None:
+            exported = _load_or_export(folder / f"{name}-{key}.bin", fun, static_argnums,
+                                       static, treedef, leaves)
+            program, compiled_here = _compile(exported, f"{name}_{key}", leaves)
+            if compiled_here:  # else found in JAX's compilation cache (see _compile)
+                _store_executable(executable, program)
+            out = program(*leaves)
         heap.release()  # what loading it allocated and freed (errorlab.heap)
         programs[key] = program
         return out
@@ -173,6 +194,111 @@ def wait_ahead() -> None:
     with _LOCK:
         futures = list(_PENDING.values())
     concurrent.futures.wait(futures)
+
+
+# Every ``cached`` function's compiled programs, for ``drop_programs``.
+_HELD: list[dict] = []
+
+
+def drop_programs() -> None:
+    """Drop every compiled program the ``cached`` functions hold (``heap.release_programs``):
+    a later call loads its program again."""
+    for programs in _HELD:
+        programs.clear()
+
+
+# --- compiled programs on disk ------------------------------------------------------------
+# A program's compiled code is kept beside its traced program (``*.xla``), so that a later
+# run loads it without lowering the traced program (parsing it, about 40 ms for the
+# workflow) and without JAX's compilation cache, which hashes the lowered program to find
+# the same code (about 0.5 s of a warm paper_validation's 1.6 s of program loads). The
+# file's name carries what changes the compiled code and not the traced program: jaxlib's
+# version and the XLA flags (errorlab.devices sets some). It is read with pickle, like JAX's
+# own serialized executables: the cache folder is the user's own, as the compilation
+# cache is. A program that cannot be serialized (closed-over mutable state or constants
+# passed as arguments, which errorlab's programs have not) is loaded through the
+# compilation cache, as before.
+
+_COMPILED_HERE = threading.local()
+
+
+def _on_event(event: str, *args, **kwargs) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _COMPILED_HERE.hit = True
+
+
+@functools.cache
+def _listening() -> None:
+    jax.monitoring.register_event_listener(_on_event)
+
+
+def _compile(exported, module: str, leaves):
+    """``exported`` compiled for ``leaves`` (a ``jax.stages.Compiled``, called through
+    JAX's C++ dispatch path as a jit's later calls are), and whether it was compiled
+    here (False: JAX found it in its compilation cache). An executable loaded from that
+    cache cannot be serialized again whole (XLA's CPU client keeps no object code of a
+    loaded program: one written again fails with "Function ... not found"), so each
+    program's module is named after its key: a new program misses JAX's cache and is
+    compiled here. Only a program whose ``.xla`` file was removed while JAX's cache
+    entry stayed is found there."""
+    _listening()
+    named = functools.wraps(exported.call)(lambda *a: exported.call(*a))
+    named.__name__ = named.__qualname__ = re.sub(r"\W", "_", module)
+    _COMPILED_HERE.hit = False
+    compiled = jax.jit(named).lower(*leaves).compile()
+    return compiled, not _COMPILED_HERE.hit
+
+
+@functools.cache
+def _xla_digest() -> str:
+    import jaxlib
+
+    text = f"{jaxlib.__version__}|{os.environ.get('XLA_FLAGS', '')}"
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _store_executable(path: Path, compiled) -> None:
+    import pickle
+
+    from jax.experimental import serialize_executable
+
+    try:
+        data, in_tree, out_tree = serialize_executable.serialize(compiled)
+        devices = [d.id for d in compiled._executable._unloaded_executable.device_list]
+    except (ValueError, NotImplementedError, AttributeError):
+        return  # loaded through the compilation cache instead (above)
+    blob = pickle.dumps((in_tree, out_tree, data), protocol=pickle.HIGHEST_PROTOCOL)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp.write_bytes(json.dumps({"devices": devices}).encode() + b"\n" + blob)
+    tmp.replace(path)
+
+
+def _load_executable(path: Path):
+    """The compiled program kept at ``path``, or None: none kept, or an unreadable file,
+    which is removed (the program is then compiled, or loaded from JAX's compilation
+    cache, again)."""
+    import pickle
+
+    from jax.experimental import serialize_executable
+
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    try:
+        head, _, blob = data.partition(b"\n")
+        by_id = {d.id: d for d in jax.devices()}
+        devices = [by_id[i] for i in json.loads(head)["devices"]]
+        in_tree, out_tree, serialized = pickle.loads(blob)
+        return serialize_executable.deserialize_and_load(serialized, in_tree, out_tree,
+                                                         execution_devices=devices)
+    except Exception as error:  # a truncated or foreign file: errorlab's own, removed
+        import warnings
+
+        path.unlink(missing_ok=True)
+        warnings.warn(f"{path}: unreadable compiled program ({type(error).__name__}); "
+                      "removed, loading the program again", stacklevel=4)
+        return None
 
 
 def _arguments(static_argnums, static, dynamic):

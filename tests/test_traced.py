@@ -3,6 +3,7 @@ its key separates what changes the program; a damaged file is traced again, with
 warning; inside another transformation the function is traced as usual."""
 
 import dataclasses
+import uuid
 import warnings
 
 import jax
@@ -74,18 +75,62 @@ def test_key_separates_static_fields_shapes_and_dtypes(folder):
     np.testing.assert_array_equal(np.asarray(got), np.asarray(_cheap(scenario, 0, _x(8, seed=1))))
 
 
-def test_damaged_file_is_traced_again_with_a_warning(folder):
+@pytest.fixture
+def unseen():
+    """A program name no earlier test run used: JAX's compilation cache (the suite's,
+    kept between runs) has none of its programs, so they are compiled here."""
+    return f"cheap_{uuid.uuid4().hex[:12]}"
+
+
+@pytest.mark.parametrize("suffix, message", [(".bin", "unreadable traced program"),
+                                             (".xla", "unreadable compiled program")])
+def test_damaged_file_is_made_again_with_a_warning(folder, unseen, suffix, message):
     scenario, x = make_scenario(TARGETS_DEG), _x()
     want = np.asarray(_cheap(scenario, 0, x))
-    traced.cached(_cheap, "cheap_damaged")(scenario, jnp.int32(0), x)
-    (path,) = folder.glob("cheap_damaged-*.bin")
+    traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    (path,) = folder.glob(f"{unseen}-*{suffix}")
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
-    with pytest.warns(UserWarning, match="unreadable traced program"):
-        got = traced.cached(_cheap, "cheap_damaged")(scenario, jnp.int32(0), x)
+    if suffix == ".bin":  # the compiled program would be loaded without it
+        for compiled in folder.glob(f"{unseen}-*.xla"):
+            compiled.unlink()
+    with pytest.warns(UserWarning, match=message):
+        got = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
     np.testing.assert_array_equal(np.asarray(got), want)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # written again whole: read without a warning
-        traced.cached(_cheap, "cheap_damaged")(scenario, jnp.int32(0), x)
+        got = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    np.testing.assert_array_equal(np.asarray(got), want)
+
+
+def test_a_compiled_program_is_loaded_without_lowering(folder, unseen, monkeypatch):
+    """A program compiled here is kept as compiled code (``*.xla``); a fresh process's
+    call loads it, neither reading the traced program nor asking JAX's compilation
+    cache, and computes the same numbers bit for bit."""
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    first = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    assert len(list(folder.glob(f"{unseen}-*.xla"))) == 1
+
+    def refused(*args, **kwargs):
+        raise AssertionError("lowered again")
+
+    monkeypatch.setattr(traced, "_load_or_export", refused)
+    monkeypatch.setattr(traced, "_compile", refused)
+    got = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(first))
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(_cheap(scenario, 0, x)))
+
+
+def test_a_program_found_in_jaxs_cache_is_not_kept_as_code(folder, unseen):
+    """A program whose compiled file is gone while JAX's compilation cache still holds
+    it is loaded from that cache, with the same numbers, and not written again as
+    compiled code (XLA cannot serialize a loaded program whole, ``traced._compile``)."""
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    first = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    (path,) = folder.glob(f"{unseen}-*.xla")
+    path.unlink()
+    got = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(first))
+    assert not list(folder.glob(f"{unseen}-*.xla"))
 
 
 def test_inside_grad_and_without_a_cache_it_is_the_plain_function(folder, monkeypatch):
