@@ -142,6 +142,8 @@ def test_process_count(monkeypatch):
     monkeypatch.delenv(saving.ENV)
     monkeypatch.setattr(saving.os, "cpu_count", lambda: 1)
     assert saving.processes() == 0
+    monkeypatch.setattr(saving.os, "cpu_count", lambda: 2)
+    assert saving.processes() == 1  # and this process writes figures too
     monkeypatch.setattr(saving.os, "cpu_count", lambda: 16)
     assert saving.processes() == saving.MAX_PROCESSES
 
@@ -151,6 +153,60 @@ class _EndsItsProcessWhenDrawn(Artist):
 
     def draw(self, renderer):
         os._exit(3)
+
+
+class _DrawnOnceReleased(Artist):
+    """An artist that keeps the worker drawing it busy until a file exists."""
+
+    def __init__(self, release):
+        super().__init__()
+        self.release = release
+
+    def draw(self, renderer):
+        import time
+
+        for _ in range(200):  # at most 10 s
+            if self.release.exists():
+                return
+            time.sleep(0.05)
+
+
+def test_while_the_report_waits_this_process_writes_the_waiting_figures(tmp_path):
+    """One worker, busy with the first figure: the report, waiting for it, writes the
+    three figures no worker has taken itself, the same bytes as written here alone."""
+    import threading
+    import time
+
+    release = tmp_path / "release"
+    slow = _good_figure()
+    slow.add_artist(_DrawnOnceReleased(release))
+    # a pool of its own, not the module's two workers (parallel(0) leaves their block)
+    with saving.parallel(0), saving.parallel(1) as one:
+        def release_when_helped():
+            for _ in range(200):
+                if one.helped == 3:
+                    break
+                time.sleep(0.05)
+            release.touch()
+
+        page = Page(tmp_path / "shared", "t")
+        page.figure("slow", lambda: slow, "Slow.")
+        for i in range(3):
+            page.figure(f"fig{i}", _good_figure, "Good.")
+        threading.Thread(target=release_when_helped, daemon=True).start()
+        page.finish_figures()
+        assert one.helped == 3 and not page.warnings
+    with saving.parallel(0):
+        alone = Page(tmp_path / "alone", "t")
+        for i in range(3):
+            alone.figure(f"fig{i}", _good_figure, "Good.")
+        alone.finish_figures()
+    for i in range(3):
+        for suffix in (".png", ".pdf"):
+            name = f"figures/fig{i}{suffix}"
+            assert (tmp_path / "shared" / name).read_bytes() == \
+                (tmp_path / "alone" / name).read_bytes()
+    assert (tmp_path / "shared" / "figures" / "slow.png").is_file()
 
 
 def test_a_worker_that_dies_is_reported_not_waited_for_forever(tmp_path, workers,
@@ -239,3 +295,34 @@ def test_pdfs_embed_fonts_without_layout_tables_and_the_same_pages(tmp_path):
                 own["glyf"][name].getCoordinates(own["glyf"])[0]
             assert font["hmtx"][name] == own["hmtx"][name]
         assert font.getBestCmap().items() <= own.getBestCmap().items()
+
+
+def test_a_figure_is_drawn_once_per_file_after_its_layout(tmp_path, monkeypatch):
+    """``write_figure_files`` lays the figure out once (an unrendered draw, as savefig's
+    tight box needs) and renders it once per file: three draws, not four. The PDF's
+    page is the PNG's tight box, to the 1-2 pt by which text extents measured at 72 and
+    200 dpi differ."""
+    import re
+
+    import matplotlib as mpl
+    from matplotlib.image import imread
+
+    from errorlab.report.figures.style import DPI, new_figure, write_figure_files
+
+    draws = []
+    original = Figure.draw
+    monkeypatch.setattr(Figure, "draw", lambda self, r: (draws.append(type(r).__name__),
+                                                        original(self, r))[1])
+    fig = new_figure(3.5, 2.0)
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, -1])
+    ax.set_xlabel("θ₂ error (deg)")
+    ax.set_title("a title wider than the axes, in 7.5 pt")
+    with mpl.rc_context({"figure.constrained_layout.use": True}):  # a user's rc
+        png, pdf = write_figure_files(fig, tmp_path / "f")
+    assert len(draws) == 3 and draws[-1] == "MixedModeRenderer", draws
+    height_px, width_px = imread(png).shape[:2]
+    box = [float(v) for v in re.search(rb"/MediaBox \[([^\]]+)\]",
+                                       pdf.read_bytes()).group(1).split()]
+    assert box[2] == pytest.approx(width_px / DPI * 72, abs=2.5)
+    assert box[3] == pytest.approx(height_px / DPI * 72, abs=2.5)

@@ -2,12 +2,14 @@
 
 Writing a figure's files is most of a report's time (laying out the text twice,
 rasterising, subsetting the embedded TrueType font of every PDF), and the figures are
-independent. ``parallel()`` starts a few worker processes at the start of a run; they
-are spawned (JAX's threads must not be forked) and import matplotlib and warm its font
-caches while the study computes. ``save(fig, stem)`` then pickles the figure to a worker
-and returns at once, so the report draws the next figure while the last one is written.
-A worker writes the same bytes as this process would (tests/test_saving.py); a figure
-that does not pickle is written here, with the same result.
+independent. ``parallel()`` starts a few worker processes at the start of a run (one
+fewer than the CPUs, at most four); they are spawned (JAX's threads must not be forked)
+and import matplotlib and warm its font caches while the study computes. ``save(fig,
+stem)`` then pickles the figure for a worker and returns at once, so the report draws
+the next figure while the last one is written; once the report waits for its figures,
+this process writes those no worker has taken yet (``Workers``). A worker writes the
+same bytes as this process would (tests/test_saving.py); a figure that does not pickle
+is written here, with the same result.
 
 Outside ``parallel()``, with ``ERRORLAB_FIGURE_PROCESSES=0`` or on one CPU, every figure
 is written here, one after another. The workers run at a lower CPU priority (niceness
@@ -26,6 +28,7 @@ import multiprocessing
 import os
 import pickle
 import signal
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -44,7 +47,8 @@ _LIVE: list = []  # pools to end on a signal
 
 def processes() -> int:
     """The number of worker processes ``parallel()`` starts: $ERRORLAB_FIGURE_PROCESSES,
-    else min(4, CPUs), and 0 (write here) on one CPU."""
+    else min(4, CPUs - 1), as this process writes figures too (``Workers``): 1 on two
+    CPUs, and 0 (all written here) on one."""
     text = os.environ.get(ENV)
     if text is not None:
         try:
@@ -57,17 +61,28 @@ def processes() -> int:
                              "process)")
         return n
     cpus = os.cpu_count() or 1
-    return 0 if cpus < 2 else min(MAX_PROCESSES, cpus)
+    return max(0, min(MAX_PROCESSES, cpus - 1))
 
 
 class Workers:
-    """A pool of spawned processes that write figures."""
+    """A pool of spawned processes that write figures, with this process helping.
+
+    A figure is pickled when it is saved and sent to a worker as soon as one is free;
+    the others wait in this process. While the report waits for a figure
+    (``Page.finish_figures``), this process writes the waiting ones itself rather than
+    sitting idle: on two cores one worker and this process write as fast as two workers,
+    without the second worker's start-up (about 0.7 s of CPU: importing matplotlib and
+    warming its caches, taken from the study's computation)."""
 
     def __init__(self, n: int):
         self.n = n
         self.written_here = 0  # figures that did not pickle (written in this process)
+        self.helped = 0  # figures written here while the report waited (``_finish``)
         self._pool = multiprocessing.get_context("spawn").Pool(n, initializer=_start_worker)
-        self._jobs: list = []
+        self._jobs: list = []  # sent to the pool: (AsyncResult)
+        self._waiting: list = []  # not sent yet: [_Job]
+        self._busy = 0  # figures sent and not yet written
+        self._lock = threading.Lock()
 
     def submit(self, fig, stem: Path, pad_inches: float) -> Callable[[], None]:
         try:
@@ -75,16 +90,51 @@ class Workers:
         except (pickle.PicklingError, AttributeError, TypeError):
             self.written_here += 1
             return _write_here(fig, stem, pad_inches)
-        job = self._pool.apply_async(_write_pickled, (data, str(stem), pad_inches))
-        self._jobs.append(job)
+        job = _Job(fig, stem, pad_inches, data)
+        with self._lock:
+            self._waiting.append(job)
+        self._send()
+        return lambda: self._finish(job)
 
-        def wait() -> None:
+    def _send(self) -> None:
+        """Send waiting figures to free workers."""
+        with self._lock:
+            while self._waiting and self._busy < self.n:
+                job = self._waiting.pop(0)
+                self._busy += 1
+                job.result = self._pool.apply_async(
+                    _write_pickled, (job.data, str(job.stem), job.pad_inches),
+                    callback=self._done, error_callback=self._done)
+                self._jobs.append(job.result)
+
+    def _done(self, _result) -> None:
+        # In the pool's result thread, as each figure is done (before its AsyncResult
+        # reads as ready): the next one goes at once, so no worker idles while one waits.
+        with self._lock:
+            self._busy -= 1
+        self._send()
+
+    def _take(self):
+        """A waiting figure for this process to write, or None."""
+        with self._lock:
+            return self._waiting.pop() if self._waiting else None
+
+    def _finish(self, job: _Job) -> None:
+        """Return once ``job``'s files are written (raising what writing them raised),
+        writing the figures still waiting here meanwhile."""
+        while not job.done():
+            other = self._take()
+            if other is None:  # every figure is sent or written, ``job`` too
+                break
+            other.write_here()
+            self.helped += 1
+        if job.result is not _Job.HERE:
             try:
-                job.get(timeout=WAIT_S)
+                job.result.get(timeout=WAIT_S)
             except multiprocessing.TimeoutError:
                 raise TimeoutError(f"its worker process wrote nothing in {WAIT_S} s") from None
-
-        return wait
+        if job.error is not None:
+            raise job.error
 
     def close(self) -> None:
         """End the workers: once every figure is written, or at once if one never will
@@ -94,9 +144,39 @@ class Workers:
             self._pool.join()
         else:
             self._pool.terminate()
+        self._forget()
 
     def terminate(self) -> None:
         self._pool.terminate()
+        self._forget()
+
+    def _forget(self) -> None:
+        # The jobs' callbacks hold this object: without them it is freed (and the pool's
+        # semaphores with it) when parallel() ends, not left to a gc pass that a command
+        # ending with os._exit never runs (the resource tracker then warns of leaks).
+        self._jobs, self._waiting = [], []
+
+
+class _Job:
+    """A figure saved inside ``parallel()``: sent to a worker (``result``, its
+    AsyncResult), or written here (``HERE``; ``error``, what writing it raised)."""
+
+    HERE = object()
+
+    def __init__(self, fig, stem: Path, pad_inches: float, data: bytes):
+        self.fig, self.stem, self.pad_inches, self.data = fig, stem, pad_inches, data
+        self.result = None
+        self.error: BaseException | None = None
+
+    def done(self) -> bool:
+        return self.result is _Job.HERE or (self.result is not None and self.result.ready())
+
+    def write_here(self) -> None:
+        self.result = _Job.HERE
+        try:
+            _write_here(self.fig, self.stem, self.pad_inches)
+        except Exception as error:  # raised by this job's own wait (``Workers._finish``)
+            self.error = error
 
 
 def _write_here(fig, stem: Path, pad_inches: float) -> Callable[[], None]:

@@ -126,9 +126,13 @@ def write_figure_files(fig: Figure, path_stem: Path, pad_inches: float = 0.03) -
         fig.savefig(png, dpi=DPI, bbox_inches="tight", pad_inches=pad_inches,
                     metadata={"Software": None})
         # The layout is done and the tight box known: reuse both for the PDF instead of
-        # laying out and drawing the figure twice more.
+        # laying out and drawing the figure twice more. No layout engine at all, not
+        # matplotlib's placeholder ("none"): with one, savefig draws the figure once
+        # more, unrendered, before the PDF (0.06-0.1 s of a pv figure's 0.3-0.6 s).
         bbox = fig.get_tightbbox(fig.canvas.get_renderer()).padded(pad_inches)
-        fig.set_layout_engine("none")
+        with mpl.rc_context({"figure.autolayout": False,
+                             "figure.constrained_layout.use": False}):
+            fig.set_layout_engine(None)  # None, with both off: no engine
         with lean_subsetting():  # the same pages, the fonts without layout tables
             fig.savefig(pdf, bbox_inches=bbox,
                         metadata={"Creator": None, "Producer": None, "CreationDate": None})
