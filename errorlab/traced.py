@@ -4,7 +4,9 @@ The compilation cache (``errorlab.cache``) keeps XLA's compiled code, but JAX st
 the Python model into a program before it can look the compiled code up, and tracing the
 workflow (thousands of operations) costs about a second per compiled function. ``cached``
 wraps a function so that its lowered program is exported once (``jax.export``), written
-beside the compilation cache, and loaded instead of traced afterwards.
+beside the compilation cache, and loaded instead of traced afterwards. The program's
+compiled code is kept too (``*.xla``, below): a later run loads that directly, without
+lowering the traced program or looking it up in JAX's cache.
 
 The key of a program is everything it depends on: the function's name, a hash of
 errorlab's own source files (any change of the code makes new programs), the JAX
@@ -209,9 +211,10 @@ def drop_programs() -> None:
 
 # --- compiled programs on disk ------------------------------------------------------------
 # A program's compiled code is kept beside its traced program (``*.xla``), so that a later
-# run loads it without lowering the traced program (parsing it, about 40 ms for the
-# workflow) and without JAX's compilation cache, which hashes the lowered program to find
-# the same code (about 0.5 s of a warm paper_validation's 1.6 s of program loads). The
+# run loads it without lowering the traced program and without JAX's compilation cache,
+# which hashes the lowered program to find the same code. In a profile of a warm
+# paper_validation (cProfile, 00:05 UTC 2026-12-17) that lowering took 0.45 s and the
+# hashing 0.05 s of 1.6 s of program loads; the rest is XLA's own loading, which stays. The
 # file's name carries what changes the compiled code and not the traced program: jaxlib's
 # version and the XLA flags (errorlab.devices sets some). It is read with pickle, like JAX's
 # own serialized executables: the cache folder is the user's own, as the compilation
