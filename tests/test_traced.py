@@ -153,7 +153,7 @@ def test_programs_released_are_loaded_again_with_the_same_numbers(folder):
     from errorlab import heap
 
     scenario, x = make_scenario(TARGETS_DEG), _x()
-    fun = traced.cached(evaluate_scenario, "evaluate_release")
+    fun = traced.cached(_cheap, "cheap_release")  # small: compiled in a blink
     first = fun(scenario, jnp.int32(0), x)
     heap.release()  # glibc's malloc_trim, or nothing elsewhere: no number changes
     heap.release_programs()
@@ -212,18 +212,18 @@ def test_a_program_made_ahead_is_the_calls_program(folder):
 
     def counted(sc, i, xx):
         traces.append(1)
-        return evaluate_scenario(sc, i, xx)
+        return _cheap(sc, i, xx)
 
-    want = jax.jit(evaluate_scenario)(scenario, jnp.int32(0), x)
-    fun = traced.cached(counted, "evaluate_ahead")
+    want = jax.jit(_cheap)(scenario, jnp.int32(0), x)
+    fun = traced.cached(counted, "cheap_ahead")
     fun.ahead(scenario, jnp.int32(0), x)
     got = fun(scenario, jnp.int32(0), x)  # waits for the background thread if it must
     assert len(traces) == 1 and not traced._PENDING
-    assert len(list(folder.glob("evaluate_ahead-*.bin"))) == 1
+    assert len(list(folder.glob("cheap_ahead-*.bin"))) == 1
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # kept on disk: a fresh process's ahead leaves it to the call (no parallel load)
-    again = traced.cached(counted, "evaluate_ahead")
+    again = traced.cached(counted, "cheap_ahead")
     again.ahead(scenario, jnp.int32(0), x)
     assert not traced._PENDING
 
