@@ -73,16 +73,21 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     processes are spawned, so a script that opens it needs the usual
     ``if __name__ == "__main__":`` guard."""
     check_out(out)
-    # matplotlib's and pandas' imports (about a second and 0.4 s) overlap the
-    # computation, which spends most of its time in XLA with the GIL released; the
-    # tables and the report then find them imported. Inside ``report.saving.parallel()``
-    # (the command line's runs) the figures are written by worker processes.
-    threading.Thread(target=_import_tables_and_plotting, daemon=True).start()
+    # matplotlib's and pandas' imports (about a second and 0.4 s) and a first figure
+    # written (the backends, fonts and fontTools loaded: the first of the report's own
+    # took 0.63 s against 0.34 s for the next) overlap the computation, which spends
+    # most of its time in XLA with the GIL released. The report waits for the thread:
+    # the warm-up sets matplotlib's global style while it writes. Inside
+    # ``report.saving.parallel()`` (the command line's runs) worker processes write
+    # figures too.
+    warming = threading.Thread(target=_import_tables_and_plotting, daemon=True)
+    warming.start()
     started = time.perf_counter()
     with heap.programs_releasable(release_programs):  # parts' programs (errorlab.heap)
         done = compute(study, progress=progress)
     if release_programs:  # the report needs none of the compiled model (errorlab.heap)
         heap.release_programs()
+    warming.join()
     computed = time.perf_counter()
     done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
     write_result(out, lambda tmp: _write(tmp, study, done))
@@ -94,7 +99,7 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
 
 def _import_tables_and_plotting() -> None:
     importlib.import_module("pandas")
-    importlib.import_module("errorlab.report.figures.style")
+    importlib.import_module("errorlab.report.saving").warm_up()
 
 
 def _write(tmp: Path, study: Study, done: Computed) -> None:

@@ -326,3 +326,26 @@ def test_a_figure_is_drawn_once_per_file_after_its_layout(tmp_path, monkeypatch)
                                        pdf.read_bytes()).group(1).split()]
     assert box[2] == pytest.approx(width_px / DPI * 72, abs=2.5)
     assert box[3] == pytest.approx(height_px / DPI * 72, abs=2.5)
+
+
+def test_the_report_starts_once_the_figure_warm_up_has_ended(tmp_path, monkeypatch):
+    """``run_study`` warms this process's figure writing up in a thread while the study
+    computes; the warm-up sets matplotlib's global style while it writes, so the report
+    waits for it, however short the computation."""
+    import time
+
+    from errorlab import runner
+
+    ended = []
+
+    def slow_warm_up():
+        time.sleep(0.5)
+        ended.append(True)
+
+    seen = []
+    monkeypatch.setattr(saving, "warm_up", slow_warm_up)
+    monkeypatch.setattr(runner, "compute", lambda study, progress=False: runner.Computed(
+        None, None, {}, {}))
+    monkeypatch.setattr(runner, "write_result", lambda out, write: seen.append(list(ended)))
+    runner.run_study(None, tmp_path / "a")
+    assert seen == [[True]]

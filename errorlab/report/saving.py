@@ -252,11 +252,18 @@ def _start_worker() -> None:
     # skips the interpreter's teardown of matplotlib's modules: 0.2-0.6 s that the
     # command waited for at the end of every report (closing the pool), 0.01 s this way.
     atexit.register(os._exit, 0)
+    warm_up()
+
+
+def warm_up() -> None:
+    """Write a small figure into a temporary folder: the backends, the font cache and
+    fontTools' subsetter are then loaded, so the first figure of a report is written as
+    fast as the others (in a worker, and in the command's own process, which writes
+    figures too: ``runner`` calls this in a thread while the study computes)."""
     import tempfile
 
     from .figures.style import new_figure, write_figure_files
 
-    # Warm up while the study computes: the backends, the font cache, fontTools' subsetter.
     fig = new_figure(1.0, 1.0)
     ax = fig.add_subplot()
     ax.set_title("θ 0.5 mm −1°")
