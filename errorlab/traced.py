@@ -214,7 +214,7 @@ def drop_programs() -> None:
 # A program's compiled code is kept beside its traced program (``*.xla``), so that a later
 # run loads it without lowering the traced program and without JAX's compilation cache,
 # which hashes the lowered program to find the same code. In a profile of a warm
-# paper_validation (cProfile, 00:05 UTC 2026-12-17) that lowering took 0.45 s and the
+# paper_validation (cProfile, 00:04-00:08 UTC 2026-12-17) that lowering took 0.45 s and the
 # hashing 0.05 s of 1.6 s of program loads; the rest is XLA's own loading, which stays. The
 # file's name carries what changes the compiled code and not the traced program: jaxlib's
 # version and the XLA flags (errorlab.devices sets some). It is read with pickle, like JAX's
