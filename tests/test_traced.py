@@ -133,6 +133,23 @@ def test_a_program_found_in_jaxs_cache_is_not_kept_as_code(folder, unseen):
     assert not list(folder.glob(f"{unseen}-*.xla"))
 
 
+def test_compiled_code_written_from_a_loaded_program_is_caught(folder, unseen):
+    """What ``traced._compile`` avoids: XLA writes a program it loaded from JAX's cache
+    without its code, and the file's first call fails. Should such a file exist, the
+    call removes it with a warning and loads the program again, with the same numbers."""
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    want = np.asarray(traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x))
+    (path,) = folder.glob(f"{unseen}-*.xla")
+    path.unlink()
+    traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)  # from JAX's cache
+    (loaded,) = traced._HELD[-1].values()
+    traced._store_executable(path, loaded)  # what _compile never does
+    with pytest.warns(UserWarning, match="incomplete compiled program; removed"):
+        got = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    np.testing.assert_array_equal(np.asarray(got), want)
+    assert not path.exists()
+
+
 def test_inside_grad_and_without_a_cache_it_is_the_plain_function(folder, monkeypatch):
     scenario = make_scenario(TARGETS_DEG)
     fun = traced.cached(_cheap, "cheap_grad")
