@@ -128,7 +128,7 @@ def write_figure_files(fig: Figure, path_stem: Path, pad_inches: float = 0.03) -
         # The layout is done and the tight box known: reuse both for the PDF instead of
         # laying out and drawing the figure twice more. No layout engine at all, not
         # matplotlib's placeholder ("none"): with one, savefig draws the figure once
-        # more, unrendered, before the PDF (0.06-0.1 s of a pv figure's 0.3-0.6 s).
+        # more, unrendered, before the PDF (paper_validation's seven PDFs: 0.91 -> 0.64 s).
         bbox = fig.get_tightbbox(fig.canvas.get_renderer()).padded(pad_inches)
         with mpl.rc_context({"figure.autolayout": False,
                              "figure.constrained_layout.use": False}):
