@@ -30,6 +30,7 @@ import json
 import os
 import re
 import threading
+import weakref
 import zlib
 from collections.abc import Callable
 from pathlib import Path
@@ -87,7 +88,6 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
     tuples, NamedTuples or errorlab's pytree dataclasses."""
     jitted = jax.jit(fun, static_argnums=static_argnums)
     programs: dict = {}  # key: jax.stages.Compiled
-    _HELD.append(programs)
 
     def key_of(args) -> tuple[str, list, object, tuple] | None:
         """(key, leaves, treedef, static), or None inside another transformation."""
@@ -161,6 +161,8 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
     call.__wrapped__ = fun
     call.jitted = jitted
     call.ahead = ahead
+    call.programs = programs
+    _HELD.add(call)  # weakly: a function made on the fly goes with its programs
     return call
 
 
@@ -200,14 +202,14 @@ def wait_ahead() -> None:
 
 
 # Every ``cached`` function's compiled programs, for ``drop_programs``.
-_HELD: list[dict] = []
+_HELD: weakref.WeakSet = weakref.WeakSet()
 
 
 def drop_programs() -> None:
     """Drop every compiled program the ``cached`` functions hold (``heap.release_programs``):
     a later call loads its program again."""
-    for programs in _HELD:
-        programs.clear()
+    for call in list(_HELD):
+        call.programs.clear()
 
 
 # --- compiled programs on disk ------------------------------------------------------------
@@ -253,11 +255,19 @@ def _compile(exported, module: str, leaves):
     return compiled, not _COMPILED_HERE.hit
 
 
-@functools.cache
+# JAX settings that enter XLA's compile options (jax._src.compiler.get_compile_options)
+# and so the compiled code, though not the traced program
+_COMPILE_SETTINGS = ("jax_use_shardy_partitioner", "jax_exec_time_optimization_effort",
+                     "jax_memory_fitting_effort", "jax_optimization_level",
+                     "jax_memory_fitting_level", "jax_enable_remat_opt_pass",
+                     "jax_xla_profile_version", "jax_disable_most_optimizations")
+
+
 def _xla_digest() -> str:
     import jaxlib
 
-    text = f"{jaxlib.__version__}|{os.environ.get('XLA_FLAGS', '')}"
+    settings = [repr(jax.config.values.get(name)) for name in _COMPILE_SETTINGS]
+    text = "|".join([jaxlib.__version__, os.environ.get("XLA_FLAGS", ""), *settings])
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
@@ -271,13 +281,21 @@ def _store_executable(path: Path, compiled) -> None:
         devices = [d.id for d in compiled._executable._unloaded_executable.device_list]
     except (ValueError, NotImplementedError, AttributeError):
         return  # loaded through the compilation cache instead (above)
-    # zlib at level 1: the model's 4.7 MB program in 0.6 MB, 21 ms to write and 13 ms
-    # to read back (the compilation cache compresses its entries too)
-    blob = zlib.compress(pickle.dumps((in_tree, out_tree, data),
-                                      protocol=pickle.HIGHEST_PROTOCOL), 1)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    tmp.write_bytes(json.dumps({"devices": devices}).encode() + b"\n" + blob)
-    tmp.replace(path)
+    try:
+        # zlib at level 1: the model's 4.7 MB program in 0.6 MB, 21 ms to write and
+        # 13 ms to read back (the compilation cache compresses its entries too)
+        blob = zlib.compress(pickle.dumps((in_tree, out_tree, data),
+                                          protocol=pickle.HIGHEST_PROTOCOL), 1)
+        tmp.write_bytes(json.dumps({"devices": devices}).encode() + b"\n" + blob)
+        tmp.replace(path)
+    except (pickle.PicklingError, TypeError, AttributeError, OSError) as error:
+        # the file only saves a later run's lowering: the call goes on without it
+        import warnings
+
+        tmp.unlink(missing_ok=True)
+        warnings.warn(f"{path}: compiled program not kept ({type(error).__name__}: "
+                      f"{error}); a later run loads it through JAX's cache", stacklevel=4)
 
 
 def _load_executable(path: Path):
@@ -373,8 +391,15 @@ def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
     types = _node_types(program.out_tree, {})
     for type_path, cls in types.items():
         _register(type_path, cls)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(json.dumps(sorted(types)).encode() + b"\n" + program.serialize())
-    tmp.replace(path)  # another process may write the same program: the last one stays
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(json.dumps(sorted(types)).encode() + b"\n" + program.serialize())
+        tmp.replace(path)  # another process may write the same program: the last stays
+    except OSError as error:  # a read-only or full cache folder: traced again next time
+        import warnings
+
+        tmp.unlink(missing_ok=True)
+        warnings.warn(f"{path}: traced program not kept ({type(error).__name__}: {error})",
+                      stacklevel=3)
     return program

@@ -349,3 +349,31 @@ def test_the_report_starts_once_the_figure_warm_up_has_ended(tmp_path, monkeypat
     monkeypatch.setattr(runner, "write_result", lambda out, write: seen.append(list(ended)))
     runner.run_study(None, tmp_path / "a")
     assert seen == [[True]]
+
+
+def test_a_figure_done_while_the_pool_is_ended_neither_raises_nor_blocks(monkeypatch):
+    """A worker's figure finishing while the pool is being ended (Ctrl-C, SIGTERM): the
+    callback in the pool's result thread sends nothing, raises nothing (an error there
+    ends that thread, and the pool could then not be ended), and does not wait for the
+    lock that the interrupted thread may hold."""
+    import threading
+
+    workers = saving.Workers.__new__(saving.Workers)  # the state alone, no processes
+    workers.n, workers._busy, workers._waiting, workers._jobs = 1, 1, [], []
+    workers._lock, workers._closing = threading.Lock(), False
+
+    class Ended:
+        def apply_async(self, *args, **kwargs):
+            raise ValueError("Pool not running")
+
+    workers._pool = Ended()
+    workers._waiting.append(saving._Job(_good_figure(), None, 0.03, b""))
+    workers._done(None)  # the pool refuses the next figure: nothing raised
+    assert len(workers._waiting) == 1  # still waiting: this process would write it
+    workers._closing = True
+    workers._lock.acquire()  # held by the interrupted thread
+    done = threading.Thread(target=workers._done, args=(None,))
+    done.start()
+    done.join(timeout=5)
+    assert not done.is_alive()
+    workers._lock.release()

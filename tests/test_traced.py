@@ -141,13 +141,57 @@ def test_compiled_code_written_from_a_loaded_program_is_caught(folder, unseen):
     want = np.asarray(traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x))
     (path,) = folder.glob(f"{unseen}-*.xla")
     path.unlink()
-    traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)  # from JAX's cache
-    (loaded,) = traced._HELD[-1].values()
+    from_cache = traced.cached(_cheap, unseen)
+    from_cache(scenario, jnp.int32(0), x)  # loaded from JAX's cache
+    (loaded,) = from_cache.programs.values()
     traced._store_executable(path, loaded)  # what _compile never does
     with pytest.warns(UserWarning, match="incomplete compiled program; removed"):
         got = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
     np.testing.assert_array_equal(np.asarray(got), want)
     assert not path.exists()
+
+
+def test_a_compiled_program_that_cannot_be_kept_does_not_fail_the_call(folder, unseen,
+                                                                        monkeypatch):
+    """The traced program's and the compiled code's files only save a later run's work:
+    a folder that refuses them (read-only, full) costs a warning each, not the call, and
+    leaves no temporary file."""
+    from pathlib import Path
+
+    def refuse(self, data):
+        raise OSError(28, "No space left on device")
+
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    monkeypatch.setattr(Path, "write_bytes", refuse)
+    with pytest.warns(UserWarning) as warned:
+        got = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    monkeypatch.undo()
+    messages = [str(w.message) for w in warned]
+    assert any("traced program not kept (OSError" in m for m in messages), messages
+    assert any("compiled program not kept (OSError" in m for m in messages), messages
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(_cheap(scenario, 0, x)))
+    assert not list(folder.glob(f"{unseen}-*"))
+
+
+def test_programs_of_a_function_made_on_the_fly_go_with_it(folder, unseen):
+    """``drop_programs`` reaches every ``cached`` function alive, and holds none: a
+    function made on the fly (a calibration's sampler, a design's gradient) takes its
+    compiled programs with it."""
+    import gc
+    import weakref
+
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    fun = traced.cached(_cheap, unseen)
+    fun(scenario, jnp.int32(0), x)
+    (program,) = fun.programs.values()
+    gone = weakref.ref(program)
+    kept = traced.cached(_cheap, unseen + "_kept")
+    kept(scenario, jnp.int32(0), x)
+    del fun, program
+    gc.collect()
+    assert gone() is None
+    traced.drop_programs()
+    assert not kept.programs
 
 
 def test_inside_grad_and_without_a_cache_it_is_the_plain_function(folder, monkeypatch):

@@ -42,6 +42,7 @@ ENV = "ERRORLAB_FIGURE_PROCESSES"
 WORKER_NICENESS = 10  # added to the workers' niceness (lower CPU priority; POSIX only)
 
 _CURRENT: contextvars.ContextVar = contextvars.ContextVar("figure_workers", default=None)
+_WARM: list = []  # warm_up() has run in this process
 _LIVE: list = []  # pools to end on a signal
 
 
@@ -83,6 +84,7 @@ class Workers:
         self._waiting: list = []  # not sent yet: [_Job]
         self._busy = 0  # figures sent and not yet written
         self._lock = threading.Lock()
+        self._closing = False  # set before the pool is ended: nothing more is sent
 
     def submit(self, fig, stem: Path, pad_inches: float) -> Callable[[], None]:
         try:
@@ -99,20 +101,37 @@ class Workers:
     def _send(self) -> None:
         """Send waiting figures to free workers."""
         with self._lock:
-            while self._waiting and self._busy < self.n:
-                job = self._waiting.pop(0)
-                self._busy += 1
-                job.result = self._pool.apply_async(
-                    _write_pickled, (job.data, str(job.stem), job.pad_inches),
-                    callback=self._done, error_callback=self._done)
-                self._jobs.append(job.result)
+            self._send_locked()
+
+    def _send_locked(self) -> None:
+        while self._waiting and self._busy < self.n and not self._closing:
+            job = self._waiting[0]
+            result = self._pool.apply_async(  # if it raises, the figure stays waiting
+                _write_pickled, (job.data, str(job.stem), job.pad_inches),
+                callback=self._done, error_callback=self._done)
+            self._waiting.pop(0)
+            self._busy += 1
+            job.result = result
+            job.fig = job.data = None  # the worker has its own copy
+            self._jobs.append(result)
 
     def _done(self, _result) -> None:
         # In the pool's result thread, as each figure is done (before its AsyncResult
         # reads as ready): the next one goes at once, so no worker idles while one waits.
-        with self._lock:
-            self._busy -= 1
-        self._send()
+        # It must never raise (that ends the pool's result thread, and the pool can then
+        # not be ended) nor block once the pool is being ended: a signal handler ending
+        # it may have interrupted this process's thread inside the lock.
+        try:
+            while not self._closing:
+                if self._lock.acquire(timeout=0.05):
+                    try:
+                        self._busy -= 1
+                        self._send_locked()
+                    finally:
+                        self._lock.release()
+                    return
+        except Exception:  # a figure left waiting is written here (``_finish``)
+            pass
 
     def _take(self):
         """A waiting figure for this process to write, or None."""
@@ -139,6 +158,7 @@ class Workers:
     def close(self) -> None:
         """End the workers: once every figure is written, or at once if one never will
         be (its worker died: the pool would wait for it forever)."""
+        self._closing = True
         if all(job.ready() for job in self._jobs):
             self._pool.close()
             self._pool.join()
@@ -147,6 +167,7 @@ class Workers:
         self._forget()
 
     def terminate(self) -> None:
+        self._closing = True
         self._pool.terminate()
         self._forget()
 
@@ -172,11 +193,15 @@ class _Job:
         return self.result is _Job.HERE or (self.result is not None and self.result.ready())
 
     def write_here(self) -> None:
-        self.result = _Job.HERE
         try:
             _write_here(self.fig, self.stem, self.pad_inches)
-        except Exception as error:  # raised by this job's own wait (``Workers._finish``)
+        except BaseException as error:  # raised by this job's own wait (``_finish``)
             self.error = error
+            if not isinstance(error, Exception):  # Ctrl-C & co.: at once, too
+                raise
+        finally:
+            self.result = _Job.HERE
+            self.fig = self.data = None
 
 
 def _write_here(fig, stem: Path, pad_inches: float) -> Callable[[], None]:
@@ -256,11 +281,16 @@ def _start_worker() -> None:
 
 
 def warm_up() -> None:
-    """Write a small figure into a temporary folder: the backends, the font cache and
-    fontTools' subsetter are then loaded, so the first figure of a report is written as
-    fast as the others (in a worker, and in the command's own process, which writes
-    figures too: ``runner`` calls this in a thread while the study computes)."""
+    """Write a small figure into a temporary folder, once per process: the backends, the
+    font cache and fontTools' subsetter are then loaded, so the first figure of a report
+    is written as fast as the others (in a worker, and in the command's own process,
+    which writes figures too: ``runner`` calls this in a thread while a study computes;
+    ``errorlab reports`` warms up with its first study only)."""
     import tempfile
+
+    if _WARM:
+        return
+    _WARM.append(True)
 
     from .figures.style import new_figure, write_figure_files
 
