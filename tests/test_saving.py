@@ -377,3 +377,18 @@ def test_a_figure_done_while_the_pool_is_ended_neither_raises_nor_blocks(monkeyp
     done.join(timeout=5)
     assert not done.is_alive()
     workers._lock.release()
+
+
+class _InterruptedWhenDrawn(Artist):
+    def draw(self, renderer):
+        raise KeyboardInterrupt
+
+
+def test_an_interrupt_while_this_process_writes_a_figure_is_raised_not_read_as_done(
+        tmp_path):
+    fig = _good_figure()
+    fig.add_artist(_InterruptedWhenDrawn())
+    job = saving._Job(fig, tmp_path / "fig", 0.03, b"")
+    with pytest.raises(KeyboardInterrupt):
+        job.write_here()
+    assert job.done() and isinstance(job.error, KeyboardInterrupt)  # its wait raises it

@@ -345,3 +345,16 @@ def test_a_studys_programs_made_ahead_are_all_used(folder, variant, targets, pro
         compute(study)
     assert len(set(made)) == programs
     assert not traced._PENDING, "made ahead and never called"
+
+
+def test_the_compiled_code_s_name_follows_the_compile_option_settings():
+    """A JAX setting that enters XLA's compile options changes the compiled code, not
+    the traced program: it changes the compiled-code file's name."""
+    before = traced._xla_digest()
+    effort = jax.config.values["jax_exec_time_optimization_effort"]
+    jax.config.update("jax_exec_time_optimization_effort", 0.5 if effort != 0.5 else 0.0)
+    try:
+        assert traced._xla_digest() != before
+    finally:
+        jax.config.update("jax_exec_time_optimization_effort", effort)
+    assert traced._xla_digest() == before
