@@ -30,6 +30,7 @@ import json
 import os
 import re
 import threading
+import warnings
 import weakref
 import zlib
 from collections.abc import Callable
@@ -112,11 +113,8 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
                     raise
                 # code missing from the file (one written from a loaded program, which
                 # _compile prevents): removed, and the program made again
-                import warnings
-
-                executable.unlink(missing_ok=True)
-                warnings.warn(f"{executable}: incomplete compiled program; removed, "
-                              "loading the program again", stacklevel=3)
+                _discard(executable, f"{executable}: incomplete compiled program; "
+                         "removed, loading the program again", stacklevel=4)
                 program = None
         if program is None:
             exported = _load_or_export(folder / f"{name}-{key}.bin", fun, static_argnums,
@@ -291,11 +289,14 @@ def _store_executable(path: Path, compiled) -> None:
         tmp.replace(path)
     except (pickle.PicklingError, TypeError, AttributeError, OSError) as error:
         # the file only saves a later run's lowering: the call goes on without it
-        import warnings
+        _discard(tmp, f"{path}: compiled program not kept ({type(error).__name__}: "
+                 f"{error}); a later run loads it through JAX's cache", stacklevel=5)
 
-        tmp.unlink(missing_ok=True)
-        warnings.warn(f"{path}: compiled program not kept ({type(error).__name__}: "
-                      f"{error}); a later run loads it through JAX's cache", stacklevel=4)
+
+def _discard(path: Path, message: str, stacklevel: int) -> None:
+    """Remove errorlab's own cache file ``path`` (if there) and warn with ``message``."""
+    path.unlink(missing_ok=True)
+    warnings.warn(message, stacklevel=stacklevel)
 
 
 def _load_executable(path: Path):
@@ -318,11 +319,8 @@ def _load_executable(path: Path):
         return serialize_executable.deserialize_and_load(serialized, in_tree, out_tree,
                                                          execution_devices=devices)
     except Exception as error:  # a truncated or foreign file: errorlab's own, removed
-        import warnings
-
-        path.unlink(missing_ok=True)
-        warnings.warn(f"{path}: unreadable compiled program ({type(error).__name__}); "
-                      "removed, loading the program again", stacklevel=4)
+        _discard(path, f"{path}: unreadable compiled program ({type(error).__name__}); "
+                 "removed, loading the program again", stacklevel=5)
         return None
 
 
@@ -378,8 +376,6 @@ def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
                 _register(type_path)
             return export.deserialize(bytearray(blob))
         except Exception as error:  # a truncated or foreign file: export it again, say so
-            import warnings
-
             warnings.warn(f"{path}: unreadable traced program ({type(error).__name__}); "
                           "tracing again", stacklevel=3)
 
@@ -397,9 +393,6 @@ def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
         tmp.write_bytes(json.dumps(sorted(types)).encode() + b"\n" + program.serialize())
         tmp.replace(path)  # another process may write the same program: the last stays
     except OSError as error:  # a read-only or full cache folder: traced again next time
-        import warnings
-
-        tmp.unlink(missing_ok=True)
-        warnings.warn(f"{path}: traced program not kept ({type(error).__name__}: {error})",
-                      stacklevel=3)
+        _discard(tmp, f"{path}: traced program not kept ({type(error).__name__}: {error})",
+                 stacklevel=4)
     return program
