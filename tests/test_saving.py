@@ -392,3 +392,73 @@ def test_an_interrupt_while_this_process_writes_a_figure_is_raised_not_read_as_d
     with pytest.raises(KeyboardInterrupt):
         job.write_here()
     assert job.done() and isinstance(job.error, KeyboardInterrupt)  # its wait raises it
+
+
+@pytest.fixture
+def outside_any_block():
+    """No ``parallel()`` block open (the module's ``workers`` fixture keeps one open)."""
+    token = saving._CURRENT.set(None)
+    yield
+    saving._CURRENT.reset(token)
+
+
+def test_workers_started_early_are_the_ones_the_block_uses(tmp_path, monkeypatch,
+                                                           outside_any_block):
+    monkeypatch.setenv(saving.ENV, "1")
+    saving.start_early()
+    try:
+        early = saving._EARLY[-1]
+        saving.start_early()  # once: a second call starts no second pool
+        assert saving._EARLY == [early]
+        with saving.parallel() as workers:
+            assert workers is early and not saving._EARLY
+            wait = saving.save(_good_figure(), tmp_path / "fig")
+            wait()
+        assert early not in saving._LIVE
+        assert (tmp_path / "fig.png").is_file() and (tmp_path / "fig.pdf").is_file()
+    finally:
+        saving.end_early()
+
+
+def test_workers_started_early_and_not_used_are_ended(monkeypatch):
+    monkeypatch.setenv(saving.ENV, "1")
+    saving.start_early()
+    early = saving._EARLY[-1]
+    pool_workers = list(early._pool._pool)
+    saving.end_early()
+    assert not saving._EARLY and early not in saving._LIVE
+    for p in pool_workers:
+        p.join(timeout=10)
+        assert not p.is_alive()
+    monkeypatch.setenv(saving.ENV, "0")
+    saving.start_early()  # no workers to start
+    assert not saving._EARLY
+
+
+def test_a_block_of_another_size_ends_the_early_workers(monkeypatch, outside_any_block):
+    monkeypatch.setenv(saving.ENV, "1")
+    saving.start_early()
+    early = saving._EARLY[-1]
+    try:
+        with saving.parallel(2) as workers:
+            assert workers is not early and workers.n == 2
+            assert not saving._EARLY and early not in saving._LIVE
+    finally:
+        saving.end_early()
+
+
+def test_the_command_s_refusal_ends_its_early_workers(tmp_path, monkeypatch, capsys,
+                                                       outside_any_block):
+    from errorlab.cli import main
+
+    monkeypatch.setenv(saving.ENV, "1")
+    started = []
+    real = saving.Workers
+    monkeypatch.setattr(saving, "Workers", lambda n: started.append(real(n)) or started[-1])
+    rc = main(["run", str(tmp_path / "missing.toml")], early_workers=True)
+    assert rc == 2 and "missing.toml" in capsys.readouterr().err
+    assert len(started) == 1  # started before the study was read, and ended
+    assert not saving._EARLY and started[0] not in saving._LIVE
+    for p in started[0]._pool._pool:
+        p.join(timeout=10)
+        assert not p.is_alive()

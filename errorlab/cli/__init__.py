@@ -323,7 +323,11 @@ def _on_signal(signum, frame):
 _STARTED = [time.perf_counter()]  # when the command began (set again by main)
 
 
-def main(argv=None) -> int:
+def main(argv=None, *, early_workers: bool = False) -> int:
+    """The command line (``argv``: its arguments). ``early_workers``: start the
+    figure-writing workers before JAX is imported (``report.saving.start_early``), as the
+    ``errorlab`` command does; a call from Python (the tests) starts them only once the
+    study is checked, so that a refused study costs no process start."""
     from ..devices import configure_xla, emitter_flag_in_effect, jaxlib_note
 
     _STARTED[0] = time.perf_counter()
@@ -335,6 +339,10 @@ def main(argv=None) -> int:
         if configure_xla() and not emitter_flag_in_effect():
             print(f"errorlab: note: {jaxlib_note()}", file=sys.stderr)
         args = build_parser().parse_args(argv)
+        if early_workers and args.func in (cmd_run, cmd_reports):
+            from ..report.saving import start_early
+
+            start_early()
         enable_x64()
         return args.func(args)
     except (InputError, GeometryError) as exc:
@@ -347,6 +355,10 @@ def main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     finally:
+        if early_workers:
+            from ..report.saving import end_early
+
+            end_early()  # unused: the command ended before its report
         for s, handler in previous.items():
             signal.signal(s, handler)
 
@@ -360,7 +372,7 @@ def entry(argv=None) -> None:  # pragma: no cover - the console script
     of a study's wall time and writes nothing. After an interrupt (Ctrl-C, SIGTERM) ending
     at once also matters for safety: XLA's threads may still be busy, and a normal
     shutdown under them can crash."""
-    code = main(argv)
+    code = main(argv, early_workers=True)
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()

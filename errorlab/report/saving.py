@@ -3,8 +3,10 @@
 Writing a figure's files is most of a report's time (laying out the text twice,
 rasterising, subsetting the embedded TrueType font of every PDF), and the figures are
 independent. ``parallel()`` starts a few worker processes at the start of a run (one
-fewer than the CPUs, at most four); they are spawned (JAX's threads must not be forked)
-and import matplotlib and warm its font caches while the study computes. ``save(fig,
+fewer than the CPUs, at most four; the ``errorlab`` command starts them before it even
+imports JAX, ``start_early``); they are spawned (JAX's threads must not be forked) and
+import matplotlib and warm its font caches while the command starts and the study
+computes. ``save(fig,
 stem)`` then pickles the figure for a worker and returns at once, so the report draws
 the next figure while the last one is written; once the report waits for its figures,
 this process writes those no worker has taken yet (``Workers``). A worker writes the
@@ -44,6 +46,7 @@ WORKER_NICENESS = 10  # added to the workers' niceness (lower CPU priority; POSI
 _CURRENT: contextvars.ContextVar = contextvars.ContextVar("figure_workers", default=None)
 _WARM: list = []  # warm_up() has run in this process
 _LIVE: list = []  # pools to end on a signal
+_EARLY: list = []  # a pool started by ``start_early`` that no ``parallel()`` block has taken
 
 
 def processes() -> int:
@@ -241,8 +244,11 @@ def parallel(n: int | None = None):
         finally:
             _CURRENT.reset(token)
         return
-    workers = Workers(n)
-    _LIVE.append(workers)
+    workers = _EARLY.pop() if _EARLY and _EARLY[-1].n == n else None
+    if workers is None:
+        end_early()
+        workers = Workers(n)
+        _LIVE.append(workers)
     token = _CURRENT.set(workers)
     try:
         yield workers
@@ -253,6 +259,28 @@ def parallel(n: int | None = None):
         workers.close()
     finally:
         _CURRENT.reset(token)
+        _LIVE.remove(workers)
+
+
+def start_early() -> None:
+    """Start the workers of the command's coming ``parallel()`` block now, before the
+    command imports JAX and reads its study: a worker's start (Python, matplotlib, a
+    figure written to warm up; about a second of CPU) then runs on a core that the
+    command's single-threaded start-up leaves idle, instead of beside the study's
+    computation. The next ``parallel()`` block with as many workers takes them;
+    ``end_early()`` ends them if none does (the command failed before it)."""
+    n = processes()
+    if n > 0 and not _EARLY:
+        workers = Workers(n)
+        _LIVE.append(workers)
+        _EARLY.append(workers)
+
+
+def end_early() -> None:
+    """End the workers ``start_early`` started that no ``parallel()`` block took."""
+    while _EARLY:
+        workers = _EARLY.pop()
+        workers.terminate()
         _LIVE.remove(workers)
 
 
