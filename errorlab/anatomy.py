@@ -41,16 +41,14 @@ class Landmarks(NamedTuple):
 
 def landmarks(scenario, laterality: str = "right") -> Landmarks:
     """The landmarks of a scenario (module docstring)."""
-    from .model.eye import fovea_angle_deg
-    from .model.scene import trocar_positions
-
     eye = scenario.eye
     r = float(eye.radius_mm)
-    kappa2 = float(fovea_angle_deg(float(eye.kappa_deg), float(eye.nodal_mm), r))
+    kappa2, p = _model_geometry(float(eye.kappa_deg), float(eye.nodal_mm), r, scenario.layout)
+    kappa2 = float(kappa2)
     fovea_side = 90.0 if kappa2 >= 0 else 270.0
     disc_angle = np.degrees(FOVEA_TO_DISC_MM / r) - abs(kappa2)
     disc = [180.0 - abs(disc_angle), (fovea_side + (180.0 if disc_angle >= 0 else 0.0)) % 360]
-    p = np.asarray(trocar_positions(scenario.layout, r))
+    p = np.asarray(p)
     theta = np.degrees(np.arctan2(np.hypot(p[:, 0], p[:, 1]), p[:, 2]))
     phi = np.degrees(np.arctan2(p[:, 1], -p[:, 0])) % 360.0
     offsets = list(np.atleast_1d(np.asarray(scenario.layout.offsets_deg, dtype=float)))
@@ -60,3 +58,25 @@ def landmarks(scenario, laterality: str = "right") -> Landmarks:
                      [[float(a), float(b)] for a, b in zip(theta, phi, strict=True)],
                      [float(o) for o in offsets], main,
                      int(scenario.layout.side), laterality)
+
+
+def _geometry(kappa_deg, nodal_mm, radius_mm, layout):
+    from .model.eye import fovea_angle_deg
+    from .model.scene import trocar_positions
+
+    return fovea_angle_deg(kappa_deg, nodal_mm, radius_mm), trocar_positions(layout, radius_mm)
+
+
+def _model_geometry(kappa_deg: float, nodal_mm: float, radius_mm: float, layout):
+    """kappa2 [deg] and the trocar points, from the model's own functions, as one program
+    kept on disk (``traced``): called op by op they were 30 small programs to trace,
+    lower and look up in every run."""
+    global _GEOMETRY
+    if _GEOMETRY is None:
+        from .traced import cached
+
+        _GEOMETRY = cached(_geometry, "landmark_geometry")
+    return _GEOMETRY(*(np.float64(v) for v in (kappa_deg, nodal_mm, radius_mm)), layout)
+
+
+_GEOMETRY = None

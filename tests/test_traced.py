@@ -358,3 +358,56 @@ def test_the_compiled_code_s_name_follows_the_compile_option_settings():
     finally:
         jax.config.update("jax_exec_time_optimization_effort", effort)
     assert traced._xla_digest() == before
+
+
+_COUNT_PROGRAMS_MADE = r"""
+import json, sys
+from errorlab.devices import configure_xla
+configure_xla()  # as the command line: one device per core
+import jax
+from jax._src import dispatch
+import errorlab
+from errorlab.cache import enable_compilation_cache
+from errorlab.runner import compute
+from errorlab.study import parse_study
+errorlab.enable_x64()
+enable_compilation_cache()
+events = []
+jax.monitoring.register_event_duration_secs_listener(lambda name, *a, **k: events.append(name))
+compute(parse_study(json.loads(sys.argv[1])))
+print(json.dumps({"traced": events.count(dispatch.JAXPR_TRACE_EVENT),
+                  "lowered": events.count(dispatch.JAXPR_TO_MLIR_MODULE_EVENT)}))
+"""
+
+
+# slow: a fresh cache folder, so the first process compiles the whole model (20-30 s)
+@pytest.mark.slow
+def test_a_warm_study_traces_and_lowers_nothing(tmp_path):
+    """A study run again in a fresh process (its programs kept, ``traced``) traces and
+    lowers no program at all: no eager jnp operation on the host side either (each is a
+    small program that JAX traces, lowers and looks up, 14-50 ms apiece)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    study = {
+        "study": {"kind": "montecarlo"},
+        "scenario": {"targets_deg": [[160, 80], [170, 100]], "centre_deg": [165, 90]},
+        "sources": {"joint_offset_theta2_deg": {"sd": 0.2, "scope": "target"},
+                    "robot_alignment_z_deg": {"sd": 1.0, "scope": "session"}},
+        "analysis": {"samples": 2048, "seed": 1, "compare_linear": True, "chunk_size": 1024},
+        "compare": {"experiment": "function5", "trials": 3, "replications": 100},
+        "variants": {"phantom": {"experiment": "silicon_phantom",
+                                 "sources": {"trocar_roll_deg": {"sd": 2.4}}}},
+    }
+    env = {**os.environ, "ERRORLAB_CACHE_DIR": str(tmp_path)}
+    counts = []
+    for _ in range(2):
+        done = subprocess.run([sys.executable, "-c", _COUNT_PROGRAMS_MADE, json.dumps(study)],
+                              env=env, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr
+        counts.append(json.loads(done.stdout.splitlines()[-1]))
+    cold, warm = counts
+    assert cold["traced"] > 0 and cold["lowered"] > 0  # the counters see the programs
+    assert warm == {"traced": 0, "lowered": 0}

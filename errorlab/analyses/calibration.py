@@ -16,13 +16,18 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .. import heap
 from ..errors import InputError
 from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
-from ..propagate.experiment import experiment_statistics, scoped_normals
+from ..propagate.experiment import (
+    experiment_statistics,
+    perturbations_from_normal,
+    scoped_normals,
+)
 from ..propagate.inference import (
     RHAT_LIMIT,
     FittedExperiment,
@@ -110,10 +115,16 @@ def check_spread(study: Study, setting: Setting, design, base_sd, outputs: list)
     zero likelihood at every parameter value): found from the linearisation, so after
     parsing but before any sampling, and nothing is written. A spread below
     SPREAD_NOISE counts as none."""
-    sd = np.asarray(source_moments(study.config.parameters,
-                                   np.ones(len(study.config.parameters)), base_sd,
-                                   np.zeros_like(base_sd))[0])
-    mom = statistic_moments(*point_moments(design, sd, np.zeros_like(sd)))
+    parameters = study.config.parameters
+
+    # one program (traced and compiled once): op by op, these were some 40 small ones
+    @jax.jit
+    def moments(base_sd):
+        sd = source_moments(parameters, jnp.ones(len(parameters)), base_sd,
+                            jnp.zeros_like(base_sd))[0]
+        return statistic_moments(*point_moments(design, sd, jnp.zeros_like(sd)))
+
+    mom = moments(jax.device_put(np.asarray(base_sd, dtype=float)))
     for k, o in enumerate(outputs):
         if not (float(mom.q_mean[k]) > SPREAD_NOISE**2
                 and float(mom.mean_var[k]) > SPREAD_NOISE**2):
@@ -135,11 +146,11 @@ def posterior_predictive(study: Study, setting: Setting, values: np.ndarray, see
     s = values.shape[0]
     z = scoped_normals(problem.random_names, {n: v.scope for n, v in setting.sources.items()},
                        s, trials, t, np.random.default_rng(seed))
-    xb = np.asarray(problem.perturbations_from_normal(z.reshape(-1, z.shape[-1])))
+    xb = perturbations_from_normal(problem, z.reshape(-1, z.shape[-1]))
     base_sd, _ = source_covariance(problem)
     base_mean = problem.nominal_vector()
-    sd, mu = jax.vmap(lambda v: source_moments(cfg.parameters, v, base_sd, base_mean))(
-        values)
+    sd, mu = jax.jit(jax.vmap(lambda v: source_moments(cfg.parameters, v, base_sd,
+                                                       base_mean)))(jax.device_put(values))
     scale = np.where(base_sd > 0, np.asarray(sd) / np.where(base_sd > 0, base_sd, 1.0), 1.0)
     shift = np.asarray(mu) - base_mean
     x = base_mean + scale[:, None, :] * (xb.reshape(s, trials * t, -1) - base_mean) \

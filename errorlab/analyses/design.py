@@ -26,7 +26,6 @@ import dataclasses
 import math
 from typing import TYPE_CHECKING, NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
 from .. import heap
@@ -190,8 +189,8 @@ def _verify(study: Study, base: DesignProblem, best: DesignProblem, u_best, draw
     cfg = study.config
     obj, w = cfg.objective, cfg.cases.weights
     n = cfg.verify_samples
-    x = draw_blocks(draws, jnp.arange(math.ceil(n / BLOCK)),
-                    int(study.analysis["seed"]) + VERIFY_SEED_OFFSET)[:n]
+    x = np.asarray(draw_blocks(draws, np.arange(math.ceil(n / BLOCK)),
+                               int(study.analysis["seed"]) + VERIFY_SEED_OFFSET))[:n]
     yb, fb = base.discrete(base.start, x)
     yo, fo = best.discrete(u_best, x)
     if obj.measure == "probability":

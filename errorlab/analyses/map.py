@@ -236,9 +236,10 @@ def fundus_map(problem, points_deg: np.ndarray, n_samples: int, seed: int,
     of the vmapped map would compile the model once more (about 20 s on 2 cores)."""
     import pandas as pd
 
-    x = jnp.asarray(perturbation_samples(problem, n_samples, seed))
+    # put on the device, not converted: jnp.asarray lowers a program of its own
+    x = jax.device_put(perturbation_samples(problem, n_samples, seed))
     steps, cols = difference_rows(problem)
-    steps = jnp.asarray(steps)
+    steps = jax.device_put(steps)
     _, cov_x = source_covariance(problem)
     cov_x = cov_x[np.ix_(cols, cols)]
     pts = np.asarray(points_deg, dtype=float)
@@ -248,7 +249,7 @@ def fundus_map(problem, points_deg: np.ndarray, n_samples: int, seed: int,
         keep = len(block)
         block = np.concatenate([block, np.repeat(block[-1:], chunk - keep, axis=0)])
         out = jax.tree_util.tree_map(lambda a, k=keep: np.asarray(a)[:k],
-                                     _at_points(problem.scenario, jnp.asarray(block), x,
+                                     _at_points(problem.scenario, jax.device_put(block), x,
                                                 steps, threshold_mm))
         tip = out.pop("tip")
         ref = tip[0] if ref is None else ref
@@ -318,7 +319,7 @@ def boundaries(scenario, theta_max_deg: float, step_deg: float = FINE_STEP_DEG) 
     a = np.hypot(gx, gy)
     inside = a <= theta_max_deg + 1.5 * step_deg
     targets = np.stack([180.0 - a[inside], np.degrees(np.arctan2(gx, gy))[inside] % 360.0], -1)
-    tilt, reach = (np.asarray(v) for v in _margins(scenario, jnp.asarray(targets)))
+    tilt, reach = (np.asarray(v) for v in _margins(scenario, jax.device_put(targets)))
     out = []
     for values in (reach, tilt):
         z = np.full(a.shape, np.nan)

@@ -10,11 +10,9 @@ independent copula variables.
 
 from __future__ import annotations
 
-import functools
 from typing import TYPE_CHECKING, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
@@ -28,6 +26,7 @@ from ..report import figures as F
 from ..report.html import TableBlock, fmt
 from ..schema import reject
 from ..study import Study, analysis_key
+from ..traced import cached
 from . import common
 from .interface import Analysis, Cost, no_lines, register
 
@@ -81,10 +80,10 @@ TITLES = {"lateral_right_mm": "landing, toward 3 o'clock (signed)",
           "tip_gap_mm": "tip gap: depth (signed)", "tip_error_mm": "tip error (norm)"}
 
 
-@functools.partial(jax.jit, static_argnums=1)
 def _outputs_at(scenario, draws: Draws, nominal, u):
     """The model's outputs (T, K) and landing components (T, 2) at unit-cube points (one
-    compiled function per Draws)."""
+    compiled function per Draws, kept traced on disk: traced anew, it took 1.0 s of every
+    run, and its lowering and cache look-up another 0.5 s)."""
     def one(v):
         p = perturbation_from_vector(v)
         trial = simulate(scenario, p)
@@ -93,10 +92,13 @@ def _outputs_at(scenario, draws: Draws, nominal, u):
     return jax.vmap(one)(draws.from_unit(u))
 
 
+_outputs_at = cached(_outputs_at, "sobol_outputs", static_argnums=(1,))
+
+
 def outputs_task(scenario, draws: Draws, nominal, u):
     """The outputs and landing components at unit-cube points u: the unit of work the
     design is mapped over (here or on a cluster, ``executor.map_rows``)."""
-    return _outputs_at(scenario, draws, nominal, jnp.asarray(u))
+    return _outputs_at(scenario, draws, nominal, jax.device_put(np.asarray(u)))
 
 
 def run(study: Study, progress: bool = False) -> Result:
@@ -107,7 +109,7 @@ def run(study: Study, progress: bool = False) -> Result:
     n, seed, d = analysis["samples"], analysis["seed"], problem.dimension
     a, b, ab = saltelli_design(d, n, seed)
     keep = [index(o) for o in MAIN] + [index("tip_gap_mm")]
-    draws, nominal = problem.draws, jnp.int32(problem.nominal_trocar)
+    draws, nominal = problem.draws, jax.device_put(np.int32(problem.nominal_trocar))
 
     def f(u):
         y, land = map_rows(outputs_task, (problem.scenario, draws, nominal), u,

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -96,13 +97,19 @@ def make_scenario(targets_deg: ArrayLike, centre_deg: ArrayLike | None = None,
         raise ValueError(f"targets_deg has shape {targets.shape}; allowed: (T, 2) of (theta, phi)")
     check_polar(targets[:, 0], targets[:, 1])
     if centre_deg is None:
-        mean = np.asarray(polar_to_point(np.radians(targets[:, 0]), np.radians(targets[:, 1]),
-                                         1.0)).mean(0)
+        # eye.polar_to_point's unit vectors, in NumPy: host-side arithmetic of a default,
+        # where the model's own (JAX) functions would each be a small program to trace,
+        # lower and look up in every run (19 of them)
+        th, ph = np.radians(targets[:, 0]), np.radians(targets[:, 1])
+        mean = np.stack([-np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)],
+                        axis=-1).mean(0)
         centre_deg = np.degrees([np.arctan2(np.hypot(mean[0], mean[1]), mean[2]),
                                  np.mod(np.arctan2(mean[1], -mean[0]), 2 * np.pi)])
     centre = np.asarray(centre_deg, dtype=float)
     check_polar(centre[0], centre[1])
-    scenario = Scenario(targets_deg=jnp.asarray(targets), centre_deg=jnp.asarray(centre),
+    # put on the device, not converted: jnp.asarray would first trace, lower and look up
+    # a conversion program (tens of ms of every run's start)
+    scenario = Scenario(targets_deg=jax.device_put(targets), centre_deg=jax.device_put(centre),
                         **kwargs)
     check_image(scenario.image)
     if scenario.through_image and is_concrete(scenario.image):

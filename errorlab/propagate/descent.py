@@ -29,9 +29,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..traced import cached, constants_digest
 from .optimise import DesignProblem, StageDraws, influence_gradients
 
 CURVATURE_STEP = 0.02  # of each variable's range
@@ -100,21 +102,40 @@ def stage_converged(u, new, g, held) -> bool:
     return bool(np.all(held | against))
 
 
+def _adam(learning_rate: float, steps: int):
+    """Adam with a cosine-decayed learning rate, as two programs kept on disk
+    (``traced``): ``init(u)`` and ``update(u, g, held, state) -> (u, state)``, a step
+    along -g (held variables stay) projected onto the unit box. Run op by op, optax's
+    update was 27 small programs to trace, lower and look up in every run."""
+    import optax
+
+    opt = optax.adam(optax.cosine_decay_schedule(learning_rate, steps,
+                                                 alpha=FINAL_LEARNING_RATE))
+
+    def update(u, g, held, state):
+        updates, state = opt.update(jnp.where(held, 0.0, -g), state, u)
+        updates = jnp.where(held, 0.0, updates)
+        return optax.projections.projection_box(optax.apply_updates(u, updates), 0.0, 1.0), \
+            state
+
+    # the schedule is held as constants: its settings name the programs
+    digest = constants_digest(repr((learning_rate, steps, FINAL_LEARNING_RATE)))
+    return cached(opt.init, f"adam_init-{digest}"), cached(update, f"adam_update-{digest}")
+
+
 def descend(problem: DesignProblem, settings: Settings,
             progress: Callable[[int], None] | None = None) -> Descent:
     """Maximise the smoothed objective from the baseline (see the module doc)."""
-    import optax
 
-    u = jnp.asarray(problem.start)
+    u = jax.device_put(np.asarray(problem.start))
     draws = problem.stage_draws(0)
     scale = 1.0
     if problem.objective.measure == "quantile":  # tau is a fraction of the baseline's
         _, aux = problem.gradient(u, draws.x, 1.0, 1.0)
         scale = float(aux["hard"])
     steps = len(settings.temperatures) * settings.iterations
-    opt = optax.adam(optax.cosine_decay_schedule(settings.learning_rate, steps,
-                                                 alpha=FINAL_LEARNING_RATE))
-    state = opt.init(u)
+    init, update = _adam(settings.learning_rate, steps)
+    state = init(u)
     path = []
     for stage, t in enumerate(settings.temperatures):
         draws = problem.stage_draws(stage)
@@ -124,9 +145,7 @@ def descend(problem: DesignProblem, settings: Settings,
             g, se = ascent_with_se(problem, jac, aux)
             held = np.abs(g) <= HOLD_SE * se
             path.append(_step(problem, stage, len(path), t, u, aux, held))
-            updates, state = opt.update(jnp.asarray(np.where(held, 0.0, -g)), state, u)
-            updates = jnp.where(jnp.asarray(held), 0.0, updates)
-            new = optax.projections.projection_box(optax.apply_updates(u, updates), 0.0, 1.0)
+            new, state = update(u, jax.device_put(g), jax.device_put(held), state)
             done = stage_converged(np.asarray(u), np.asarray(new), g, held)
             u = new
             if progress is not None:
@@ -160,9 +179,9 @@ def sensitivity(problem: DesignProblem, d: Descent) -> Sensitivity:
         up, down = u.copy(), u.copy()
         up[j] = min(1.0, u[j] + h)
         down[j] = max(0.0, u[j] - h)
-        g_up = np.asarray(problem.gradient(jnp.asarray(up), d.draws.x, d.temperature,
+        g_up = np.asarray(problem.gradient(jax.device_put(up), d.draws.x, d.temperature,
                                            d.scale)[0]["score"])
-        g_down = np.asarray(problem.gradient(jnp.asarray(down), d.draws.x, d.temperature,
+        g_down = np.asarray(problem.gradient(jax.device_put(down), d.draws.x, d.temperature,
                                              d.scale)[0]["score"])
         cols.append((g_up - g_down) / (up[j] - down[j]))
     hessian_u = np.stack(cols, axis=1)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 
 from ..outputs import OUTPUT_NAMES
@@ -38,6 +38,16 @@ def _in_layout(draws: Draws, z: np.ndarray) -> np.ndarray:
     out = np.zeros(z.shape[:-1] + (len(names),))
     out[..., [names.index(n) for n in draws.names]] = z
     return out
+
+
+def perturbations_from_normal(problem: Problem, z: np.ndarray) -> np.ndarray:
+    """(n, d) standard normals of the problem's random sources -> (n, F) perturbation
+    vectors, by the draws program of its layout (the same numbers as
+    ``problem.perturbations_from_normal``, one program instead of its operations one by
+    one)."""
+    draws = problem.draws
+    return np.asarray(_from_normal(draws.layout, draws.params(),
+                                   jax.device_put(_in_layout(draws, z))))
 
 
 class ExperimentDraws(NamedTuple):
@@ -67,9 +77,7 @@ def simulate_experiment(problem: Problem, scopes: dict, trials: int, replication
     t = int(np.asarray(problem.scenario.targets_deg).shape[0])
     rng = np.random.default_rng(seed)
     z = scoped_normals(problem.random_names, scopes, replications, trials, t, rng)
-    draws = problem.draws
-    x = np.asarray(_from_normal(draws.layout, draws.params(),
-                                jnp.asarray(_in_layout(draws, z.reshape(-1, z.shape[-1])))))
+    x = perturbations_from_normal(problem, z.reshape(-1, z.shape[-1]))
     return experiment_statistics(problem, x, replications, trials, chunk_size)
 
 
@@ -78,7 +86,8 @@ def simulate_experiment_ahead(problem: Problem, trials: int, replications: int) 
     t = int(np.asarray(problem.scenario.targets_deg).shape[0])
     draws = problem.draws
     _from_normal.ahead(draws.layout, draws.params(),
-                       jnp.zeros((replications * trials * t, len(draws.layout.columns))))
+                       jax.device_put(np.zeros((replications * trials * t,
+                                                len(draws.layout.columns)))))
 
 
 def experiment_statistics(problem: Problem, x: np.ndarray, replications: int, trials: int,

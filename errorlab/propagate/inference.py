@@ -158,7 +158,9 @@ def nuts_sampler(parameters, fitted, *, chains: int, warmup: int, samples: int):
     def sample(seed: int, measured) -> Posterior:
         from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
 
-        measured = [(jnp.asarray(m, float), jnp.asarray(s, float)) for m, s in measured]
+        # put on the device, not converted (jnp.asarray would lower a program first)
+        measured = [(jax.device_put(np.asarray(m, float)), jax.device_put(np.asarray(s, float)))
+                    for m, s in measured]
         draws, diverging = program(jax.random.PRNGKey(seed), measured)
         draws = np.asarray(draws)
         rhat = np.array([float(split_gelman_rubin(draws[..., i]))

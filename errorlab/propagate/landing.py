@@ -100,17 +100,19 @@ def _jacobian(scenario, x0):
 # every run with analysis.landing.
 _samples_jit = cached(_samples, "landing_samples")
 _jacobian_jit = cached(_jacobian, "landing_jacobian")
+# on the host too (linear_covariance): one program, not 16 small ones op by op
+_tangent_basis_jit = cached(tangent_basis, "tangent_basis")
 
 
 def landing_samples(scenario: Scenario, x, chunk: int = 16384) -> np.ndarray:
     """(n, T, 2) landing components for the perturbation vectors x (n, S)."""
-    return map_chunks(lambda part: _samples_jit(scenario, jnp.asarray(part)), x,
+    return map_chunks(lambda part: _samples_jit(scenario, jax.device_put(part)), x,
                       min(chunk, len(x)))
 
 
 def landing_jacobian(scenario: Scenario, x0) -> np.ndarray:
     """(T, 2, S) d (lateral_right, lateral_up) / d sources at x0 [mm per source unit]."""
-    return np.asarray(_jacobian_jit(scenario, jnp.asarray(x0)))
+    return np.asarray(_jacobian_jit(scenario, jax.device_put(np.asarray(x0))))
 
 
 def sample_covariance(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -185,6 +187,6 @@ def linear_covariance(lin, scenario: Scenario, alpha_deg: float, beta_deg: float
     rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
     ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
     body = np.einsum("ba,tbi->tai", ry @ rx, jd)  # R0^T J_d
-    right, up = (np.asarray(v) for v in tangent_basis(np.asarray(scenario.targets_deg)))
+    right, up = (np.asarray(v) for v in _tangent_basis_jit(scenario.targets_deg))
     j = np.stack([np.einsum("ta,tai->ti", right, body), np.einsum("ta,tai->ti", up, body)], 1)
     return np.einsum("tai,ij,tbj->tab", j, lin.source_covariance, j)

@@ -137,15 +137,19 @@ def norm_moments(d0: np.ndarray, cov: np.ndarray):
 def linearise_ahead(problem: Problem) -> None:
     """Make ``linearise``'s program (the Jacobian at one point) ready in the background
     while the caller computes something else (``traced``: the same numbers)."""
-    _value_and_jacobian.ahead(problem.scenario, jnp.int32(problem.nominal_trocar),
-                              jnp.asarray(problem.nominal_vector()))
+    _value_and_jacobian.ahead(*_nominal_arguments(problem))
+
+
+def _nominal_arguments(problem: Problem) -> tuple:
+    """The Jacobian program's arguments, put on the device as they are (``jnp.asarray``
+    and ``jnp.int32`` would each lower and look up a small program first)."""
+    return (problem.scenario, jax.device_put(np.int32(problem.nominal_trocar)),
+            jax.device_put(np.asarray(problem.nominal_vector())))
 
 
 def linearise(problem: Problem) -> LinearResult:
     """First-order propagation of the problem's sources (see module docstring)."""
-    x0 = jnp.asarray(problem.nominal_vector())
-    (mean, vec0), (jac, jac_v) = _value_and_jacobian(
-        problem.scenario, jnp.int32(problem.nominal_trocar), x0)
+    (mean, vec0), (jac, jac_v) = _value_and_jacobian(*_nominal_arguments(problem))
     mean, vec0 = np.array(mean), np.asarray(vec0)
     jac, jac_v = np.array(jac), np.asarray(jac_v)  # (T, K, F), (T, 2, 3, F)
     sd, cov_x = source_covariance(problem)
@@ -168,7 +172,7 @@ def linearise(problem: Problem) -> LinearResult:
     for k, v in norm_sd.items():
         out_sd[:, k] = v
     return LinearResult(
-        names=PERTURBATION_FIELDS, x0=np.asarray(x0), source_sd=sd, mean=mean,
+        names=PERTURBATION_FIELDS, x0=np.asarray(problem.nominal_vector()), source_sd=sd, mean=mean,
         jacobian=jac, covariance=cov, sd=out_sd, contribution_sd=contribution,
         first_order_mean=first_mean,
         vector_jacobian=np.moveaxis(jac_v, 1, 0), vector_nominal=np.moveaxis(vec0, 1, 0),

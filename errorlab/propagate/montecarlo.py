@@ -132,19 +132,22 @@ class ChunkSource:
 
     @staticmethod
     def _put(a, sharding):
-        return jax.device_put(a, sharding) if sharding is not None else a
+        # NumPy arrays put on the devices: a jnp operation here (arange, asarray) would
+        # be traced, lowered and looked up as a program of its own in every run
+        # (14-50 ms each in a fresh process)
+        return jax.device_put(a, sharding)
 
     def _input(self, start: int):
         """The chunk's block ids (random) or unit-cube points, placed as compiled."""
         if self.sampler == "random":
             b0 = start // BLOCK
-            return self._put(jnp.arange(b0, b0 + self.blocks_per_chunk), self._shard_blocks)
+            return self._put(np.arange(b0, b0 + self.blocks_per_chunk), self._shard_blocks)
         if self.sampler == "lhs":
             u = _lhs_rows(self.problem, self.n_samples, self.seed, start, self.chunk)
         else:
             u = unit_samples(self.sampler, self.chunk, self.problem.dimension, self.seed,
                              start=start)
-        return self._put(jnp.asarray(u), self._shard_rows)
+        return self._put(np.asarray(u), self._shard_rows)
 
     def at(self, start: int):
         return self._run(self._input(start), self.seed)
@@ -177,7 +180,7 @@ class ChunkSource:
                 _, outs, _ = self.at(start)
             else:
                 part = _padded_unit_rows(np.asarray(u[start:start + take]), self.chunk)
-                _, outs, _ = self._run(self._put(jnp.asarray(part), self._shard_rows),
+                _, outs, _ = self._run(self._put(np.asarray(part), self._shard_rows),
                                        self.seed)
             parts.append(np.asarray(outs)[:take])
         return np.concatenate(parts)
@@ -247,7 +250,7 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
             x, outs, flags = chunk_at(start)
             take = min(chunk, n_samples - start)
             if reducer is None:
-                reducer = reducer_from_pilot(np.asarray(outs[:min(BLOCK, take)]), thr)
+                reducer = reducer_from_pilot(np.asarray(outs)[:min(BLOCK, take)], thr)
             dispatched = (reducer.reduce(outs, flags, take), take, start, outs)
             if keep_samples:
                 kept.append((start, np.asarray(x)[:take], np.asarray(outs)[:take]))

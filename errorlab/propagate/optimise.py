@@ -320,8 +320,8 @@ class DesignProblem:
 
     def discrete(self, u, x) -> tuple[np.ndarray, np.ndarray]:
         """(outputs (N, C, T, K), flags (N, C, T, F)) with the scenario's own planner."""
-        u = jnp.asarray(u, dtype=float)
-        return map_chunks(lambda part: self._discrete_jit(u, jnp.asarray(part)),
+        u = jax.device_put(np.asarray(u, dtype=float))
+        return map_chunks(lambda part: self._discrete_jit(u, jax.device_put(part)),
                           np.asarray(x), self.chunk)
 
     @functools.cached_property
@@ -331,7 +331,7 @@ class DesignProblem:
     def stage_draws(self, stage: int) -> StageDraws:
         """The common random numbers of a stage: its own blocks of the study's stream."""
         nb = math.ceil(self.samples / BLOCK)
-        x = draw_blocks(self.draws, jnp.arange(stage * nb, (stage + 1) * nb), self.seed)
+        x = draw_blocks(self.draws, np.arange(stage * nb, (stage + 1) * nb), self.seed)
         return StageDraws(x[:self.samples], stage)
 
 

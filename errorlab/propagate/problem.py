@@ -302,8 +302,8 @@ class Problem:
 
     def evaluate_jit(self, x) -> Evaluation:
         """``evaluate`` compiled once per scenario structure (and input shape)."""
-        x = x if isinstance(x, jax.Array) else jnp.asarray(x)
-        return evaluate_jit(self.scenario, jnp.int32(self.nominal_trocar), x)
+        x = x if isinstance(x, jax.Array) else jax.device_put(np.asarray(x))
+        return evaluate_jit(self.scenario, _index(self.nominal_trocar), x)
 
     def evaluate_rows(self, x, chunk_size: int) -> Evaluation:
         """``evaluate`` of many rows in padded chunks of the shape the Monte Carlo runner
@@ -332,7 +332,7 @@ class Problem:
         from .chunks import model_rows
 
         x = _put_rows(np.zeros((model_rows(chunk_size), len(PERTURBATION_FIELDS))))
-        evaluate_columns_jit.ahead(self.scenario, jnp.int32(self.nominal_trocar), x,
+        evaluate_columns_jit.ahead(self.scenario, _index(self.nominal_trocar), x,
                                    tuple(int(c) for c in columns))
 
 
@@ -346,6 +346,12 @@ def _evaluate_columns(scenario: Scenario, nominal_index, x, columns: tuple):
 evaluate_columns_jit = cached(_evaluate_columns, "evaluate_columns", static_argnums=(3,))
 
 
+def _index(i: int):
+    """An int32 index argument, put on the device (``jnp.int32`` would first lower and
+    look up a conversion program: 14 ms in a fresh process)."""
+    return jax.device_put(np.int32(i))
+
+
 def _put_rows(x):
     """x committed to the devices as the Monte Carlo chunks are (``evaluate_rows_task``)."""
     from ..devices import sharding_for
@@ -357,7 +363,7 @@ def _put_rows(x):
 def evaluate_columns_task(scenario: Scenario, nominal_trocar: int, columns: tuple, x):
     """The outputs at ``columns`` of perturbation rows x (``Problem.evaluate_columns``'s
     unit of work)."""
-    return evaluate_columns_jit(scenario, jnp.int32(nominal_trocar), _put_rows(x), columns)
+    return evaluate_columns_jit(scenario, _index(nominal_trocar), _put_rows(x), columns)
 
 
 def evaluate_rows_task(scenario: Scenario, nominal_trocar: int, x) -> tuple:
@@ -367,5 +373,5 @@ def evaluate_rows_task(scenario: Scenario, nominal_trocar: int, x) -> tuple:
     # Committed to a device, as the Monte Carlo chunks (a compiled program's output) are:
     # with one device an uncommitted array is another call signature, and the model's
     # program (0.4-0.9 s to load) would be loaded a second time for the experiments.
-    ev = evaluate_jit(scenario, jnp.int32(nominal_trocar), _put_rows(x))
+    ev = evaluate_jit(scenario, _index(nominal_trocar), _put_rows(x))
     return ev.outputs, ev.flags

@@ -12,13 +12,13 @@ took 85 % of a Monte Carlo run.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..traced import cached
 from . import stats
 
 
@@ -58,7 +58,6 @@ def _reduce_rows(outs, flags, first_row, take, edges_t, thr_t, edges_p, thr_p):
     return jax.tree_util.tree_map(lambda a: a[None], (per_target, pooled, flag_counts))
 
 
-@functools.partial(jax.jit, static_argnames="mesh")
 def _reduce_chunk(outs, flags, take, edges_t, thr_t, edges_p, thr_p, mesh=None):
     """Each device summarises its own rows: a reduction across devices would make them
     wait for each other at every sum (two thirds of this step in a profile), while
@@ -76,6 +75,11 @@ def _reduce_chunk(outs, flags, take, edges_t, thr_t, edges_p, thr_p, mesh=None):
 
     return _shard_map()(local, mesh=mesh, in_specs=(P(axis), P(axis)) + (P(),) * 5,
                         out_specs=P(axis))(outs, flags, take, edges_t, thr_t, edges_p, thr_p)
+
+
+# Kept traced on disk (``traced``): the shard_map's tracing and lowering took 0.1 s of
+# every run's start. mesh (static) is None with one device.
+_reduce_chunk_cached = cached(_reduce_chunk, "reduce_chunk", static_argnums=(7,))
 
 
 def _shard_map():
@@ -98,14 +102,16 @@ class ChunkReducer:
         if per_target.n_bins + 2 > np.iinfo(np.int16).max:
             raise ValueError(f"{per_target.n_bins} histogram bins do not fit the int16 bins")
         self.per_target, self.pooled = per_target, pooled
-        # Thresholds broadcast to the shapes _summary expects, on the device once.
-        self._args = tuple(jnp.asarray(a) for a in (
+        # Thresholds broadcast to the shapes _summary expects, on the device once (put
+        # there, not converted: ``jnp.asarray`` would lower a conversion program first).
+        self._args = tuple(jax.device_put(np.asarray(a)) for a in (
             per_target.edges, per_target.thresholds, pooled.edges, pooled.thresholds))
 
     def reduce(self, outs, flags, take: int):
         """Dispatch the reduction of one chunk (asynchronous; see ``absorb``)."""
         mesh = getattr(outs.sharding, "mesh", None)
-        return _reduce_chunk(outs, flags, jnp.int32(take), *self._args, mesh=mesh)
+        return _reduce_chunk_cached(outs, flags, jax.device_put(np.int32(take)), *self._args,
+                                    mesh)
 
     def absorb(self, reduced, take: int, first_sample: int, outs) -> np.ndarray:
         """Merge a dispatched reduction into the accumulators; returns the flag counts.

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 
 from ..model.scene import PERTURBATION_FIELDS
@@ -35,7 +35,7 @@ def run_sweep(scenario: Scenario, sweeps: dict) -> pd.DataFrame:
             rows.append(x)
             names.append(name)
             values.append(float(v))
-    xs = jnp.asarray(np.array(rows))
+    xs = jax.device_put(np.array(rows))  # put, not converted: no program of its own
     p = Problem(scenario, {})
     outs = np.asarray(p.evaluate_jit(xs).outputs)  # (n, T, K)
     t = np.asarray(scenario.targets_deg)
