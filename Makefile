@@ -29,6 +29,10 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[$(EXTRAS)]"
+	@# pip byte-compiles what it installs, but not an editable install's own sources:
+	@# where PYTHONDONTWRITEBYTECODE is set (as in many containers) every command would
+	@# compile errorlab's modules again (0.1-0.3 s of each run's start-up)
+	$(BIN)/python -m compileall -q errorlab
 	@touch $@
 
 run: setup
