@@ -71,6 +71,11 @@ def _model_geometry(kappa_deg: float, nodal_mm: float, radius_mm: float, layout)
     """kappa2 [deg] and the trocar points, from the model's own functions, as one program
     kept on disk (``traced``): called op by op they were 30 small programs to trace,
     lower and look up in every run."""
+    from .model.checks import check_interval, check_positive
+
+    # fovea_angle_deg's own checks, which a traced call skips (its values are tracers)
+    check_interval("kappa_deg", kappa_deg, -45.0, 45.0, unit="deg")
+    check_positive("radius_mm", radius_mm, unit="mm")
     global _GEOMETRY
     if _GEOMETRY is None:
         from .traced import cached

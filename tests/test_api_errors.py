@@ -1,12 +1,14 @@
 """Bad input at the public API: a ValueError that names the value and the allowed range, and
 the CLI's one-line report with exit status 2."""
 
+import dataclasses
 import re
 
 import numpy as np
 import pytest
 
 from errorlab import cli
+from errorlab.anatomy import landmarks
 from errorlab.model.eye import EyeGeometry, FundusImage, fovea_angle_deg, locate_target
 from errorlab.model.plan import PlannerConfig
 from errorlab.model.robot import RobotModel
@@ -80,6 +82,10 @@ def test_unknown_trocar_side():
 def test_other_checked_choices():
     with raises("kappa_deg = 50 deg is outside the allowed range [-45, 45] deg"):
         fovea_angle_deg(50.0)
+    with raises("kappa_deg = 50 deg is outside the allowed range [-45, 45] deg"):
+        # the landmarks compute it as one traced program: the check comes before it
+        landmarks(dataclasses.replace(make_scenario([[170.0, 0.0]]),
+                                      eye=EyeGeometry(kappa_deg=50.0)))
     with raises("trocar_selection = 'best' is not allowed (allowed: 'nearest', 'soft')"):
         PlannerConfig(trocar_selection="best")
     with raises("initial_position = 'newton' is not allowed (allowed: 'grid', 'exact')"):
