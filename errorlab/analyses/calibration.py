@@ -41,6 +41,7 @@ from ..propagate.summary_likelihood import linear_experiment, point_moments, sta
 from ..report import sections
 from ..seed import MEASURED
 from ..study import BYTES_PER_ROW, Study
+from ..traced import cached, constants_digest
 from . import common
 from .calibration_tables import CALIBRATION, PARAMETER, Setting, parse
 from .interface import Analysis, Cost, register
@@ -117,17 +118,18 @@ def check_spread(study: Study, setting: Setting, design, base_sd, outputs: list)
     SPREAD_NOISE counts as none."""
     parameters = study.config.parameters
 
-    # one program (traced and compiled once): op by op, these were some 40 small ones
-    @jax.jit
     def moments(base_sd):
         sd = source_moments(parameters, jnp.ones(len(parameters)), base_sd,
                             jnp.zeros_like(base_sd))[0]
         return statistic_moments(*point_moments(design, sd, jnp.zeros_like(sd)))
 
+    # one program kept on disk (``traced``; op by op, these were some 40 small ones),
+    # named by what it holds as constants
+    moments = cached(moments, f"spread-{constants_digest(repr(parameters), design)}")
     mom = moments(jax.device_put(np.asarray(base_sd, dtype=float)))
+    q_mean, mean_var = np.asarray(mom.q_mean), np.asarray(mom.mean_var)  # read once, here
     for k, o in enumerate(outputs):
-        if not (float(mom.q_mean[k]) > SPREAD_NOISE**2
-                and float(mom.mean_var[k]) > SPREAD_NOISE**2):
+        if not (float(q_mean[k]) > SPREAD_NOISE**2 and float(mean_var[k]) > SPREAD_NOISE**2):
             raise InputError(
                 f"{study.path}: calibration.outputs = {o!r} is not allowed (allowed: an "
                 f"output some random source of experiment {setting.experiment} moves; "
@@ -149,8 +151,10 @@ def posterior_predictive(study: Study, setting: Setting, values: np.ndarray, see
     xb = perturbations_from_normal(problem, z.reshape(-1, z.shape[-1]))
     base_sd, _ = source_covariance(problem)
     base_mean = problem.nominal_vector()
-    sd, mu = jax.jit(jax.vmap(lambda v: source_moments(cfg.parameters, v, base_sd,
-                                                       base_mean)))(jax.device_put(values))
+    moments = cached(jax.vmap(lambda v: source_moments(cfg.parameters, v, base_sd, base_mean)),
+                     "predictive_moments-"
+                     f"{constants_digest(repr(cfg.parameters), base_sd, base_mean)}")
+    sd, mu = moments(jax.device_put(values))
     scale = np.where(base_sd > 0, np.asarray(sd) / np.where(base_sd > 0, base_sd, 1.0), 1.0)
     shift = np.asarray(mu) - base_mean
     x = base_mean + scale[:, None, :] * (xb.reshape(s, trials * t, -1) - base_mean) \

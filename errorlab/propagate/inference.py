@@ -142,7 +142,8 @@ def nuts_sampler(parameters, fitted, *, chains: int, warmup: int, samples: int):
     def one_after_another(chain):
         return lambda keys: jax.lax.map(chain, keys)
 
-    def run(key, measured):
+    def run(seed, measured):
+        key = jax.random.PRNGKey(seed)  # in the program: made eagerly, it was programs too
         mcmc = MCMC(NUTS(model), num_warmup=warmup, num_samples=samples, num_chains=chains,
                     chain_method=one_after_another, progress_bar=False, jit_model_args=True)
         mcmc.run(key, measured, extra_fields=("diverging",))
@@ -161,7 +162,7 @@ def nuts_sampler(parameters, fitted, *, chains: int, warmup: int, samples: int):
         # put on the device, not converted (jnp.asarray would lower a program first)
         measured = [(jax.device_put(np.asarray(m, float)), jax.device_put(np.asarray(s, float)))
                     for m, s in measured]
-        draws, diverging = program(jax.random.PRNGKey(seed), measured)
+        draws, diverging = program(jax.device_put(np.int64(seed)), measured)
         draws = np.asarray(draws)
         rhat = np.array([float(split_gelman_rubin(draws[..., i]))
                          for i in range(len(parameters))])
