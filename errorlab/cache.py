@@ -11,13 +11,25 @@ instruction set it was built for):
 
 ``errorlab ... --no-cache`` (or ``ERRORLAB_NO_CACHE=1``) runs without it. The cache is
 trusted code: do not point it at a folder others can write to (JAX's documentation).
+
+Housekeeping: every program's key holds the code and versions it was made from, so a new
+errorlab, JAX or study leaves programs no run will load again. After ``errorlab run``
+and ``errorlab reports``, at most once a day, the files that no run used for 30 days
+($ERRORLAB_CACHE_PRUNE_DAYS; 0: never) are removed (``prune_now_and_then``);
+``errorlab cache`` shows the folders and prunes or clears them by hand. Only JAX's and
+errorlab's own files are removed (``OWN_FILES``), never anything else in the folder.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import hashlib
+import math
 import os
 import platform
+import stat
+import time
 from collections.abc import Callable
 from importlib.metadata import version
 from pathlib import Path
@@ -98,3 +110,136 @@ def stored_table(name: str, compute: Callable[[], np.ndarray], shape: tuple) -> 
     np.save(tmp, table)
     os.replace(tmp, path)  # whole, or not at all, for a concurrent reader
     return table
+
+
+# --- housekeeping: what no run has used for a while is removed -------------------------
+
+# What JAX and errorlab write into a cache folder (jax-*/ under the root): JAX's compiled
+# programs (KEY-cache; KEY-atime where JAX's own size limit is on), errorlab's traced
+# programs and their compiled code (traced/, ``errorlab.traced``; *.tmp while one is
+# written) and its tables (tables/*.npy). Housekeeping removes these and nothing else.
+OWN_FILES = ("*-cache", "*-atime", "traced/*.bin", "traced/*.xla", "traced/*.tmp",
+             "tables/*.npy")
+PRUNE_ENV = "ERRORLAB_CACHE_PRUNE_DAYS"
+PRUNE_DAYS = 30  # default: what no run used for a month
+_PRUNED_MARK = ".pruned"  # in the root: when housekeeping last ran (its mtime)
+_DAY_S = 86400.0
+
+
+@dataclasses.dataclass(frozen=True)
+class CacheFile:
+    """One file of a cache folder: its path, size and last use (seconds since the epoch:
+    the later of its access and modification times; ``errorlab.traced`` marks the
+    programs it loads, and a read updates the access time of JAX's entries, to within a
+    day on a filesystem mounted ``relatime``, Linux's default)."""
+
+    path: Path
+    size_bytes: int
+    last_used_s: float
+
+
+def cache_folders(root: Path | None = None) -> list[Path]:
+    """The compilation cache folders (one per JAX version and CPU type) under ``root``."""
+    root = cache_root() if root is None else Path(root)
+    try:
+        return sorted(p for p in root.glob("jax-*") if p.is_dir() and not p.is_symlink())
+    except OSError:
+        return []
+
+
+def cache_files(folder: Path) -> list[CacheFile]:
+    """JAX's and errorlab's files in one cache folder (``OWN_FILES``)."""
+    found = []
+    for pattern in OWN_FILES:
+        for path in folder.glob(pattern):
+            try:
+                st = path.lstat()
+            except OSError:  # removed meanwhile (another process)
+                continue
+            if stat.S_ISREG(st.st_mode):
+                found.append(CacheFile(path, st.st_size, max(st.st_atime, st.st_mtime)))
+    return found
+
+
+@dataclasses.dataclass
+class Pruned:
+    """What ``prune`` removed and kept, in files and bytes; ``failed``: files that could
+    not be removed (their paths)."""
+
+    removed_files: int = 0
+    removed_bytes: int = 0
+    kept_files: int = 0
+    kept_bytes: int = 0
+    failed: list = dataclasses.field(default_factory=list)
+
+
+def prune(older_than_days: float | None, root: Path | None = None,
+          now_s: float | None = None) -> Pruned:
+    """Remove from every cache folder under ``root`` the files of ``OWN_FILES`` last used
+    more than ``older_than_days`` days before ``now_s`` (None: all of them), and a cache
+    folder, or its traced/ or tables/, left empty. Nothing else is touched: a folder
+    that holds other files stays, with them."""
+    now_s = time.time() if now_s is None else now_s
+    result = Pruned()
+    for folder in cache_folders(root):
+        for f in cache_files(folder):
+            if older_than_days is not None and now_s - f.last_used_s <= older_than_days * _DAY_S:
+                result.kept_files += 1
+                result.kept_bytes += f.size_bytes
+                continue
+            try:
+                f.path.unlink()
+            except FileNotFoundError:
+                continue
+            except OSError:
+                result.failed.append(f.path)
+                continue
+            result.removed_files += 1
+            result.removed_bytes += f.size_bytes
+        for empty in (folder / "traced", folder / "tables", folder):
+            with contextlib.suppress(OSError):  # not empty (kept files, others' files)
+                empty.rmdir()
+    return result
+
+
+def prune_days_setting() -> float | None:
+    """The automatic housekeeping's age in days ($ERRORLAB_CACHE_PRUNE_DAYS, default 30),
+    or None where it is off (0)."""
+    from .errors import InputError
+
+    text = os.environ.get(PRUNE_ENV)
+    if text is None:
+        return float(PRUNE_DAYS)
+    try:
+        days = float(text)
+    except ValueError:
+        days = -1.0
+    if not (days >= 0 and math.isfinite(days)):
+        raise InputError(f"environment variable {PRUNE_ENV} = {text!r} is not allowed "
+                         "(allowed: a number of days >= 0; 0 switches the automatic "
+                         "removal of unused compiled programs off)")
+    return days or None
+
+
+def prune_now_and_then(days: float | None, root: Path | None = None,
+                       now_s: float | None = None) -> Pruned | None:
+    """``prune(days)`` at most once a day (the root's ``.pruned`` mark), after a command
+    that used the cache (``errorlab run``, ``reports``); None where it did not run
+    (``days`` None: off, or pruned less than a day ago)."""
+    if days is None:
+        return None
+    root = cache_root() if root is None else Path(root)
+    now_s = time.time() if now_s is None else now_s
+    mark = root / _PRUNED_MARK
+    try:
+        if now_s - mark.stat().st_mtime < _DAY_S:
+            return None
+    except OSError:  # never pruned here
+        pass
+    if not root.is_dir():
+        return None
+    done = prune(days, root, now_s)
+    with contextlib.suppress(OSError):  # a read-only root: tried again next time
+        mark.touch()
+        os.utime(mark, (now_s, now_s))
+    return done

@@ -22,6 +22,7 @@ are the same (tests/test_traced.py checks it).
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -116,9 +117,11 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
                 _discard(executable, f"{executable}: incomplete compiled program; "
                          "removed, loading the program again", stacklevel=4)
                 program = None
+        traced = folder / f"{name}-{key}.bin"
+        if program is not None:
+            _mark_used(executable, traced)  # for the cache's housekeeping (errorlab.cache)
         if program is None:
-            exported = _load_or_export(folder / f"{name}-{key}.bin", fun, static_argnums,
-                                       static, treedef, leaves)
+            exported = _load_or_export(traced, fun, static_argnums, static, treedef, leaves)
             program, compiled_here = _compile(exported, f"{name}_{key}", leaves)
             if compiled_here:  # else found in JAX's compilation cache (see _compile)
                 _store_executable(executable, program)
@@ -293,6 +296,15 @@ def _store_executable(path: Path, compiled) -> None:
                  f"{error}); a later run loads it through JAX's cache", stacklevel=5)
 
 
+def _mark_used(*paths: Path) -> None:
+    """Set the files' times to now: the cache's housekeeping removes what no run has
+    used for a while (``errorlab.cache.prune``), and reading a file does not always update
+    its access time (``noatime`` mounts, or ``relatime`` within a day)."""
+    for path in paths:
+        with contextlib.suppress(OSError):  # gone, or a read-only cache: nothing to mark
+            os.utime(path)
+
+
 def _discard(path: Path, message: str, stacklevel: int) -> None:
     """Remove errorlab's own cache file ``path`` (if there) and warn with ``message``."""
     path.unlink(missing_ok=True)
@@ -374,7 +386,9 @@ def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
         try:
             for type_path in json.loads(head):
                 _register(type_path)
-            return export.deserialize(bytearray(blob))
+            program = export.deserialize(bytearray(blob))
+            _mark_used(path)
+            return program
         except Exception as error:  # a truncated or foreign file: export it again, say so
             warnings.warn(f"{path}: unreadable traced program ({type(error).__name__}); "
                           "tracing again", stacklevel=3)

@@ -65,7 +65,7 @@ def cmd_run(args) -> int:
     from ..runner import run_study
     from ..study import load_study
 
-    enable_compilation_cache(not args.no_cache)
+    prune_days = _housekeeping_days(enable_compilation_cache(not args.no_cache))
     study = load_study(args.study, overrides={"samples": args.samples, "seed": args.seed},
                        allow_long=args.allow_long)
     out_text = args.out if args.out is not None else str(Path("out") / study.name)
@@ -93,7 +93,30 @@ def cmd_run(args) -> int:
         print("errorlab: timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
               + " (wall time from the start of the command; Python's own start-up is "
               "not included)", file=sys.stderr)
+    _housekeeping(prune_days)
     return 0
+
+
+def _housekeeping_days(cache_folder) -> float | None:
+    """The cache's automatic housekeeping age (checked before any work), or None."""
+    from ..cache import prune_days_setting
+
+    return prune_days_setting() if cache_folder is not None else None
+
+
+def _housekeeping(days: float | None) -> None:
+    """After a command that used the cache: remove what no run used for ``days`` days,
+    at most once a day (``errorlab.cache.prune_now_and_then``), and say what went."""
+    from ..cache import PRUNE_ENV, prune_now_and_then
+
+    done = prune_now_and_then(days)
+    if done is not None and (done.removed_files or done.failed):
+        n = done.removed_files
+        print(f"errorlab: note: compilation cache: removed {n} file{'s' * (n != 1)} "
+              f"({done.removed_bytes / 1e6:.1f} MB) that no run used for {days:g} days"
+              + (f"; {len(done.failed)} could not be removed" if done.failed else "")
+              + f" ('errorlab cache' shows it; ${PRUNE_ENV} sets the age, 0: never)",
+              file=sys.stderr)
 
 
 @contextlib.contextmanager
@@ -141,7 +164,7 @@ def cmd_reports(args) -> int:
     if not paths:
         raise InputError(f"{shown_text(args.studies)}: no study files (*.toml) found")
     check_container(args.out)
-    enable_compilation_cache(not args.no_cache)
+    prune_days = _housekeeping_days(enable_compilation_cache(not args.no_cache))
     # Validate every study and every output folder before writing any.
     studies = [load_study(p, allow_long=args.allow_long) for p in paths]
     by_name: dict[str, str] = {}
@@ -161,6 +184,7 @@ def cmd_reports(args) -> int:
             run_study(st, out, progress=False,
                       command=f"errorlab run {st.path} --out {out}")
             print(f"wrote {out}/")
+    _housekeeping(prune_days)
     return 0
 
 
@@ -295,9 +319,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
 
-    from . import characterise, check, new
+    from . import cachefolder, characterise, check, new
     from . import locate as image_cli
 
+    cachefolder.add_parser(sub)
     image_cli.add_parser(sub)
     characterise.add_parser(sub)
     check.add_parser(sub)
