@@ -28,6 +28,7 @@ import hashlib
 import math
 import os
 import platform
+import re
 import stat
 import time
 from collections.abc import Callable
@@ -138,11 +139,17 @@ class CacheFile:
     last_used_s: float
 
 
+# the name ``cache_dir`` gives a folder: jax-<version>-<machine>-<12 hex digits>
+_FOLDER_NAME = re.compile(r"jax-[0-9][0-9A-Za-z.+]*-[0-9A-Za-z_]+-[0-9a-f]{12}")
+
+
 def cache_folders(root: Path | None = None) -> list[Path]:
-    """The compilation cache folders (one per JAX version and CPU type) under ``root``."""
+    """The compilation cache folders (one per JAX version and CPU type, named as
+    ``cache_dir`` names them) under ``root``; not one reached through a link."""
     root = cache_root() if root is None else Path(root)
     try:
-        return sorted(p for p in root.glob("jax-*") if p.is_dir() and not p.is_symlink())
+        return sorted(p for p in root.glob("jax-*") if _FOLDER_NAME.fullmatch(p.name)
+                      and p.is_dir() and not p.is_symlink())
     except OSError:
         return []
 

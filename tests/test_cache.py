@@ -94,7 +94,7 @@ def _file(path, days_unused, size=10):
 def filled(tmp_path):
     """A cache root with two JAX/CPU folders: old and recent entries of every kind, and
     files that are not the cache's (left alone whatever their age)."""
-    a, b = tmp_path / "jax-0.9.0-x86_64-aaaa", tmp_path / "jax-0.10.2-x86_64-bbbb"
+    a, b = tmp_path / "jax-0.9.0-x86_64-aaaaaaaaaaaa", tmp_path / "jax-0.10.2-x86_64-bbbbbbbbbbbb"
     old = [_file(a / "jit_f-1-cache", 40), _file(a / "jit_f-1-atime", 40, 8),
            _file(a / "traced" / "evaluate-k.bin", 31), _file(a / "traced" / "evaluate-k-d.xla", 45),
            _file(a / "tables" / "normals-scipy1.17.npy", 90, 100),
@@ -102,7 +102,9 @@ def filled(tmp_path):
     recent = [_file(b / "jit_h-3-cache", 1), _file(b / "traced" / "draws-k.bin", 29.9),
               _file(b / "traced" / "draws-k-d.xla", 0)]
     foreign = [_file(tmp_path / "notes.txt", 400), _file(b / "mine.txt", 400),
-               _file(b / "traced" / "keep.json", 400)]
+               _file(b / "traced" / "keep.json", 400),
+               # not a cache folder's name: left alone, whatever it holds
+               _file(tmp_path / "jax-notes" / "draft-cache", 400)]
     return tmp_path, a, b, old, recent, foreign
 
 
@@ -212,3 +214,13 @@ def test_a_run_with_a_bad_prune_age_is_refused_before_any_work(tmp_path, monkeyp
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "ERRORLAB_CACHE_PRUNE_DAYS = 'soon'" in err[0]
     assert not out.exists()
+
+
+def test_the_folder_this_process_uses_is_one_housekeeping_prunes(tmp_path, monkeypatch):
+    from errorlab.cache import cache_dir, cache_folders, prune
+
+    monkeypatch.setenv("ERRORLAB_CACHE_DIR", str(tmp_path))
+    here = cache_dir()
+    stale = _file(here / "jit_f-1-cache", 40)
+    assert cache_folders() == [here]
+    assert prune(30, now_s=NOW).removed_files == 1 and not stale.exists()
