@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import fnmatch
 import hashlib
 import math
 import os
@@ -80,7 +81,17 @@ def enable_compilation_cache(enabled: bool = True) -> Path | None:
         return None
     import jax
 
+    from .errors import InputError
+
     path = cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)  # here, not in the middle of a study
+    except OSError as error:
+        where = (f"ERRORLAB_CACHE_DIR = {os.environ['ERRORLAB_CACHE_DIR']!r}"
+                 if os.environ.get("ERRORLAB_CACHE_DIR") else f"the cache folder {path}")
+        raise InputError(f"{where}: {path} cannot be made ({error.strerror}; allowed: a "
+                         "folder this user can create, or --no-cache / ERRORLAB_NO_CACHE=1 "
+                         "to run without the cache)") from None
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
@@ -115,16 +126,21 @@ def stored_table(name: str, compute: Callable[[], np.ndarray], shape: tuple) -> 
 
 # --- housekeeping: what no run has used for a while is removed -------------------------
 
-# What JAX and errorlab write into a cache folder (jax-*/ under the root): JAX's compiled
-# programs (KEY-cache; KEY-atime where JAX's own size limit is on), errorlab's traced
-# programs and their compiled code (traced/, ``errorlab.traced``; *.tmp while one is
-# written) and its tables (tables/*.npy). Housekeeping removes these and nothing else.
-OWN_FILES = ("*-cache", "*-atime", "traced/*.bin", "traced/*.xla", "traced/*.tmp",
-             "tables/*.npy")
+# What JAX and errorlab write into a cache folder (named as ``cache_dir`` names it): JAX's
+# compiled programs (KEY-cache; KEY-atime where JAX's own size limit is on) in the folder
+# itself, errorlab's traced programs and their compiled code in traced/ (``errorlab.traced``;
+# NAME.PID[.THREAD].tmp while one is written) and its tables in tables/ (``stored_table``;
+# .NAME.PID.tmp.npy while one is written). Housekeeping removes these and nothing else:
+# not a file reached through a link, not a file in a linked traced/ or tables/.
+OWN_FILES = {"": ("*-cache", "*-atime"), "traced": ("*.bin", "*.xla", "*.tmp"),
+             "tables": ("*.npy",)}
 PRUNE_ENV = "ERRORLAB_CACHE_PRUNE_DAYS"
 PRUNE_DAYS = 30  # default: what no run used for a month
+WRITING_S = 3600.0  # a temporary file younger than this is being written: never removed
 _PRUNED_MARK = ".pruned"  # in the root: when housekeeping last ran (its mtime)
 _DAY_S = 86400.0
+# the name ``cache_dir`` gives a folder: jax-<x.y.z...>-<machine>-<12 hex digits>
+_FOLDER_NAME = re.compile(r"jax-[0-9]+\.[0-9]+\.[0-9]+[0-9A-Za-z.+]*-[0-9A-Za-z_]+-[0-9a-f]{12}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,10 +153,12 @@ class CacheFile:
     path: Path
     size_bytes: int
     last_used_s: float
+    modified_s: float
 
-
-# the name ``cache_dir`` gives a folder: jax-<version>-<machine>-<12 hex digits>
-_FOLDER_NAME = re.compile(r"jax-[0-9][0-9A-Za-z.+]*-[0-9A-Za-z_]+-[0-9a-f]{12}")
+    @property
+    def temporary(self) -> bool:
+        """A file being written (renamed into place once whole)."""
+        return self.path.name.startswith(".") or self.path.suffix == ".tmp"
 
 
 def cache_folders(root: Path | None = None) -> list[Path]:
@@ -155,23 +173,34 @@ def cache_folders(root: Path | None = None) -> list[Path]:
 
 
 def cache_files(folder: Path) -> list[CacheFile]:
-    """JAX's and errorlab's files in one cache folder (``OWN_FILES``)."""
+    """JAX's and errorlab's files in one cache folder (``OWN_FILES``): regular files, in
+    the folder or in its traced/ and tables/ where these are folders, not links."""
     found = []
-    for pattern in OWN_FILES:
-        for path in folder.glob(pattern):
+    for sub, patterns in OWN_FILES.items():
+        where = folder / sub if sub else folder
+        try:
+            if where.is_symlink() or not where.is_dir():
+                continue
+            entries = list(os.scandir(where))
+        except OSError:
+            continue
+        for entry in entries:
+            if not any(fnmatch.fnmatchcase(entry.name, p) for p in patterns):
+                continue
             try:
-                st = path.lstat()
+                st = entry.stat(follow_symlinks=False)
             except OSError:  # removed meanwhile (another process)
                 continue
             if stat.S_ISREG(st.st_mode):
-                found.append(CacheFile(path, st.st_size, max(st.st_atime, st.st_mtime)))
+                found.append(CacheFile(Path(entry.path), st.st_size,
+                                       max(st.st_atime, st.st_mtime), st.st_mtime))
     return found
 
 
 @dataclasses.dataclass
 class Pruned:
-    """What ``prune`` removed and kept, in files and bytes; ``failed``: files that could
-    not be removed (their paths)."""
+    """What ``prune`` removed and kept, in files and bytes; ``failed``: the files that
+    could not be removed, with the reason ((path, reason), kept on disk)."""
 
     removed_files: int = 0
     removed_bytes: int = 0
@@ -183,14 +212,21 @@ class Pruned:
 def prune(older_than_days: float | None, root: Path | None = None,
           now_s: float | None = None) -> Pruned:
     """Remove from every cache folder under ``root`` the files of ``OWN_FILES`` last used
-    more than ``older_than_days`` days before ``now_s`` (None: all of them), and a cache
-    folder, or its traced/ or tables/, left empty. Nothing else is touched: a folder
-    that holds other files stays, with them."""
+    more than ``older_than_days`` (>= 0) days before ``now_s`` (None: all of them, but a
+    temporary file still being written), and a cache folder, or its traced/ or tables/,
+    left empty. Nothing else is touched: a folder that holds other files stays, with
+    them."""
+    if older_than_days is not None and not (older_than_days >= 0
+                                            and math.isfinite(older_than_days)):
+        raise ValueError(f"older_than_days = {older_than_days!r} (allowed: a number >= 0, "
+                         "or None for all)")
     now_s = time.time() if now_s is None else now_s
     result = Pruned()
     for folder in cache_folders(root):
         for f in cache_files(folder):
-            if older_than_days is not None and now_s - f.last_used_s <= older_than_days * _DAY_S:
+            writing = f.temporary and now_s - f.modified_s < WRITING_S
+            if writing or (older_than_days is not None
+                           and now_s - f.last_used_s <= older_than_days * _DAY_S):
                 result.kept_files += 1
                 result.kept_bytes += f.size_bytes
                 continue
@@ -198,24 +234,27 @@ def prune(older_than_days: float | None, root: Path | None = None,
                 f.path.unlink()
             except FileNotFoundError:
                 continue
-            except OSError:
-                result.failed.append(f.path)
+            except OSError as error:
+                result.failed.append((f.path, error.strerror or type(error).__name__))
+                result.kept_files += 1
+                result.kept_bytes += f.size_bytes
                 continue
             result.removed_files += 1
             result.removed_bytes += f.size_bytes
         for empty in (folder / "traced", folder / "tables", folder):
-            with contextlib.suppress(OSError):  # not empty (kept files, others' files)
-                empty.rmdir()
+            if not empty.is_symlink():
+                with contextlib.suppress(OSError):  # not empty (kept files, others' files)
+                    empty.rmdir()
     return result
 
 
 def prune_days_setting() -> float | None:
-    """The automatic housekeeping's age in days ($ERRORLAB_CACHE_PRUNE_DAYS, default 30),
-    or None where it is off (0)."""
+    """The automatic housekeeping's age in days ($ERRORLAB_CACHE_PRUNE_DAYS, default 30;
+    empty: the default), or None where it is off (0)."""
     from .errors import InputError
 
     text = os.environ.get(PRUNE_ENV)
-    if text is None:
+    if not text:
         return float(PRUNE_DAYS)
     try:
         days = float(text)
@@ -232,14 +271,15 @@ def prune_now_and_then(days: float | None, root: Path | None = None,
                        now_s: float | None = None) -> Pruned | None:
     """``prune(days)`` at most once a day (the root's ``.pruned`` mark), after a command
     that used the cache (``errorlab run``, ``reports``); None where it did not run
-    (``days`` None: off, or pruned less than a day ago)."""
+    (``days`` None: off, or pruned less than a day ago). A mark dated ahead of ``now_s``
+    (a clock set back) does not stop it."""
     if days is None:
         return None
     root = cache_root() if root is None else Path(root)
     now_s = time.time() if now_s is None else now_s
     mark = root / _PRUNED_MARK
     try:
-        if now_s - mark.stat().st_mtime < _DAY_S:
+        if 0 <= now_s - mark.stat().st_mtime < _DAY_S:
             return None
     except OSError:  # never pruned here
         pass

@@ -323,6 +323,10 @@ def _load_executable(path: Path):
         data = path.read_bytes()
     except FileNotFoundError:
         return None
+    except OSError as error:  # unreadable: the program is made again, and said so
+        warnings.warn(f"{path}: compiled program not readable ({error.strerror}); "
+                      "loading the program again", stacklevel=5)
+        return None
     try:
         head, _, blob = data.partition(b"\n")
         by_id = {d.id: d for d in jax.devices()}

@@ -3,6 +3,7 @@ bit, computed again when the file is damaged or the cache is off."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -175,7 +176,8 @@ def test_the_cache_command_lists_prunes_and_refuses_bad_days(filled, monkeypatch
     monkeypatch.setenv("ERRORLAB_CACHE_DIR", str(root))
     assert main(["cache"]) == 0
     out = capsys.readouterr().out
-    assert a.name in out and b.name in out and "2 other files, left alone" in out
+    assert a.name in out and b.name in out
+    assert "2 files of other programs or people, left alone" in out
     with pytest.raises(SystemExit) as exit_:
         main(["cache", "--prune", "-3"])
     assert exit_.value.code == 2
@@ -224,3 +226,118 @@ def test_the_folder_this_process_uses_is_one_housekeeping_prunes(tmp_path, monke
     stale = _file(here / "jit_f-1-cache", 40)
     assert cache_folders() == [here]
     assert prune(30, now_s=NOW).removed_files == 1 and not stale.exists()
+
+
+def test_files_reached_through_links_or_in_other_folders_are_never_removed(tmp_path):
+    """A user's folders linked in as traced/ or tables/, a link to a user's file, and a
+    folder whose name only looks like a cache folder's: left alone by --clear."""
+    from errorlab.cache import prune
+
+    user = tmp_path / "user"
+    theirs = [_file(user / "tr" / "data.bin", 40), _file(user / "tr" / "data.xla", 40),
+              _file(user / "tb" / "arr.npy", 40), _file(user / "thesis.pdf", 40),
+              _file(tmp_path / "root" / "jax-2024-backup-deadbeef0000" / "slides-cache", 40)]
+    folder = tmp_path / "root" / "jax-0.4.31-x86_64-bbbbbbbbbbbb"
+    folder.mkdir(parents=True)
+    (folder / "traced").symlink_to(user / "tr")
+    (folder / "tables").symlink_to(user / "tb")
+    (folder / "thesis-cache").symlink_to(user / "thesis.pdf")
+    own = _file(folder / "jit_f-1-cache", 40)
+    done = prune(None, tmp_path / "root", now_s=NOW)
+    assert done.removed_files == 1 and not own.exists()
+    assert all(p.exists() for p in theirs)
+    assert (folder / "traced").is_symlink() and (folder / "thesis-cache").is_symlink()
+
+
+def test_a_file_being_written_is_kept_even_by_clear(tmp_path):
+    from errorlab.cache import WRITING_S, prune
+
+    folder = tmp_path / "jax-0.10.2-x86_64-bbbbbbbbbbbb"
+    writing = [_file(folder / "traced" / "evaluate-k.bin.123.tmp", 0),
+               _file(folder / "tables" / ".normals-scipy1.17.123.tmp.npy", 0)]
+    left = _file(folder / "traced" / "evaluate-k.bin.99.tmp", 2 * WRITING_S / DAY)
+    done = prune(None, tmp_path, now_s=NOW)
+    assert all(p.exists() for p in writing) and not left.exists()
+    assert (done.removed_files, done.kept_files) == (1, 2)
+
+
+def test_prune_refuses_a_negative_or_nan_age(tmp_path):
+    from errorlab.cache import prune
+
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="older_than_days"):
+            prune(bad, tmp_path)
+
+
+def test_a_mark_dated_ahead_does_not_stop_the_automatic_prune(filled):
+    from errorlab.cache import prune_now_and_then
+
+    root, a, b, old, recent, foreign = filled
+    (root / ".pruned").touch()
+    os.utime(root / ".pruned", (NOW + 30 * DAY, NOW + 30 * DAY))  # a clock set back
+    assert prune_now_and_then(30, root, now_s=NOW).removed_files == 6
+
+
+def test_what_could_not_be_removed_is_counted_as_kept_and_said_once(filled, monkeypatch,
+                                                                      capsys):
+    from errorlab.cli import main
+
+    root, a, b, old, recent, foreign = filled
+    monkeypatch.setenv("ERRORLAB_CACHE_DIR", str(root))
+    real_unlink = Path.unlink
+
+    def refuse(self, *args, **kwargs):
+        if self.suffix in (".bin", ".xla"):
+            raise PermissionError(13, "Permission denied")
+        return real_unlink(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "unlink", refuse)
+    assert main(["cache", "--clear", "--json"]) == 1
+    captured = capsys.readouterr()
+    report = json.loads(captured.out)
+    assert (report["removed_files"], report["kept_files"]) == (5, 4)  # 4 .bin and .xla
+    assert len(report["failed"]) == 4 and report["failed"][0][1] == "Permission denied"
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "could not remove 4 files" in err[0] and "Permission denied" in err[0]
+
+
+def test_a_cache_root_that_is_a_file_is_one_line_and_clear_ignores_the_prune_age(
+        tmp_path, monkeypatch, capsys):
+    from errorlab.cli import main
+
+    afile = _file(tmp_path / "afile", 0)
+    monkeypatch.setenv("ERRORLAB_CACHE_DIR", str(afile))
+    assert main(["cache", "--clear"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ERRORLAB_CACHE_DIR" in err[0] and "is not a folder" in err[0]
+    assert afile.read_bytes() == b"x" * 10
+    monkeypatch.setenv("ERRORLAB_CACHE_DIR", str(tmp_path / "root"))
+    monkeypatch.setenv("ERRORLAB_CACHE_PRUNE_DAYS", "abc")  # not used by --clear
+    assert main(["cache", "--clear"]) == 0
+    assert main(["cache"]) == 2  # the listing shows the setting: refused
+
+
+def test_a_run_whose_cache_folder_cannot_be_made_is_one_line(tmp_path, monkeypatch, capsys):
+    from errorlab.cli import main
+
+    afile = _file(tmp_path / "afile", 0)
+    monkeypatch.setenv("ERRORLAB_CACHE_DIR", str(afile))
+    before = jax.config.jax_compilation_cache_dir
+    out = tmp_path / "out"
+    study = Path(__file__).resolve().parents[1] / "studies" / "paper_validation.toml"
+    try:
+        assert main(["run", str(study), "--out", str(out), "--quiet"]) == 2
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ERRORLAB_CACHE_DIR" in err[0] and "cannot be made" in err[0]
+    assert "--no-cache" in err[0] and not out.exists() and afile.read_bytes() == b"x" * 10
+
+
+def test_an_unreadable_compiled_program_is_made_again_and_said(tmp_path):
+    from errorlab import traced
+
+    afile = _file(tmp_path / "afile", 0)
+    with pytest.warns(UserWarning, match="not readable"):
+        assert traced._load_executable(afile / "p-k-d.xla") is None  # a file as a folder
+    assert traced._load_executable(tmp_path / "missing.xla") is None  # none kept: silent

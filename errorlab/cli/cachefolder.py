@@ -9,8 +9,11 @@ import argparse
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
+
+from ..schema import shown_text
 
 _PARTS = (  # (label, which files): the parts of a cache folder, as the listing names them
     ("JAX's compiled programs", lambda p: p.parent.name not in ("traced", "tables")),
@@ -32,8 +35,20 @@ def days(text: str) -> float:
     return value
 
 
-def _mb(n: int) -> str:
-    return f"{n / 1e6:.1f} MB"
+def _size(n: int) -> str:
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n} B"
+
+
+def _files(n: int) -> str:
+    return f"{n} file{'s' * (n != 1)}"
+
+
+def _days(d: float) -> str:
+    d += 0.0  # -0 is 0
+    return f"{d:g} day{'s' * (d != 1)}"
 
 
 def _when(seconds: float) -> str:
@@ -66,40 +81,65 @@ def describe(root: Path) -> dict:
     return {"root": str(root), "folders": folders}
 
 
-def cmd_cache(args) -> int:
-    from ..cache import PRUNE_ENV, cache_root, prune, prune_days_setting
+def _checked_root() -> Path:
+    """The cache root, absolute; refused (exit 2) where it names something not a folder."""
+    from ..cache import cache_root
+    from ..errors import InputError
 
-    root = cache_root()
-    auto = prune_days_setting()
+    root = cache_root().absolute()
+    if root.exists() and not root.is_dir():
+        where = "ERRORLAB_CACHE_DIR" if os.environ.get("ERRORLAB_CACHE_DIR") else \
+            "the cache folder"
+        raise InputError(f"{where} = {shown_text(str(root))!r} is not a folder (allowed: "
+                         "a folder, or a path where one can be made)")
+    return root
+
+
+def cmd_cache(args) -> int:
+    from ..cache import PRUNE_ENV, prune, prune_days_setting
+
+    root = _checked_root()
+    shown = shown_text(str(root))
     if args.prune is not None or args.clear:
         done = prune(None if args.clear else args.prune, root)
         what = "every compiled and traced program" if args.clear else \
-            f"what no run used for {args.prune:g} days"
-        print(f"errorlab cache: {root}: removed {what}: {done.removed_files} files, "
-              f"{_mb(done.removed_bytes)}; kept {done.kept_files} files, "
-              f"{_mb(done.kept_bytes)}")
-        for path in done.failed:
-            print(f"errorlab cache: could not remove {path}")
+            f"what no run used for {_days(args.prune)}"
+        if args.json:
+            print(json.dumps({"root": str(root), "removed": what,
+                              "removed_files": done.removed_files,
+                              "removed_bytes": done.removed_bytes,
+                              "kept_files": done.kept_files, "kept_bytes": done.kept_bytes,
+                              "failed": [[str(p), why] for p, why in done.failed]}, indent=2))
+        else:
+            print(f"errorlab cache: {shown}: removed {what}: {_files(done.removed_files)}, "
+                  f"{_size(done.removed_bytes)}; kept {_files(done.kept_files)}, "
+                  f"{_size(done.kept_bytes)}")
+        if done.failed:
+            path, why = done.failed[0]
+            print(f"errorlab cache: could not remove {_files(len(done.failed))} (kept, "
+                  f"counted above), e.g. {shown_text(str(path))}: {why}", file=sys.stderr)
         return 1 if done.failed else 0
+    auto = prune_days_setting()
     info = describe(root)
     info["automatic_prune_days"] = auto
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
     if not info["folders"]:
-        print(f"errorlab cache: {root}: empty (nothing compiled with the cache on yet)")
+        state = "empty" if root.is_dir() else "not made yet"
+        print(f"errorlab cache: {shown}: {state} (nothing compiled here with the cache on)")
     else:
-        print(f"errorlab cache: {root}")
+        print(f"errorlab cache: {shown}")
     for f in info["folders"]:
         this = " (this JAX and CPU)" if f["this_jax_and_cpu"] else ""
-        print(f"  {Path(f['folder']).name}{this}: {_mb(f['bytes'])} in {f['files']} files, "
-              f"last used {f['last_used'] or '-'}")
-        print("    " + "; ".join(f"{label} {_mb(p['bytes'])} ({p['files']})"
+        print(f"  {shown_text(Path(f['folder']).name)}{this}: {_size(f['bytes'])} in "
+              f"{_files(f['files'])}, last used {f['last_used'] or '-'}")
+        print("    " + "; ".join(f"{label} {_size(p['bytes'])} ({p['files']})"
                                  for label, p in f["parts"].items()))
         if f["other_files"]:
-            print(f"    {f['other_files']} other files, left alone")
+            print(f"    {_files(f['other_files'])} of other programs or people, left alone")
     print("  automatic removal: " + (
-        f"what no run used for {auto:g} days, checked at most once a day after "
+        f"what no run used for {_days(auto)}, checked at most once a day after "
         f"'errorlab run' and 'errorlab reports' (${PRUNE_ENV}; 0: never)" if auto else
         f"off (${PRUNE_ENV}=0)"))
     return 0
@@ -110,11 +150,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
                        "what no run used for DAYS days (--prune) or all of it (--clear)")
     group = s.add_mutually_exclusive_group()
     group.add_argument("--prune", type=days, metavar="DAYS",
-                       help="remove the compiled and traced programs no run used for DAYS "
-                            "days")
+                       help="remove the compiled and traced programs and tables no run "
+                            "used for DAYS days")
     group.add_argument("--clear", action="store_true",
-                       help="remove every compiled and traced program (the next run of "
-                            "each study compiles again)")
-    s.add_argument("--json", action="store_true")
+                       help="remove every compiled and traced program and table (the next "
+                            "run of each study compiles again)")
+    s.add_argument("--json", action="store_true",
+                   help="print the listing, or what was removed, as JSON")
     s.set_defaults(func=cmd_cache)
     return s
