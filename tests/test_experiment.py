@@ -21,6 +21,11 @@ from errorlab.sources import normal
 
 SIGMA = 0.7
 K = OUTPUT_NAMES.index("theta2_error_deg")
+# The model program of one block's rows, for every experiment here: the one
+# test_the_experiment_runs_the_monte_carlo_s_compiled_model and tests/test_propagation.py's
+# block-sized runs (the same scenario) use, compiled once rather than once more at the
+# default 16 384 rows. The statistics do not depend on it.
+CHUNK = 1024
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +36,7 @@ def problem():
 
 def test_per_target_scope_gives_the_textbook_sampling_distributions(problem):
     d = simulate_experiment(problem, {"joint_offset_theta2_deg": "target"}, trials=4,
-                            replications=3000, seed=1)
+                            replications=3000, seed=1, chunk_size=CHUNK)
     n = 16
     # KS tests at the 1e-3 level: a correct simulator fails one of the two with
     # probability about 2e-3
@@ -42,7 +47,7 @@ def test_per_target_scope_gives_the_textbook_sampling_distributions(problem):
 
 def test_session_scope_makes_the_points_equal(problem):
     d = simulate_experiment(problem, {"joint_offset_theta2_deg": "session"}, trials=4,
-                            replications=3000, seed=2)
+                            replications=3000, seed=2, chunk_size=CHUNK)
     np.testing.assert_allclose(d.sd[:, K], 0.0, atol=1e-9)
     assert stats.kstest(d.mean[:, K], stats.norm(0, SIGMA).cdf).pvalue > 1e-3
 
@@ -53,15 +58,17 @@ def test_trial_scope_is_between(problem):
     (n - 1) x 4 / 4 ... exactly: s^2 = (4 / 15) sum_i (x_i - xbar)^2, E = (4 / 15) 3
     sigma^2 = 0.8 sigma^2."""
     d = simulate_experiment(problem, {"joint_offset_theta2_deg": "trial"}, trials=4,
-                            replications=3000, seed=3)
+                            replications=3000, seed=3, chunk_size=CHUNK)
     assert stats.kstest(d.mean[:, K], stats.norm(0, SIGMA / 2).cdf).pvalue > 1e-3
     # the mean of 3000 draws of s^2 has a relative SE of about sqrt(2/3)/sqrt(3000) = 1.5 %
     assert np.mean(d.sd[:, K] ** 2) == pytest.approx(0.8 * SIGMA**2, rel=0.06)
 
 
 def test_same_seed_same_numbers(problem):
-    a = simulate_experiment(problem, {"joint_offset_theta2_deg": "target"}, 4, 200, seed=5)
-    b = simulate_experiment(problem, {"joint_offset_theta2_deg": "target"}, 4, 200, seed=5)
+    a = simulate_experiment(problem, {"joint_offset_theta2_deg": "target"}, 4, 200, seed=5,
+                            chunk_size=CHUNK)
+    b = simulate_experiment(problem, {"joint_offset_theta2_deg": "target"}, 4, 200, seed=5,
+                            chunk_size=CHUNK)
     np.testing.assert_array_equal(a.mean, b.mean)
 
 
@@ -79,9 +86,9 @@ def test_the_experiment_runs_the_monte_carlo_s_compiled_model(problem, compiled_
     Carlo chunks' shape and call signature, so nothing is compiled (or loaded from the
     cache) for them. JAX logs every compilation, cache loads included, under
     ``jax_log_compiles``."""
-    run_montecarlo(problem, 1024, seed=1, chunk_size=1024)
+    run_montecarlo(problem, 1024, seed=1, chunk_size=CHUNK)
     with compiled_programs() as found:
         simulate_experiment(problem, {"joint_offset_theta2_deg": "target"}, trials=4,
-                            replications=16, seed=5, chunk_size=1024)  # 256 rows
-    model = [m for m in found if f"float64[1024,{len(PERTURBATION_FIELDS)}]" in m]
+                            replications=16, seed=5, chunk_size=CHUNK)  # 256 rows
+    model = [m for m in found if f"float64[{CHUNK},{len(PERTURBATION_FIELDS)}]" in m]
     assert not model, model[0][:200]

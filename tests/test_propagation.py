@@ -37,7 +37,10 @@ def mc(problem):
 
 
 def test_same_seed_same_numbers_whatever_the_chunk_size(problem, mc):
-    other = run_montecarlo(problem, 8 * BLOCK, seed=11, chunk_size=3 * BLOCK,
+    # 8 chunks of one block against mc's 2 of four (a block's chunk: the programs of the
+    # device-reduction test below, not another model program; partial last chunks are
+    # checked there and in the convergence test)
+    other = run_montecarlo(problem, 8 * BLOCK, seed=11, chunk_size=BLOCK,
                            thresholds={"tip_error_mm": [0.05, 0.1]})
     np.testing.assert_allclose(other.pooled["mean"], mc.pooled["mean"], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(other.pooled["sd"], mc.pooled["sd"], rtol=1e-12)
