@@ -108,12 +108,12 @@ def _housekeeping(days: float | None) -> None:
     """After a command that used the cache: remove what no run used for ``days`` days,
     at most once a day (``errorlab.cache.prune_now_and_then``), and say what went."""
     from ..cache import PRUNE_ENV, prune_now_and_then
+    from .cachefolder import days_text, files_text, size_text
 
     done = prune_now_and_then(days)
     if done is not None and (done.removed_files or done.failed):
-        n = done.removed_files
-        print(f"errorlab: note: compilation cache: removed {n} file{'s' * (n != 1)} "
-              f"({done.removed_bytes / 1e6:.1f} MB) that no run used for {days:g} days"
+        print(f"errorlab: note: compilation cache: removed {files_text(done.removed_files)} "
+              f"({size_text(done.removed_bytes)}) that no run used for {days_text(days)}"
               + (f"; {len(done.failed)} could not be removed" if done.failed else "")
               + f" ('errorlab cache' shows it; ${PRUNE_ENV} sets the age, 0: never)",
               file=sys.stderr)

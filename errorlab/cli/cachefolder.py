@@ -35,18 +35,18 @@ def days(text: str) -> float:
     return value
 
 
-def _size(n: int) -> str:
+def size_text(n: int) -> str:
     for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
         if n >= scale:
             return f"{n / scale:.1f} {unit}"
     return f"{n} B"
 
 
-def _files(n: int) -> str:
+def files_text(n: int) -> str:
     return f"{n} file{'s' * (n != 1)}"
 
 
-def _days(d: float) -> str:
+def days_text(d: float) -> str:
     d += 0.0  # -0 is 0
     return f"{d:g} day{'s' * (d != 1)}"
 
@@ -103,7 +103,7 @@ def cmd_cache(args) -> int:
     if args.prune is not None or args.clear:
         done = prune(None if args.clear else args.prune, root)
         what = "every compiled and traced program" if args.clear else \
-            f"what no run used for {_days(args.prune)}"
+            f"what no run used for {days_text(args.prune)}"
         if args.json:
             print(json.dumps({"root": str(root), "removed": what,
                               "removed_files": done.removed_files,
@@ -111,12 +111,12 @@ def cmd_cache(args) -> int:
                               "kept_files": done.kept_files, "kept_bytes": done.kept_bytes,
                               "failed": [[str(p), why] for p, why in done.failed]}, indent=2))
         else:
-            print(f"errorlab cache: {shown}: removed {what}: {_files(done.removed_files)}, "
-                  f"{_size(done.removed_bytes)}; kept {_files(done.kept_files)}, "
-                  f"{_size(done.kept_bytes)}")
+            print(f"errorlab cache: {shown}: removed {what}: {files_text(done.removed_files)}, "
+                  f"{size_text(done.removed_bytes)}; kept {files_text(done.kept_files)}, "
+                  f"{size_text(done.kept_bytes)}")
         if done.failed:
             path, why = done.failed[0]
-            print(f"errorlab cache: could not remove {_files(len(done.failed))} (kept, "
+            print(f"errorlab cache: could not remove {files_text(len(done.failed))} (kept, "
                   f"counted above), e.g. {shown_text(str(path))}: {why}", file=sys.stderr)
         return 1 if done.failed else 0
     auto = prune_days_setting()
@@ -132,14 +132,14 @@ def cmd_cache(args) -> int:
         print(f"errorlab cache: {shown}")
     for f in info["folders"]:
         this = " (this JAX and CPU)" if f["this_jax_and_cpu"] else ""
-        print(f"  {shown_text(Path(f['folder']).name)}{this}: {_size(f['bytes'])} in "
-              f"{_files(f['files'])}, last used {f['last_used'] or '-'}")
-        print("    " + "; ".join(f"{label} {_size(p['bytes'])} ({p['files']})"
+        print(f"  {shown_text(Path(f['folder']).name)}{this}: {size_text(f['bytes'])} in "
+              f"{files_text(f['files'])}, last used {f['last_used'] or '-'}")
+        print("    " + "; ".join(f"{label} {size_text(p['bytes'])} ({p['files']})"
                                  for label, p in f["parts"].items()))
         if f["other_files"]:
-            print(f"    {_files(f['other_files'])} of other programs or people, left alone")
+            print(f"    {files_text(f['other_files'])} of other programs or people, left alone")
     print("  automatic removal: " + (
-        f"what no run used for {_days(auto)}, checked at most once a day after "
+        f"what no run used for {days_text(auto)}, checked at most once a day after "
         f"'errorlab run' and 'errorlab reports' (${PRUNE_ENV}; 0: never)" if auto else
         f"off (${PRUNE_ENV}=0)"))
     return 0
