@@ -341,3 +341,25 @@ def test_an_unreadable_compiled_program_is_made_again_and_said(tmp_path):
     with pytest.warns(UserWarning, match="not readable"):
         assert traced._load_executable(afile / "p-k-d.xla") is None  # a file as a folder
     assert traced._load_executable(tmp_path / "missing.xla") is None  # none kept: silent
+
+
+def test_a_run_s_housekeeping_says_what_it_removed_once(tmp_path, monkeypatch, capsys):
+    import time
+
+    from errorlab.cli import _housekeeping
+
+    folder = tmp_path / "jax-0.10.2-x86_64-bbbbbbbbbbbb"
+    now = time.time()  # _housekeeping prunes against the clock
+    stale, used = folder / "jit_f-1-cache", folder / "jit_g-2-cache"
+    for path, age_days in ((stale, 40), (used, 1)):
+        _file(path, 0)
+        os.utime(path, (now - age_days * DAY, now - age_days * DAY))
+    monkeypatch.setenv("ERRORLAB_CACHE_DIR", str(tmp_path))
+    _housekeeping(30.0)
+    _housekeeping(30.0)  # within the day: nothing more, nothing said
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert "removed 1 file (10 B) that no run used for 30 days" in err[0]
+    assert not stale.exists() and used.exists()
+    _housekeeping(None)  # off
+    assert capsys.readouterr().err == ""
