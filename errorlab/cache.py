@@ -209,6 +209,21 @@ class Pruned:
     failed: list = dataclasses.field(default_factory=list)
 
 
+def parse_days(text: str) -> float | None:
+    """A number of days >= 0 (finite) from ``text``, or None where it is not one: the
+    one reading of an age that ``errorlab cache --prune`` and $ERRORLAB_CACHE_PRUNE_DAYS
+    share."""
+    try:
+        days = float(text)
+    except ValueError:
+        return None
+    return days + 0.0 if _is_days(days) else None  # + 0.0: -0 is 0
+
+
+def _is_days(days: float) -> bool:
+    return days >= 0 and math.isfinite(days)
+
+
 def prune(older_than_days: float | None, root: Path | None = None,
           now_s: float | None = None) -> Pruned:
     """Remove from every cache folder under ``root`` the files of ``OWN_FILES`` last used
@@ -216,8 +231,7 @@ def prune(older_than_days: float | None, root: Path | None = None,
     temporary file still being written), and a cache folder, or its traced/ or tables/,
     left empty. Nothing else is touched: a folder that holds other files stays, with
     them."""
-    if older_than_days is not None and not (older_than_days >= 0
-                                            and math.isfinite(older_than_days)):
+    if older_than_days is not None and not _is_days(older_than_days):
         raise ValueError(f"older_than_days = {older_than_days!r} (allowed: a number >= 0, "
                          "or None for all)")
     now_s = time.time() if now_s is None else now_s
@@ -256,11 +270,8 @@ def prune_days_setting() -> float | None:
     text = os.environ.get(PRUNE_ENV)
     if not text:
         return float(PRUNE_DAYS)
-    try:
-        days = float(text)
-    except ValueError:
-        days = -1.0
-    if not (days >= 0 and math.isfinite(days)):
+    days = parse_days(text)
+    if days is None:
         raise InputError(f"environment variable {PRUNE_ENV} = {text!r} is not allowed "
                          "(allowed: a number of days >= 0; 0 switches the automatic "
                          "removal of unused compiled programs off)")

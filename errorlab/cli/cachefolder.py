@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -24,12 +23,11 @@ _PARTS = (  # (label, which files): the parts of a cache folder, as the listing 
 
 
 def days(text: str) -> float:
-    """An argparse type: a number of days >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (value >= 0 and math.isfinite(value)):
+    """An argparse type: a number of days >= 0 (``errorlab.cache.parse_days``)."""
+    from ..cache import parse_days
+
+    value = parse_days(text)
+    if value is None:
         raise argparse.ArgumentTypeError(f"invalid number of days: {text!r} (allowed: a "
                                          "number >= 0)")
     return value
