@@ -9,8 +9,9 @@ instruction set it was built for):
     $ERRORLAB_CACHE_DIR, or $XDG_CACHE_HOME/errorlab, or ~/.cache/errorlab
         /jax-<version>-<machine>-<CPU features hash>/
 
-``errorlab ... --no-cache`` (or ``ERRORLAB_NO_CACHE=1``) runs without it. The cache is
-trusted code: do not point it at a folder others can write to (JAX's documentation).
+``errorlab ... --no-cache`` or ``ERRORLAB_NO_CACHE=1`` runs without it (0, empty or unset:
+with it). The cache is trusted code: do not point it at a folder others can write to
+(JAX's documentation).
 
 Housekeeping: every program's key holds the code and versions it was made from, so a new
 errorlab, JAX or study leaves programs no run will load again. After ``errorlab run``
@@ -73,11 +74,30 @@ def cache_dir() -> Path:
     return cache_root() / f"jax-{jax.__version__}-{platform.machine()}-{_cpu_signature()}"
 
 
+NO_CACHE_ENV = "ERRORLAB_NO_CACHE"
+
+
+def cache_switched_off() -> bool:
+    """Whether $ERRORLAB_NO_CACHE asks to run without the cache: 1 yes; 0, empty or unset
+    no; anything else refused in one line (a "0" or "false" silently read as "off" would
+    make every run compile from scratch)."""
+    from .errors import InputError
+
+    text = os.environ.get(NO_CACHE_ENV, "").strip()
+    if text in ("", "0"):
+        return False
+    if text == "1":
+        return True
+    raise InputError(f"environment variable {NO_CACHE_ENV} = {text!r} is not allowed "
+                     "(allowed: 1 to run without the compilation cache; 0, empty or unset "
+                     "to use it)")
+
+
 def enable_compilation_cache(enabled: bool = True) -> Path | None:
     """Switch JAX's persistent compilation cache on (every compiled program, however
     small or quick to compile, is cached); return its folder, or None when disabled
-    (``enabled`` False or ERRORLAB_NO_CACHE set). Call before the first compilation."""
-    if not enabled or os.environ.get("ERRORLAB_NO_CACHE"):
+    (``enabled`` False or $ERRORLAB_NO_CACHE 1). Call before the first compilation."""
+    if not enabled or cache_switched_off():
         return None
     import jax
 

@@ -222,6 +222,30 @@ def test_a_run_with_a_bad_prune_age_is_refused_before_any_work(tmp_path, monkeyp
     assert not out.exists()
 
 
+@pytest.mark.parametrize("text, off", [("1", True), (" 1 ", True), ("0", False), ("", False)])
+def test_the_no_cache_switch(text, off, monkeypatch):
+    from errorlab.cache import cache_switched_off
+
+    monkeypatch.setenv("ERRORLAB_NO_CACHE", text)
+    assert cache_switched_off() is off
+
+
+@pytest.mark.parametrize("text", ["true", "yes", "2", "off"])
+def test_a_run_with_an_unclear_no_cache_switch_is_refused_before_any_work(
+        text, tmp_path, monkeypatch, capsys):
+    # "0" used to switch the cache off like "1" (any non-empty value did): now 1 is off,
+    # 0 or empty on, and anything else is refused rather than guessed
+    from errorlab.cli import main
+
+    monkeypatch.setenv("ERRORLAB_NO_CACHE", text)
+    out = tmp_path / "out"
+    study = Path(__file__).resolve().parents[1] / "studies" / "paper_validation.toml"
+    assert main(["run", str(study), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"ERRORLAB_NO_CACHE = {text!r} is not allowed" in err[0]
+    assert "allowed: 1" in err[0] and not out.exists()
+
+
 def test_the_folder_this_process_uses_is_one_housekeeping_prunes(tmp_path, monkeypatch):
     from errorlab.cache import cache_dir, cache_folders, prune
 
