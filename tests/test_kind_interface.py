@@ -122,3 +122,13 @@ def test_a_registered_kind_comes_after_the_shipped_ones(toy):
     from errorlab.analyses import builtin
 
     assert list(interface.kinds()) == [*builtin.ORDER, "toy"]
+
+
+def test_the_study_key_table_names_every_shipped_kind():
+    # the README's study.kind row is generated from this text, which is written out (a
+    # study is loaded without importing every kind); it had left out two shipped kinds
+    from errorlab.analyses import builtin
+    from errorlab.study import KIND_TEXT
+
+    listed = KIND_TEXT.split("(", 1)[1].split(",", 1)[0].split(" / ")
+    assert listed == list(builtin.ORDER)

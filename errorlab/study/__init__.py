@@ -84,12 +84,15 @@ def valid_name(s: str) -> bool:
 
 NAME_TEXT = ("a name of 1-100 letters, digits, '.', '_' or '-', starting with a letter or "
              "digit (it names the output folder)")
+# The shipped kinds in builtin.ORDER (tests/test_kind_interface.py checks the list; not
+# imported here: loading a study must not import every kind's module)
+KIND_TEXT = ("a study kind (montecarlo / linear / map / sobol / sweep / tolerance / "
+             "calibration / design, or a registered one)")
 STUDY: dict[str, Field] = {
     "name": Text("study name (defaults to the file name)", pattern=valid_name,
                  pattern_text=NAME_TEXT),
     "kind": Text("the analysis to run (one of the kinds below)", "montecarlo",
-                 max_length=100, pattern_text="a study kind (montecarlo / linear / sweep / "
-                 "sobol / tolerance / map, or a registered one)"),
+                 max_length=100, pattern_text=KIND_TEXT),
     "description": Text("one paragraph for the report", ""),
 }
 
