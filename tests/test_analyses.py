@@ -417,3 +417,39 @@ def test_sensitivity_table_keeps_effects_and_drops_rounding():
     o0, o1 = OUTPUT_NAMES[0], OUTPUT_NAMES[1]
     assert rows == {(o0, PERTURBATION_FIELDS[3], 0), (o0, PERTURBATION_FIELDS[3], 1),
                     (o1, PERTURBATION_FIELDS[7], 1)}
+
+
+# slow: the five static beliefs it compares with are five model programs of their own
+@pytest.mark.slow
+def test_belief_options_share_one_program_and_give_each_belief_s_findings():
+    """The sweep kind's other beliefs run as traced switches in one model program (the
+    study's own belief keeps its static one); under each, the findings are those of the
+    static belief's own program."""
+    from errorlab.model.pytree import replace
+    from errorlab.model.scene import BeliefModel, BeliefSwitches
+    from errorlab.propagate.problem import evaluate_jit
+    from errorlab.seed.findings import option_alternatives
+
+    sweeps = {"robot_alignment_z_deg": [-2.0, 0.0, 2.0], "instrument_offset_x_mm": [-1.0, 1.0],
+              "instrument_offset_y_mm": [-1.0, 1.0], "trocar_roll_deg": [-2.0, 2.0],
+              "trocar_yaw_deg": [-2.0, 2.0], "eye_detection_x_deg": [-2.0, 2.0],
+              "eye_detection_y_deg": [-2.0, 2.0]}
+    study = parse_study({
+        "study": {"name": "options", "kind": "sweep"},
+        "scenario": {"targets_deg": [[170, 0], [170, 90], [170, 180], [170, 270]],
+                     "centre_deg": [180, 0]},
+        "findings": {"belief_options": True}, "sweep": sweeps})
+    before = set(evaluate_jit.programs)
+    by_option = compute(study).result.by_option
+    made = set(evaluate_jit.programs) - before  # compiled, or loaded from the cache
+    assert len(made) == 2, made  # the study's belief, and every other one
+    alternatives = option_alternatives(study.scenario.belief)
+    assert len(by_option) == 1 + len(alternatives) == 6
+    for (option, value), got in zip(alternatives, by_option[1:], strict=True):
+        belief = BeliefModel(**{**study.scenario.belief.__dict__, option: value})
+        fits = fit_lines(run_sweep(replace(study.scenario, belief=belief), sweeps))
+        assert (got.option, got.value) == (option, value)
+        assert got.findings == seed_findings(fits, belief)
+        shared = fit_lines(run_sweep(replace(study.scenario,
+                                             belief=BeliefSwitches.of(belief)), sweeps))
+        np.testing.assert_allclose(shared.slope, fits.slope, rtol=0, atol=1e-12)

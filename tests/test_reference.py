@@ -13,10 +13,12 @@ from errorlab import reference
 from errorlab.model.execute import Instrument
 from errorlab.model.eye import EyeGeometry, FundusImage
 from errorlab.model.plan import PlannerConfig
+from errorlab.model.pytree import replace
 from errorlab.model.robot import RobotModel
 from errorlab.model.scene import (
     PERTURBATION_FIELDS,
     BeliefModel,
+    BeliefSwitches,
     TrocarLayout,
     perturbation_from_vector,
 )
@@ -117,10 +119,10 @@ def _perturbations(n, seed):
     return rng.standard_normal((n, sd.size)) * sd
 
 
-def _jax(params, perts):
-    """Run errorlab's JAX model on the same parameters (public API only)."""
+def _scenario(params):
+    """errorlab's scenario of the oracle's parameters (public API only)."""
     p = {**reference.DEFAULT_PARAMS, **params}
-    scenario = make_scenario(
+    return make_scenario(
         jnp.asarray(p["targets_deg"], dtype=float),
         jnp.asarray(p["centre_deg"], dtype=float),
         eye=EyeGeometry(radius_mm=p["radius_mm"], kappa_deg=p["kappa_deg"], nodal_mm=p["nodal_mm"]),
@@ -160,10 +162,21 @@ def _jax(params, perts):
         ),
         through_image=p["through_image"],
     )
-    # One compiled program (as errorlab runs the model), not the model's operations one by
-    # one: op by op, each operation compiles a program of its own (about 300, 6 s).
-    trial = jax.jit(lambda sc, xs: jax.vmap(lambda x: simulate(sc, perturbation_from_vector(x)))(
-        xs))(scenario, jnp.asarray(perts))
+
+
+# One compiled program per scenario structure (as errorlab runs the model), not the
+# model's operations one by one: op by op, each operation compiles a program of its own
+# (about 300, 6 s).
+_SIMULATE_ROWS = jax.jit(lambda sc, xs: jax.vmap(
+    lambda x: simulate(sc, perturbation_from_vector(x)))(xs))
+
+
+def _jax(params, perts):
+    """Run errorlab's JAX model on the same parameters."""
+    return _results(_SIMULATE_ROWS(_scenario(params), jnp.asarray(perts)))
+
+
+def _results(trial):
     plan, outcome = trial.plan, trial.outcome
     out = {
         key: getattr(plan, key)
@@ -276,6 +289,51 @@ def test_vectorised_matches_jax(case, jax_results):
     _assert_agree(
         reference.simulate_vectorised(CASES[case], perts), results(case), f"{case} vectorised"
     )
+
+
+# Every belief (docs/model.md section 9a): the five choices in all their allowed
+# combinations (a tracked trocar is a known one), 24 in all.
+ALL_BELIEFS = [dict(trocar_position=t, placement_known=k, rcm=r, eye_reference=e,
+                    trocar_angles=a)
+               for t in ("eye_pose", "tracked") for k in (True, False)
+               for r in ("true_trocar", "believed_trocar") for e in ("centre", "limbus")
+               for a in ("registration", "placement") if not (t == "tracked" and not k)]
+
+
+def _with_switches(params, belief, perts):
+    """The JAX model with ``belief`` as traced switches (BeliefSwitches), in the one
+    program that every belief shares."""
+    scenario = replace(_scenario(params), belief=BeliefSwitches.of(BeliefModel(**belief)))
+    return _results(_SWITCHES_ROWS(scenario, jnp.asarray(perts)))
+
+
+_SWITCHES_ROWS = jax.jit(lambda sc, xs: jax.vmap(
+    lambda x: simulate(sc, perturbation_from_vector(x)))(xs))
+
+
+def test_every_belief_as_switches_matches_the_oracle_in_one_program():
+    """The sweep kind's belief options share one program (BeliefSwitches); under each of
+    the 24 beliefs it must be that belief's model: the oracle's, which branches on the
+    options in plain NumPy."""
+    perts = _perturbations(N_LOOP, seed=5)
+    for belief in ALL_BELIEFS:
+        _assert_agree(reference.simulate_vectorised({**SWEEP, **belief}, perts),
+                      _with_switches(SWEEP, belief, perts), f"switches {belief}")
+    assert _SWITCHES_ROWS._cache_size() == 1  # one program for all of them
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["sweep_side3_polar", "belief_tracked_limbus_placement",
+                                  "belief_unknown_placement"])
+def test_switches_equal_the_static_belief_to_rounding(case, jax_results):
+    """Where the belief is static each choice is its own program (only its branch
+    traced); as switches both branches are computed and one selected: the same numbers
+    to rounding."""
+    perts, results = jax_results
+    belief = {k: v for k, v in CASES[case].items() if k in ALL_BELIEFS[0]}
+    got, expected = _with_switches(CASES[case], belief, perts), results(case)
+    for key, value in expected.items():
+        np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-12, err_msg=key)
 
 
 def test_limits_are_exercised():

@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import heap
 from ..model.pytree import replace
-from ..model.scene import BeliefModel
+from ..model.scene import BeliefModel, BeliefSwitches
 from ..propagate.sweep import fit_lines, run_sweep
 from ..report import figures as F
 from ..report.html import TableBlock
@@ -98,13 +98,17 @@ def run(study: Study, progress: bool = False) -> Result:
     if study.config.belief_options:
         belief = study.scenario.belief
         by_option.append(OptionFindings("(the study's)", "", True, findings))
+        # The other beliefs share one model program: their choices as traced switches
+        # (BeliefSwitches), where each static BeliefModel would compile a program of its
+        # own. The study's own run above keeps its static program.
+        heap.between_parts()  # the study's own belief's programs (errorlab.heap)
         for option, value in option_alternatives(belief):
-            heap.between_parts()  # another belief, another model program (errorlab.heap)
-            changed = replace(study.scenario,
-                              belief=BeliefModel(**{**belief.__dict__, option: value}))
-            alt = fit_lines(run_sweep(changed, study.config.sweeps))
+            changed = BeliefModel(**{**belief.__dict__, option: value})
+            alt = fit_lines(run_sweep(replace(study.scenario,
+                                              belief=BeliefSwitches.of(changed)),
+                                      study.config.sweeps))
             by_option.append(OptionFindings(option, value, False,
-                                            seed_findings(alt, changed.belief)))
+                                            seed_findings(alt, changed)))
     return Result(table, fits, findings, by_option)
 
 

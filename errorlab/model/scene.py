@@ -190,6 +190,43 @@ class BeliefModel:
                              "'tracked' (a tracker sees the planted trocar; allowed: true, or "
                              "trocar_position = 'eye_pose')")
 
+    def switch(self, name: str) -> bool:
+        """The choice named by a ``BeliefSwitches`` field, as a bool."""
+        return {"limbus": self.eye_reference == "limbus",
+                "placement_angles": self.trocar_angles == "placement",
+                "tracked": self.trocar_position == "tracked",
+                "placement_known": self.placement_known,
+                "believed_rcm": self.rcm == "believed_trocar"}[name]
+
+
+@pytree_dataclass
+class BeliefSwitches:
+    """A ``BeliefModel``'s five choices as traced booleans (docs/model.md section 9a), in
+    the scenario's ``belief`` field: one compiled program then serves every belief,
+    where a ``BeliefModel`` (static) makes each choice a program of its own. The model
+    computes both branches of each choice and selects one, value by value
+    (``jnp.where``), so it takes more work per sample; the sweep kind uses it for the
+    belief options it compares (a few hundred runs), not for sampling. Only for values:
+    a derivative through an unselected branch that is not finite is not finite."""
+
+    limbus: jax.Array  # eye_reference = "limbus"
+    placement_angles: jax.Array  # trocar_angles = "placement"
+    tracked: jax.Array  # trocar_position = "tracked"
+    placement_known: jax.Array
+    believed_rcm: jax.Array  # rcm = "believed_trocar"
+
+    @classmethod
+    def of(cls, belief: BeliefModel) -> BeliefSwitches:
+        """The switches of ``belief`` (a checked ``BeliefModel``)."""
+        return cls(**{f: np.bool_(belief.switch(f)) for f in BELIEF_SWITCHES})
+
+    def switch(self, name: str) -> jax.Array:
+        return getattr(self, name)
+
+
+BELIEF_SWITCHES = ("limbus", "placement_angles", "tracked", "placement_known",
+                   "believed_rcm")
+
 
 def turn_about_centre(p: Vec3, roll: SinCos, yaw: SinCos) -> Vec3:
     """rot(b, yaw) rot(t, roll) p with (t, b, n) the trocar frame at p: sclera point(s) p

@@ -52,6 +52,7 @@ from .robot import RobotModel
 from .rotations import blend
 from .scene import (
     BeliefModel,
+    BeliefSwitches,
     Perturbation,
     TrocarLayout,
     displace_on_sphere,
@@ -84,7 +85,7 @@ class Scenario:
     planner: PlannerConfig = PlannerConfig()
     robot: RobotModel = RobotModel()
     instrument: Instrument = Instrument()
-    belief: BeliefModel = BeliefModel()
+    belief: BeliefModel | BeliefSwitches = BeliefModel()
     through_image: bool = static_field(default=False)
 
 
@@ -199,6 +200,16 @@ class Poses(NamedTuple):
     centre_believed_mm: Vec3
 
 
+def _choose(on, if_on, if_off):
+    """A belief choice (``BeliefModel.switch``, ``BeliefSwitches``): ``if_on()`` or
+    ``if_off()`` where it is static, so only that branch is traced (the program of each
+    choice is the one the choice alone makes); both, selected leaf by leaf, where it is a
+    traced boolean."""
+    if isinstance(on, (bool, np.bool_)):
+        return if_on() if on else if_off()
+    return jax.tree.map(lambda a, b: jnp.where(on, a, b), if_on(), if_off())
+
+
 def eye_poses(scenario: Scenario, perturbation: Perturbation, tilt) -> Poses:
     """The commanded tilt executed with error and detected with error; the eye centre
     displaced in the world and in the belief (referenced to the limbus, a rotation error
@@ -212,10 +223,13 @@ def eye_poses(scenario: Scenario, perturbation: Perturbation, tilt) -> Poses:
     centre_true = _vector(p.eye_centre_x_mm, p.eye_centre_y_mm, p.eye_centre_z_mm)
     centre_believed = _vector(p.eye_centre_detection_x_mm, p.eye_centre_detection_y_mm,
                               p.eye_centre_detection_z_mm)
-    if scenario.belief.eye_reference == "limbus":
+    def about_limbus():
         limbus = _vector(0.0, 0.0, scenario.eye.radius_mm)
-        centre_believed = centre_believed + (tilt_apply(alpha_true, beta_true, limbus)
-                                             - tilt_apply(alpha_believed, beta_believed, limbus))
+        return centre_believed + (tilt_apply(alpha_true, beta_true, limbus)
+                                  - tilt_apply(alpha_believed, beta_believed, limbus))
+
+    centre_believed = _choose(scenario.belief.switch("limbus"), about_limbus,
+                              lambda: centre_believed)
     return Poses(alpha_true, beta_true, alpha_believed, beta_believed, centre_true,
                  centre_believed)
 
@@ -227,10 +241,10 @@ def true_trocars_body(scenario: Scenario, perturbation: Perturbation) -> TrocarP
     p = perturbation
     trocars = displaced_trocars(scenario.layout, scenario.eye.radius_mm + p.eye_radius_mm,
                                 p.trocar_placement_ring_mm, p.trocar_placement_meridian_mm)
-    if scenario.belief.trocar_angles == "placement":
-        trocars = turn_about_centre(trocars, sincos(jnp.radians(p.trocar_roll_deg)),
-                                    sincos(jnp.radians(p.trocar_yaw_deg)))
-    return trocars
+    return _choose(scenario.belief.switch("placement_angles"),
+                   lambda: turn_about_centre(trocars, sincos(jnp.radians(p.trocar_roll_deg)),
+                                             sincos(jnp.radians(p.trocar_yaw_deg))),
+                   lambda: trocars)
 
 
 def believed_trocars_world(scenario: Scenario, perturbation: Perturbation, poses: Poses,
@@ -238,18 +252,23 @@ def believed_trocars_world(scenario: Scenario, perturbation: Perturbation, poses
     """Where the planner believes the trocars are, in the world (section 9a,
     ``trocar_position``)."""
     p, belief = perturbation, scenario.belief
-    if belief.trocar_position == "tracked":
+
+    def tracked():
         seen = displace_on_sphere(trocars_true, p.trocar_detection_ring_mm,
                                   p.trocar_detection_meridian_mm)
         return poses.centre_true_mm + tilt_apply(poses.alpha_true_rad, poses.beta_true_rad,
                                                  seen)
-    known = 1.0 if belief.placement_known else 0.0
-    body = displaced_trocars(scenario.layout, scenario.eye.radius_mm,
-                             known * p.trocar_placement_ring_mm + p.trocar_detection_ring_mm,
-                             known * p.trocar_placement_meridian_mm
-                             + p.trocar_detection_meridian_mm)
-    return poses.centre_believed_mm + tilt_apply(poses.alpha_believed_rad,
-                                                 poses.beta_believed_rad, body)
+
+    def from_eye_pose():
+        known = _choose(belief.switch("placement_known"), lambda: 1.0, lambda: 0.0)
+        body = displaced_trocars(scenario.layout, scenario.eye.radius_mm,
+                                 known * p.trocar_placement_ring_mm + p.trocar_detection_ring_mm,
+                                 known * p.trocar_placement_meridian_mm
+                                 + p.trocar_detection_meridian_mm)
+        return poses.centre_believed_mm + tilt_apply(poses.alpha_believed_rad,
+                                                     poses.beta_believed_rad, body)
+
+    return _choose(belief.switch("tracked"), tracked, from_eye_pose)
 
 
 class _Planned(NamedTuple):
@@ -308,8 +327,9 @@ def simulate(scenario: Scenario, perturbation: Perturbation = Perturbation()) ->
     # The execution works from the true eye centre (section 9, "Execution").
     trocar = tilt_apply(poses.alpha_true_rad, poses.beta_true_rad,
                         blend(plan.trocar_weights, trocars_true))
-    dock = trocar if belief.rcm == "true_trocar" else plan.rcm_world - poses.centre_true_mm
-    registration = 1.0 if belief.trocar_angles == "registration" else 0.0
+    dock = _choose(belief.switch("believed_rcm"), lambda: plan.rcm_world - poses.centre_true_mm,
+                   lambda: trocar)
+    registration = _choose(belief.switch("placement_angles"), lambda: 0.0, lambda: 1.0)
     world = World(
         radius_mm=radius_true_mm, alpha_rad=poses.alpha_true_rad, beta_rad=poses.beta_true_rad,
         trocar_mm=trocar, dock_mm=dock,
