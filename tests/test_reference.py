@@ -167,8 +167,12 @@ def _scenario(params):
 # One compiled program per scenario structure (as errorlab runs the model), not the
 # model's operations one by one: op by op, each operation compiles a program of its own
 # (about 300, 6 s).
-_SIMULATE_ROWS = jax.jit(lambda sc, xs: jax.vmap(
-    lambda x: simulate(sc, perturbation_from_vector(x)))(xs))
+def _rows_program():
+    return jax.jit(lambda sc, xs: jax.vmap(
+        lambda x: simulate(sc, perturbation_from_vector(x)))(xs))
+
+
+_SIMULATE_ROWS = _rows_program()
 
 
 def _jax(params, perts):
@@ -307,8 +311,7 @@ def _with_switches(params, belief, perts):
     return _results(_SWITCHES_ROWS(scenario, jnp.asarray(perts)))
 
 
-_SWITCHES_ROWS = jax.jit(lambda sc, xs: jax.vmap(
-    lambda x: simulate(sc, perturbation_from_vector(x)))(xs))
+_SWITCHES_ROWS = _rows_program()  # its own jit: the test counts its programs
 
 
 def test_every_belief_as_switches_matches_the_oracle_in_one_program():

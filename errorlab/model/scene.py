@@ -21,6 +21,7 @@ errors (which move only the belief) can perturb them separately.
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 
 import jax
@@ -218,14 +219,11 @@ class BeliefSwitches:
     @classmethod
     def of(cls, belief: BeliefModel) -> BeliefSwitches:
         """The switches of ``belief`` (a checked ``BeliefModel``)."""
-        return cls(**{f: np.bool_(belief.switch(f)) for f in BELIEF_SWITCHES})
+        return cls(**{f.name: np.bool_(belief.switch(f.name))
+                      for f in dataclasses.fields(cls)})
 
     def switch(self, name: str) -> jax.Array:
         return getattr(self, name)
-
-
-BELIEF_SWITCHES = ("limbus", "placement_angles", "tracked", "placement_known",
-                   "believed_rcm")
 
 
 def turn_about_centre(p: Vec3, roll: SinCos, yaw: SinCos) -> Vec3:
