@@ -9,7 +9,8 @@ compiled code is kept too (``*.xla``, below): a later run loads that directly, w
 lowering the traced program or looking it up in JAX's cache.
 
 The key of a program is everything it depends on: the function's name, a hash of
-errorlab's own source files (any change of the code makes new programs), the JAX
+errorlab's own source files (after any change of the code the programs are traced
+again), the JAX
 version, the backend, whether float64 is on, the device count, the tree structure and
 static values of the arguments (a scenario's static fields, a ``Draws``), and the
 shapes, dtypes and shardings of its arrays. Without a compilation cache (``--no-cache``)
@@ -17,6 +18,12 @@ nothing is kept and the function is an ordinary ``jax.jit``; called with tracers
 a user's ``grad``, ``vmap`` or ``jit``) it is traced as usual, so it composes. The
 exported program is the same lowered computation the jit would compile, so the numbers
 are the same (tests/test_traced.py checks it).
+
+The compiled code is named by the traced program itself (``program_digest``: its
+StableHLO without source locations, and its trees), not by the key. A change of the code
+that leaves a program as it was (most changes leave most programs alone: a report's
+figure, a command-line message, a line moved) then costs that program's tracing, about a
+second, and not its compilation, several seconds.
 """
 
 from __future__ import annotations
@@ -103,26 +110,40 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
                              str(treedef), repr(static), *map(_describe, leaves)])
         return hashlib.sha256(key_text.encode()).hexdigest()[:32], leaves, treedef, static
 
-    def prepare(folder, key, leaves, treedef, static):
-        executable = folder / f"{name}-{key}-{_xla_digest()}.xla"
+    def run_kept(executable, leaves):
+        """(program, its output) from the compiled code kept at ``executable``, or
+        (None, None): none kept, or an unusable file (removed)."""
         program = _load_executable(executable)
-        if program is not None:
-            try:
-                out = program(*leaves)
-            except jax.errors.JaxRuntimeError as error:
-                if "NOT_FOUND: Function" not in str(error):
-                    raise
-                # code missing from the file (one written from a loaded program, which
-                # _compile prevents): removed, and the program made again
-                _discard(executable, f"{executable}: incomplete compiled program; "
-                         "removed, loading the program again", stacklevel=4)
-                program = None
+        if program is None:
+            return None, None
+        try:
+            return program, program(*leaves)
+        except jax.errors.JaxRuntimeError as error:
+            if "NOT_FOUND: Function" not in str(error):
+                raise
+            # code missing from the file (one written from a loaded program, which
+            # _compile prevents): removed, and the program made again
+            _discard(executable, f"{executable}: incomplete compiled program; "
+                     "removed, loading the program again", stacklevel=5)
+            return None, None
+
+    def prepare(folder, key, leaves, treedef, static):
         traced = folder / f"{name}-{key}.bin"
+        digest = _kept_digest(traced)
+        program = None
+        if digest is not None:  # traced before: its compiled code, without lowering
+            executable = folder / f"{name}-{digest}-{_xla_digest()}.xla"
+            program, out = run_kept(executable, leaves)
+        if program is None:
+            exported, digest = _load_or_export(traced, fun, static_argnums, static, treedef,
+                                               leaves)
+            executable = folder / f"{name}-{digest}-{_xla_digest()}.xla"
+            # errorlab's code changed but this program did not: its code is kept
+            program, out = run_kept(executable, leaves)
         if program is not None:
             _mark_used(executable, traced)  # for the cache's housekeeping (errorlab.cache)
-        if program is None:
-            exported = _load_or_export(traced, fun, static_argnums, static, treedef, leaves)
-            program, compiled_here = _compile(exported, f"{name}_{key}", leaves)
+        else:
+            program, compiled_here = _compile(exported, f"{name}_{digest}", leaves)
             if compiled_here:  # else found in JAX's compilation cache (see _compile)
                 _store_executable(executable, program)
             out = program(*leaves)
@@ -245,9 +266,10 @@ def _compile(exported, module: str, leaves):
     here (False: JAX found it in its compilation cache). An executable loaded from that
     cache cannot be serialized again whole (XLA's CPU client keeps no object code of a
     loaded program: one written again fails with "Function ... not found"), so each
-    program's module is named after its key: a new program misses JAX's cache and is
-    compiled here. Only a program whose ``.xla`` file was removed while JAX's cache
-    entry stayed is found there."""
+    program's module is named after its ``program_digest``, as its ``.xla`` file is: a
+    program with no ``.xla`` file misses JAX's cache and is compiled here. Only a
+    program whose ``.xla`` file was removed while JAX's cache entry stayed is found
+    there."""
     _listening()
     named = functools.wraps(exported.call)(lambda *a: exported.call(*a))
     named.__name__ = named.__qualname__ = re.sub(r"\W", "_", module)
@@ -381,18 +403,55 @@ def _register(path: str, cls=None) -> None:
     _REGISTERED.add(path)
 
 
+def program_digest(exported) -> str:
+    """A hash of an exported program itself: its StableHLO without source locations, its
+    argument and output trees, shardings and device count. Two keys whose programs
+    agree (a change of errorlab's code elsewhere, or one that only moves lines) share
+    one compiled code (``*.xla``), which is named by this hash."""
+    from jax.interpreters import mlir
+
+    with mlir.make_ir_context():
+        text = exported.mlir_module(serialized=False).operation.get_asm(
+            enable_debug_info=False)
+    h = hashlib.sha256(text.encode())
+    for part in (exported.in_tree, exported.out_tree, exported.in_shardings_hlo,
+                 exported.out_shardings_hlo, exported.nr_devices):
+        h.update(f"|{part}".encode())
+    return h.hexdigest()[:32]
+
+
+def _head(path: Path) -> dict | None:
+    """The first line of a traced program's file (its output's node types and its
+    program's digest), or None: no file, or not one this errorlab wrote."""
+    try:
+        with path.open("rb") as f:
+            head = json.loads(f.readline())
+    except (OSError, ValueError):
+        return None
+    return head if isinstance(head, dict) else None
+
+
+def _kept_digest(path: Path) -> str | None:
+    head = _head(path)
+    digest = head.get("program") if head else None
+    return digest if isinstance(digest, str) and re.fullmatch(r"[0-9a-f]{32}", digest) else None
+
+
 def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
+    """The exported program kept at ``path`` (traced and written there when missing or
+    unreadable) and its ``program_digest``."""
     from jax import export
 
     if path.exists():
         data = path.read_bytes()
         head, _, blob = data.partition(b"\n")
         try:
-            for type_path in json.loads(head):
+            head = json.loads(head)
+            for type_path in head["types"]:
                 _register(type_path)
             program = export.deserialize(bytearray(blob))
             _mark_used(path)
-            return program
+            return program, head.get("program") or program_digest(program)
         except Exception as error:  # a truncated or foreign file: export it again, say so
             warnings.warn(f"{path}: unreadable traced program ({type(error).__name__}); "
                           "tracing again", stacklevel=3)
@@ -405,12 +464,14 @@ def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
     types = _node_types(program.out_tree, {})
     for type_path, cls in types.items():
         _register(type_path, cls)
+    digest = program_digest(program)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(json.dumps(sorted(types)).encode() + b"\n" + program.serialize())
+        head = json.dumps({"types": sorted(types), "program": digest})
+        tmp.write_bytes(head.encode() + b"\n" + program.serialize())
         tmp.replace(path)  # another process may write the same program: the last stays
     except OSError as error:  # a read-only or full cache folder: traced again next time
         _discard(tmp, f"{path}: traced program not kept ({type(error).__name__}: {error})",
                  stacklevel=4)
-    return program
+    return program, digest

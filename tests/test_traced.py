@@ -120,6 +120,41 @@ def test_a_compiled_program_is_loaded_without_lowering(folder, unseen, monkeypat
     np.testing.assert_array_equal(np.asarray(got), np.asarray(_cheap(scenario, 0, x)))
 
 
+def _cheap_edited(scenario, nominal_index, x):
+    """``_cheap`` as a code change would leave it: another program."""
+    return x * scenario.layout.ring_radius_mm - nominal_index
+
+
+def test_a_program_the_code_change_left_alone_keeps_its_compiled_code(folder, unseen,
+                                                                      monkeypatch):
+    """After a change of errorlab's code (another ``code_hash``: every key is new) a
+    program is traced again; if its traced program is unchanged (``program_digest``) its
+    compiled code is loaded, not compiled again, with the same numbers. A program the
+    change did alter is compiled."""
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    first = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    compiled = []
+    original = traced._compile
+
+    def counted(exported, module, leaves):
+        compiled.append(module)
+        return original(exported, module, leaves)
+
+    monkeypatch.setattr(traced, "_compile", counted)
+    monkeypatch.setattr(traced, "code_hash", lambda: "another-version")
+    got = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(first))
+    assert compiled == []
+    assert len(list(folder.glob(f"{unseen}-*.bin"))) == 2  # traced under both keys
+    assert len(list(folder.glob(f"{unseen}-*.xla"))) == 1  # one compiled code
+    monkeypatch.setattr(traced, "code_hash", lambda: "a-third-version")
+    got = traced.cached(_cheap_edited, unseen)(scenario, jnp.int32(1), x)
+    want = jax.jit(_cheap_edited)(scenario, jnp.int32(1), x)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    assert len(compiled) == 1
+    assert len(list(folder.glob(f"{unseen}-*.xla"))) == 2
+
+
 def test_a_program_found_in_jaxs_cache_is_not_kept_as_code(folder, unseen):
     """A program whose compiled file is gone while JAX's compilation cache still holds
     it is loaded from that cache, with the same numbers, and not written again as
