@@ -410,9 +410,15 @@ def program_digest(exported) -> str:
     one compiled code (``*.xla``), which is named by this hash."""
     from jax.interpreters import mlir
 
-    with mlir.make_ir_context():
-        text = exported.mlir_module(serialized=False).operation.get_asm(
-            enable_debug_info=False)
+    try:
+        with mlir.make_ir_context():
+            text = exported.mlir_module(serialized=False).operation.get_asm(
+                enable_debug_info=False)
+    except (AttributeError, TypeError):
+        # a JAX without these (older than the one errorlab is tested on): the text with
+        # its source locations, so a moved line makes another compiled program (more
+        # compiling after an edit, never another number)
+        text = exported.mlir_module()
     h = hashlib.sha256(text.encode())
     for part in (exported.in_tree, exported.out_tree, exported.in_shardings_hlo,
                  exported.out_shardings_hlo, exported.nr_devices):

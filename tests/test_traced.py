@@ -446,3 +446,24 @@ def test_a_warm_study_traces_and_lowers_nothing(tmp_path):
     cold, warm = counts
     assert cold["traced"] > 0 and cold["lowered"] > 0  # the counters see the programs
     assert warm == {"traced": 0, "lowered": 0}
+
+
+def test_program_digest_without_the_location_free_printer(monkeypatch):
+    """On a JAX without the printer that leaves out source locations, the digest comes
+    from the program's text with them: still one digest per program, another for
+    another program."""
+    from jax import export
+    from jax.interpreters import mlir
+
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    ex = export.export(jax.jit(_cheap))(scenario, jnp.int32(0), x)
+    other = export.export(jax.jit(_cheap_edited))(scenario, jnp.int32(0), x)
+    precise = traced.program_digest(ex)
+
+    def missing():
+        raise AttributeError("make_ir_context")
+
+    monkeypatch.setattr(mlir, "make_ir_context", missing)
+    plain = traced.program_digest(ex)
+    assert plain == traced.program_digest(ex) != traced.program_digest(other)
+    assert plain != precise  # the locations are in this text
