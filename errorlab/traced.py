@@ -22,8 +22,8 @@ are the same (tests/test_traced.py checks it).
 The compiled code is named by the traced program itself (``program_digest``: its
 StableHLO without source locations, and its trees), not by the key. A change of the code
 that leaves a program as it was (most changes leave most programs alone: a report's
-figure, a command-line message, a line moved) then costs that program's tracing, about a
-second, and not its compilation, several seconds.
+figure, a command-line message, a line moved) then costs that program's tracing (about a
+second for the workflow, far more for a design's gradient) and not its compilation.
 """
 
 from __future__ import annotations
