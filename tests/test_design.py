@@ -106,6 +106,20 @@ def test_gradient_matches_finite_differences_of_the_smoothed_objective(small, te
     assert np.count_nonzero(np.abs(np.asarray(jac["score"])) > 1e-6) >= 2
 
 
+def test_check_names_the_design_programs_shapes(small):
+    """``errorlab check``'s compiled shapes are those of the problem a run builds: the
+    stage's draws, the cases x targets, the design variables and the discrete chunk."""
+    problem, draws = small
+    study = parse_study(tomllib.loads(SMALL), "small.toml")
+    shapes = study.analysis_kind.estimate(study).shapes
+    cases, targets = np.shape(problem.cases.weights)
+    grid = f"{cases} case(s) x {targets} target(s)"
+    for part in (f"gradient in the {len(problem.variables)} design variables",
+                 f"on {draws.x.shape[0]:,} draws x {grid}",
+                 f"on chunks of {problem.chunk:,} draws x {grid}"):
+        assert part in shapes, (part, shapes)
+
+
 def test_the_design_programs_are_named_by_their_constants(small):
     """The gradient and discrete programs hold the scenario, the cases, the variables
     and the objective as constants, and are kept on disk under a hash of them: another

@@ -164,6 +164,8 @@ def test_rerun_replaces_an_errorlab_result_but_not_a_foreign_file(ran, capsys):
 
 
 def test_shipped_studies_validate():
+    from errorlab.cli.check import cost_lines
+
     paths = sorted((ROOT / "studies").glob("*.toml"))
     assert len(paths) >= 5
     for p in paths:
@@ -171,6 +173,9 @@ def test_shipped_studies_validate():
         assert st.kind in ("montecarlo", "linear", "sweep", "sobol", "tolerance", "map",
                            "calibration", "design")
         assert not st.notes, st.notes  # no old names in the shipped studies
+        # errorlab check names the programs a run compiles, for every kind
+        assert any(line.startswith("# compiled shapes: ") and len(line) > 40
+                   for line in cost_lines(st)), p.name
 
 
 def test_readme_documents_every_study_key():

@@ -23,6 +23,7 @@ from .. import heap
 from ..errors import InputError
 from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
+from ..propagate.chunks import model_rows
 from ..propagate.experiment import (
     experiment_statistics,
     perturbations_from_normal,
@@ -237,7 +238,16 @@ def estimate(study: Study) -> Cost:
     evaluations = sum(cfg.predictive_draws * MEASURED[e].trials * t * t
                       for e in cfg.fit + cfg.predict)
     memory = study.analysis["chunk_size"] * t * BYTES_PER_ROW
-    return Cost(evaluations, memory, time_key="calibration.predictive_draws")
+    nuts = cfg.nuts
+    shapes = (f"for each of the {len(cfg.fit)} fitted experiment(s) the model and its "
+              f"Jacobian ({len(PERTURBATION_FIELDS)} forward-mode tangents) at one point x "
+              f"{t} targets; NUTS over the {len(cfg.parameters)} parameter(s) on the "
+              f"linearised experiments ({nuts['chains']} chain(s) x ({nuts['warmup']:,} "
+              f"warm-up + {nuts['samples']:,}) steps, one program); the model for chunks of "
+              f"{model_rows(study.analysis['chunk_size']):,} rows x {t} targets (the posterior "
+              f"predictive: {cfg.predictive_draws:,} simulated runs of each of the "
+              f"{len(cfg.fit) + len(cfg.predict)} experiment(s))")
+    return Cost(evaluations, memory, time_key="calibration.predictive_draws", shapes=shapes)
 
 
 # --- summary, report ----------------------------------------------------------------------------

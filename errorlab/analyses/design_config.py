@@ -20,7 +20,14 @@ from ..errors import InputError
 from ..model.workflow import make_scenario
 from ..outputs import BY_NAME, FLAG_NAMES, OUTPUT_NAMES
 from ..propagate.margins import MARGIN_FLAGS
-from ..propagate.optimise import MEASURES, Cases, Objective, Variable, scenario_value
+from ..propagate.optimise import (
+    MEASURES,
+    Cases,
+    Objective,
+    Variable,
+    discrete_chunk,
+    scenario_value,
+)
 from ..schema import (
     Choice,
     Field,
@@ -377,8 +384,16 @@ def estimate(study: Study) -> Cost:
     optimise = len(cfg.sides) * steps * cfg.samples * per_sample * (1 + dim)
     verify = 2 * cfg.verify_samples * per_sample
     key = "design.samples" if optimise >= verify else "design.verify_samples"
+    cases, targets = cfg.cases.weights.shape
+    grid = f"{cases} case(s) x {targets} target(s)"
+    shapes = (f"for each of {len(cfg.sides)} side(s): the smoothed objective and its "
+              f"forward-mode gradient in the {dim} design variables on {cfg.samples:,} "
+              f"draws x {grid} (the soft planner); the model with the study's own planner "
+              f"on chunks of {discrete_chunk(per_sample):,} draws x {grid} (the discrete "
+              "path and the verification); Adam's step")
     return Cost(optimise + verify, cfg.samples * per_sample * (1 + dim) * BYTES_PER_ROW,
-                "the draws of a stage are held with their derivatives", "design.samples", key)
+                "the draws of a stage are held with their derivatives", "design.samples", key,
+                shapes=shapes)
 
 
 def objective_label(objective: Objective) -> str:

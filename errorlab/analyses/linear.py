@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from ..model.scene import PERTURBATION_FIELDS
 from ..propagate.linear import LinearResult, linearise
 from ..report import sections
 from ..schema import check_table
@@ -40,9 +41,10 @@ def parse(ctx) -> Config:
 
 
 def estimate(study: Study) -> Cost:
-    # one forward-mode Jacobian: about 2 x 21 evaluations per target
-    return Cost(43 * study.n_targets, 0,
-                shapes=f"the model and its Jacobian (21 forward-mode tangents) at one point x "
+    # one forward-mode Jacobian: about 1 + 2 x F evaluations per target (F tangents)
+    f = len(PERTURBATION_FIELDS)
+    return Cost((1 + 2 * f) * study.n_targets, 0,
+                shapes=f"the model and its Jacobian ({f} forward-mode tangents) at one point x "
                        f"{study.n_targets} targets")
 
 

@@ -137,6 +137,12 @@ class Objective(NamedTuple):
         return tuple(f for f, _ in self.constraints)
 
 
+def discrete_chunk(per_sample: int) -> int:
+    """Draws per call of the discrete (verification) program for ``per_sample`` case x
+    target evaluations a draw: about 2^21 evaluations a call, 64 to 4 096 draws."""
+    return int(min(4096, max(64, (2**21 // per_sample) // 64 * 64)))
+
+
 def _case_samples(scenario, targets, centre, x, columns, flags):
     """(outputs (N, T, K), flags (N, T, F), margins (N, T, M)) of one case."""
     s = dataclasses.replace(scenario, targets_deg=targets, centre_deg=centre)
@@ -315,8 +321,7 @@ class DesignProblem:
 
     @property
     def chunk(self) -> int:
-        per_sample = int(np.prod(self.cases.weights.shape))
-        return int(min(4096, max(64, (2**21 // per_sample) // 64 * 64)))
+        return discrete_chunk(int(np.prod(self.cases.weights.shape)))
 
     def discrete(self, u, x) -> tuple[np.ndarray, np.ndarray]:
         """(outputs (N, C, T, K), flags (N, C, T, F)) with the scenario's own planner."""
