@@ -10,17 +10,18 @@ lowering the traced program or looking it up in JAX's cache.
 
 The key of a program is everything it depends on: the function's name, a hash of
 errorlab's own source files (after any change of the code the programs are traced
-again), the JAX
-version, the backend, whether float64 is on, the device count, the tree structure and
-static values of the arguments (a scenario's static fields, a ``Draws``), and the
+again), the JAX version, the backend, whether float64 is on, the device count, the tree
+structure and static values of the arguments (a scenario's static fields, a ``Draws``), and the
 shapes, dtypes and shardings of its arrays. Without a compilation cache (``--no-cache``)
 nothing is kept and the function is an ordinary ``jax.jit``; called with tracers (inside
 a user's ``grad``, ``vmap`` or ``jit``) it is traced as usual, so it composes. The
 exported program is the same lowered computation the jit would compile, so the numbers
 are the same (tests/test_traced.py checks it).
 
-The compiled code is named by the traced program itself (``program_digest``: its
-StableHLO without source locations, and its trees), not by the key. A change of the code
+The compiled code is named by the traced program itself, not by the key
+(``program_digest``: its StableHLO without source locations and the rest of what the
+program's call is lowered from, such as which arguments it reads), and by what compiles
+it (``_xla_digest``: jaxlib, the backend and devices, the XLA flags). A change of the code
 that leaves a program as it was (most changes leave most programs alone: a report's
 figure, a command-line message, a line moved) then costs that program's tracing (about a
 second for the workflow, far more for a design's gradient) and not its compilation.
@@ -240,8 +241,10 @@ def drop_programs() -> None:
 # which hashes the lowered program to find the same code. In a profile of a warm
 # paper_validation (cProfile, 00:04-00:08 UTC 2026-12-17) that lowering took 0.45 s and the
 # hashing 0.05 s of 1.6 s of program loads; the rest is XLA's own loading, which stays. The
-# file's name carries what changes the compiled code and not the traced program: jaxlib's
-# version and the XLA flags (errorlab.devices sets some). It is read with pickle, like JAX's
+# file's name carries the traced program (``program_digest``) and what changes the compiled
+# code but not the traced program (``_xla_digest``): jaxlib's version, the backend and the
+# devices' kind, the XLA flags (errorlab.devices sets some) and the JAX settings that
+# enter XLA's compile options. It is read with pickle, like JAX's
 # own serialized executables: the cache folder is the user's own, as the compilation
 # cache is. A program that cannot be serialized (closed-over mutable state or constants
 # passed as arguments, which errorlab's programs have not) is loaded through the
@@ -290,7 +293,10 @@ def _xla_digest() -> str:
     import jaxlib
 
     settings = [repr(jax.config.values.get(name)) for name in _COMPILE_SETTINGS]
-    text = "|".join([jaxlib.__version__, os.environ.get("XLA_FLAGS", ""), *settings])
+    # the backend and the devices' kind: one cache folder may serve CPU and GPU runs
+    devices = sorted({d.device_kind for d in jax.devices()})
+    text = "|".join([jaxlib.__version__, jax.default_backend(), *devices,
+                     os.environ.get("XLA_FLAGS", ""), *settings])
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
@@ -349,16 +355,25 @@ def _load_executable(path: Path):
         warnings.warn(f"{path}: compiled program not readable ({error.strerror}); "
                       "loading the program again", stacklevel=5)
         return None
+    head, _, blob = data.partition(b"\n")
+    by_id = {d.id: d for d in jax.devices()}
     try:
-        head, _, blob = data.partition(b"\n")
-        by_id = {d.id: d for d in jax.devices()}
-        devices = [by_id[i] for i in json.loads(head)["devices"]]
+        wanted = json.loads(head)["devices"]
+    except (ValueError, KeyError, TypeError):
+        wanted = None
+    known = isinstance(wanted, list) and all(isinstance(i, int) for i in wanted)
+    if known and not all(i in by_id for i in wanted):
+        # compiled for devices this process does not see (another CUDA_VISIBLE_DEVICES):
+        # another run's file, left alone; this run compiles its own
+        return None
+    try:
+        devices = [by_id[i] for i in wanted]
         in_tree, out_tree, serialized = pickle.loads(zlib.decompress(blob))
         return serialize_executable.deserialize_and_load(serialized, in_tree, out_tree,
                                                          execution_devices=devices)
     except Exception as error:  # a truncated or foreign file: errorlab's own, removed
         _discard(path, f"{path}: unreadable compiled program ({type(error).__name__}); "
-                 "removed, loading the program again", stacklevel=5)
+                 "removed, loading the program again", stacklevel=6)
         return None
 
 
@@ -403,11 +418,23 @@ def _register(path: str, cls=None) -> None:
     _REGISTERED.add(path)
 
 
+# Fields of ``jax.export.Exported`` not hashed as they are: the serialized module (hashed
+# as text without source locations), the function's name (always "flat", below) and the
+# VJP's closure. Every other field enters the digest, including fields a later JAX adds.
+_UNHASHED = frozenset({"mlir_module_serialized", "fun_name", "_get_vjp"})
+
+
 def program_digest(exported) -> str:
-    """A hash of an exported program itself: its StableHLO without source locations, its
-    argument and output trees, shardings and device count. Two keys whose programs
-    agree (a change of errorlab's code elsewhere, or one that only moves lines) share
-    one compiled code (``*.xla``), which is named by this hash."""
+    """A hash of an exported program itself: its StableHLO without source locations and
+    every other field of the ``Exported`` its call is lowered from (which flat arguments
+    the module keeps, ``module_kept_var_idx``: a program that reads another argument of
+    the same shape has the same text; its trees, avals, shardings, device count,
+    platforms, effects, calling convention), and the JAX version. Two keys whose
+    programs agree (a change of errorlab's code elsewhere, or one that only moves lines)
+    share one compiled code (``*.xla``), which is named by this hash and by what
+    compiles it (``_xla_digest``)."""
+    import dataclasses
+
     from jax.interpreters import mlir
 
     try:
@@ -417,12 +444,12 @@ def program_digest(exported) -> str:
     except (AttributeError, TypeError):
         # a JAX without these (older than the one errorlab is tested on): the text with
         # its source locations, so a moved line makes another compiled program (more
-        # compiling after an edit, never another number)
+        # compiling after an edit)
         text = exported.mlir_module()
-    h = hashlib.sha256(text.encode())
-    for part in (exported.in_tree, exported.out_tree, exported.in_shardings_hlo,
-                 exported.out_shardings_hlo, exported.nr_devices):
-        h.update(f"|{part}".encode())
+    h = hashlib.sha256(f"{jax.__version__}|{text}".encode())
+    for field in dataclasses.fields(exported):
+        if field.name not in _UNHASHED:
+            h.update(f"|{field.name}={getattr(exported, field.name)!r}".encode())
     return h.hexdigest()[:32]
 
 
@@ -437,10 +464,15 @@ def _head(path: Path) -> dict | None:
     return head if isinstance(head, dict) else None
 
 
-def _kept_digest(path: Path) -> str | None:
-    head = _head(path)
-    digest = head.get("program") if head else None
+def _checked_digest(head: dict | None) -> str | None:
+    """The program digest a head line names, if it is one (32 hex digits: it becomes
+    part of a file name)."""
+    digest = head.get("program") if isinstance(head, dict) else None
     return digest if isinstance(digest, str) and re.fullmatch(r"[0-9a-f]{32}", digest) else None
+
+
+def _kept_digest(path: Path) -> str | None:
+    return _checked_digest(_head(path))
 
 
 def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
@@ -457,7 +489,7 @@ def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
                 _register(type_path)
             program = export.deserialize(bytearray(blob))
             _mark_used(path)
-            return program, head.get("program") or program_digest(program)
+            return program, _checked_digest(head) or program_digest(program)
         except Exception as error:  # a truncated or foreign file: export it again, say so
             warnings.warn(f"{path}: unreadable traced program ({type(error).__name__}); "
                           "tracing again", stacklevel=3)

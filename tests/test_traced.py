@@ -104,8 +104,9 @@ def test_damaged_file_is_made_again_with_a_warning(folder, unseen, suffix, messa
 
 def test_a_compiled_program_is_loaded_without_lowering(folder, unseen, monkeypatch):
     """A program compiled here is kept as compiled code (``*.xla``); a fresh process's
-    call loads it, neither reading the traced program nor asking JAX's compilation
-    cache, and computes the same numbers bit for bit."""
+    call loads it, neither loading the traced program (only its file's first line, which
+    names the compiled code) nor asking JAX's compilation cache, and computes the same
+    numbers bit for bit."""
     scenario, x = make_scenario(TARGETS_DEG), _x()
     first = traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
     assert len(list(folder.glob(f"{unseen}-*.xla"))) == 1
@@ -467,3 +468,48 @@ def test_program_digest_without_the_location_free_printer(monkeypatch):
     plain = traced.program_digest(ex)
     assert plain == traced.program_digest(ex) != traced.program_digest(other)
     assert plain != precise  # the locations are in this text
+
+
+def _reads_first(pair, x):
+    return x * pair[0]
+
+
+def _reads_second(pair, x):
+    """``_reads_first`` after an edit that reads the other argument of the same shape:
+    the same module text (jit drops the unused argument), another program."""
+    return x * pair[1]
+
+
+def test_a_program_that_reads_another_argument_is_another_program(folder, unseen,
+                                                                  monkeypatch):
+    pair = (jnp.full(3, 2.0), jnp.full(3, 5.0))
+    x = jnp.ones(3)
+    first = traced.cached(_reads_first, unseen)(pair, x)
+    monkeypatch.setattr(traced, "code_hash", lambda: "another-version")
+    second = traced.cached(_reads_second, unseen)(pair, x)
+    np.testing.assert_array_equal(np.asarray(first), [2.0, 2.0, 2.0])
+    np.testing.assert_array_equal(np.asarray(second), [5.0, 5.0, 5.0])
+    assert len(list(folder.glob(f"{unseen}-*.xla"))) == 2
+
+
+def test_a_moved_line_leaves_the_digest(tmp_path):
+    """The same function at another line of another file: the same digest (source
+    locations are not in it), so the compiled code is shared."""
+    from jax import export
+
+    source = "def f(x):\n    return jnp.sin(x) * 2.0 + x\n"
+    digests = []
+    for pad in (0, 7):
+        space = {"jnp": jnp}
+        exec(compile("\n" * pad + source, str(tmp_path / f"m{pad}.py"), "exec"), space)
+        exported = export.export(jax.jit(space["f"]))(jnp.ones(4))
+        assert f"m{pad}.py" in exported.mlir_module()  # the locations are in the module
+        digests.append(traced.program_digest(exported))
+    assert digests[0] == digests[1]
+
+
+def test_compiled_code_is_named_by_the_backend_too(monkeypatch):
+    """One cache folder may serve CPU and GPU runs: their compiled code has other names."""
+    cpu = traced._xla_digest()
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert traced._xla_digest() != cpu
