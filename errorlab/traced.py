@@ -293,9 +293,12 @@ def _xla_digest() -> str:
     import jaxlib
 
     settings = [repr(jax.config.values.get(name)) for name in _COMPILE_SETTINGS]
-    # the backend and the devices' kind: one cache folder may serve CPU and GPU runs
-    devices = sorted({d.device_kind for d in jax.devices()})
-    text = "|".join([jaxlib.__version__, jax.default_backend(), *devices,
+    # the backend, its version (CUDA's on a GPU) and the devices (kinds and ids, which
+    # the file's header refers to): one cache folder may serve CPU and GPU runs
+    devices = jax.devices()
+    text = "|".join([jaxlib.__version__, jax.default_backend(),
+                     str(devices[0].client.platform_version),
+                     repr(sorted((d.device_kind, d.id) for d in devices)),
                      os.environ.get("XLA_FLAGS", ""), *settings])
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -355,19 +358,10 @@ def _load_executable(path: Path):
         warnings.warn(f"{path}: compiled program not readable ({error.strerror}); "
                       "loading the program again", stacklevel=5)
         return None
-    head, _, blob = data.partition(b"\n")
-    by_id = {d.id: d for d in jax.devices()}
     try:
-        wanted = json.loads(head)["devices"]
-    except (ValueError, KeyError, TypeError):
-        wanted = None
-    known = isinstance(wanted, list) and all(isinstance(i, int) for i in wanted)
-    if known and not all(i in by_id for i in wanted):
-        # compiled for devices this process does not see (another CUDA_VISIBLE_DEVICES):
-        # another run's file, left alone; this run compiles its own
-        return None
-    try:
-        devices = [by_id[i] for i in wanted]
+        head, _, blob = data.partition(b"\n")
+        by_id = {d.id: d for d in jax.devices()}  # the file's name holds this process's
+        devices = [by_id[i] for i in json.loads(head)["devices"]]
         in_tree, out_tree, serialized = pickle.loads(zlib.decompress(blob))
         return serialize_executable.deserialize_and_load(serialized, in_tree, out_tree,
                                                          execution_devices=devices)
@@ -418,23 +412,29 @@ def _register(path: str, cls=None) -> None:
     _REGISTERED.add(path)
 
 
-# Fields of ``jax.export.Exported`` not hashed as they are: the serialized module (hashed
-# as text without source locations), the function's name (always "flat", below) and the
-# VJP's closure. Every other field enters the digest, including fields a later JAX adds.
+# The fields of ``jax.export.Exported`` that the digest hashes (by their repr; none holds
+# an address), and those it does not: the serialized module (hashed as its text without
+# source locations), the function's name (always "flat", below) and the VJP's closure.
+# tests/test_traced.py requires every field to be in one of the two, so a field a later
+# JAX adds is placed here by hand.
+_HASHED = ("in_tree", "in_avals", "out_tree", "out_avals", "_has_named_shardings",
+           "_in_named_shardings", "_out_named_shardings", "in_shardings_hlo",
+           "out_shardings_hlo", "nr_devices", "platforms", "ordered_effects",
+           "unordered_effects", "disabled_safety_checks", "calling_convention_version",
+           "module_kept_var_idx", "uses_global_constants")
 _UNHASHED = frozenset({"mlir_module_serialized", "fun_name", "_get_vjp"})
 
 
 def program_digest(exported) -> str:
-    """A hash of an exported program itself: its StableHLO without source locations and
-    every other field of the ``Exported`` its call is lowered from (which flat arguments
-    the module keeps, ``module_kept_var_idx``: a program that reads another argument of
-    the same shape has the same text; its trees, avals, shardings, device count,
-    platforms, effects, calling convention), and the JAX version. Two keys whose
-    programs agree (a change of errorlab's code elsewhere, or one that only moves lines)
-    share one compiled code (``*.xla``), which is named by this hash and by what
+    """A hash of an exported program itself: its StableHLO without source locations, the
+    other fields of the ``Exported`` its call is lowered from (``_HASHED``: which flat
+    arguments the module keeps, ``module_kept_var_idx``, since a program that reads
+    another argument of the same shape has the same text; its trees, avals, shardings,
+    device count, platforms, effects, calling convention), the full names of its output's
+    node classes (the trees show only their bare names) and the JAX version. Two keys
+    whose programs agree (a change of errorlab's code elsewhere, or one that only moves
+    lines) share one compiled code (``*.xla``), which is named by this hash and by what
     compiles it (``_xla_digest``)."""
-    import dataclasses
-
     from jax.interpreters import mlir
 
     try:
@@ -447,9 +447,9 @@ def program_digest(exported) -> str:
         # compiling after an edit)
         text = exported.mlir_module()
     h = hashlib.sha256(f"{jax.__version__}|{text}".encode())
-    for field in dataclasses.fields(exported):
-        if field.name not in _UNHASHED:
-            h.update(f"|{field.name}={getattr(exported, field.name)!r}".encode())
+    for name in _HASHED:
+        h.update(f"|{name}={getattr(exported, name, None)!r}".encode())
+    h.update(f"|classes={sorted(_node_types(exported.out_tree, {}))}".encode())
     return h.hexdigest()[:32]
 
 
@@ -489,10 +489,13 @@ def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
                 _register(type_path)
             program = export.deserialize(bytearray(blob))
             _mark_used(path)
+            # a head without a digest (none this errorlab writes): the digest of the
+            # program as read back, whose shardings fields are filled where a fresh
+            # export's are None, so at worst another compiled code (a cache miss)
             return program, _checked_digest(head) or program_digest(program)
         except Exception as error:  # a truncated or foreign file: export it again, say so
             warnings.warn(f"{path}: unreadable traced program ({type(error).__name__}); "
-                          "tracing again", stacklevel=3)
+                          "tracing again", stacklevel=4)
 
     def flat(*flat_leaves):
         dynamic = jax.tree_util.tree_unflatten(treedef, flat_leaves)
@@ -511,5 +514,5 @@ def _load_or_export(path: Path, fun, static_argnums, static, treedef, leaves):
         tmp.replace(path)  # another process may write the same program: the last stays
     except OSError as error:  # a read-only or full cache folder: traced again next time
         _discard(tmp, f"{path}: traced program not kept ({type(error).__name__}: {error})",
-                 stacklevel=4)
+                 stacklevel=5)
     return program, digest

@@ -513,3 +513,36 @@ def test_compiled_code_is_named_by_the_backend_too(monkeypatch):
     cpu = traced._xla_digest()
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     assert traced._xla_digest() != cpu
+
+
+def test_every_field_of_an_exported_program_is_hashed_or_named_as_not(folder):
+    """A field a later JAX adds to ``jax.export.Exported`` must be placed by hand; the
+    hashed fields' reprs hold no address (which would change the digest in every
+    process, a compilation in every run)."""
+    import dataclasses
+
+    from jax import export
+
+    fields = {f.name for f in dataclasses.fields(export.Exported)}
+    assert fields == set(traced._HASHED) | traced._UNHASHED
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    exported = export.export(jax.jit(_cheap))(scenario, jnp.int32(0), x)
+    for name in traced._HASHED:
+        assert " at 0x" not in repr(getattr(exported, name)), name
+
+
+def test_output_classes_of_the_same_name_are_other_programs():
+    """The output tree shows a class by its bare name; the digest holds its module too
+    (the compiled code's file names the class by module: a moved class is another
+    program, not an unreadable file)."""
+    import collections
+
+    from jax import export
+
+    digests = []
+    for module in ("errorlab.first", "errorlab.second"):
+        result = collections.namedtuple("Result", ["y"])
+        result.__module__ = module
+        exported = export.export(jax.jit(lambda x, r=result: r(x * 2.0)))(jnp.ones(3))
+        digests.append(traced.program_digest(exported))
+    assert digests[0] != digests[1]
