@@ -13,6 +13,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import signal
 import sys
 import threading
@@ -226,7 +227,8 @@ def integer(text: str) -> int:
     script's digits, '٢٠٤٨' among them)."""
     s = text.strip()
     if not (s.lstrip("+-").isascii() and s.lstrip("+-").isdigit()):
-        raise argparse.ArgumentTypeError(f"invalid integer: {shown_text(text)!r}")
+        raise argparse.ArgumentTypeError(f"invalid integer: {shown_text(text)!r} (allowed: "
+                                         "decimal digits, as in 2048)")
     return int(s)
 
 
@@ -239,6 +241,9 @@ def positive(text: str) -> int:
     return n
 
 
+_NEGATIVE_NUMBER = re.compile(r"^-\.?\d|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with its usage errors on one line (exit status 2), like every other, and
     no abbreviated flags (``--sample 5`` is not silently ``--samples 5``)."""
@@ -246,6 +251,11 @@ class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
+        # A value that reads as a negative number is a value, not a flag, so that its
+        # type check names it: argparse's own pattern (before Python 3.13) knows only -5
+        # and -.5, and took ``--prune -inf``, ``--seed -1e3`` or ``--target -1,2`` for a
+        # flag ("expected one argument"). No errorlab flag looks like a number.
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
