@@ -90,7 +90,8 @@ def test_marginals_and_correlation_of_the_draws():
 def test_zero_error_in_gives_zero_error_out():
     p = Problem(make_scenario(TARGETS, [180, 0]), {"eye_detection_x_deg": normal(0.0),
                                                    "trocar_roll_deg": normal(1e-30)})
-    r = run_montecarlo(p, 2 * BLOCK, seed=0)
+    # in chunks of mc's shape: its model program, not one of the default chunk's
+    r = run_montecarlo(p, 2 * BLOCK, seed=0, chunk_size=4 * BLOCK)
     assert np.max(np.abs(r.pooled["mean"])) < 1e-9
     assert np.max(r.pooled["max"]) < 1e-9
 
@@ -178,7 +179,7 @@ def test_where_the_linear_model_must_fail_trocar_switch():
 
 def test_where_the_linear_model_must_fail_large_errors():
     p = Problem(make_scenario(TARGETS, [180, 0]), {"eye_tilt_x_deg": normal(8.0)})
-    r = run_montecarlo(p, 4 * BLOCK, seed=3)
+    r = run_montecarlo(p, 4 * BLOCK, seed=3, chunk_size=4 * BLOCK)  # mc's model program
     lin = linearise(p)
     k = OUTPUTS.index("theta4_error_deg")
     # the tilt reaches the eye through the planner's limit and the curvature of the
@@ -298,7 +299,7 @@ def test_the_convergence_runs_use_the_run_s_programs_and_equal_separate_runs(pro
     of N samples to rounding."""
     from errorlab.analyses.montecarlo import CONVERGENCE_SAMPLES, _run_means
 
-    chunk = 2 * BLOCK
+    chunk = BLOCK  # the runs of 2048 and 4096 samples span chunks; 256 and 512 do not
     run_montecarlo(problem, chunk, seed=3, sampler=sampler, chunk_size=chunk)
     with compiled_programs() as compiled:
         means = _run_means(problem, sampler, 3, chunk)
