@@ -73,6 +73,14 @@ def test_an_unreachable_scheduler_is_one_line():
         connect("tcp://127.0.0.1:9", timeout="1s")
 
 
+@pytest.mark.parametrize("address", ["garbage", "tcp://", "http://x", ""])
+def test_a_malformed_scheduler_address_is_one_line(address):
+    # distributed raises ValueError for these, not OSError (a traceback before)
+    with pytest.raises(InputError, match=r"--scheduler .*: not a scheduler address .*"
+                                         r"allowed: an address such as tcp://HOST:8786"):
+        connect(address, timeout="1s")
+
+
 def test_workers_with_other_xla_emitters_are_refused(monkeypatch):
     """A worker whose XLA compiles with other emitters than this process would return
     other bits: connect() refuses it in one line, naming the flag to start it with."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import re
 import signal
@@ -155,6 +156,9 @@ def cmd_reports(args) -> int:
     from ..runner import run_study
     from ..study import load_study
 
+    if not args.studies.strip():  # Path("") is the current folder: not what was meant
+        raise InputError(f"--studies {args.studies!r}: empty (allowed: a folder of study "
+                         "files, *.toml)")
     folder = Path(args.studies)
     try:
         found = folder.is_dir()
@@ -222,14 +226,32 @@ def check_count(flag: str, value: int, low: int, high: int) -> None:
                          f"[{low}, {high:.0e}])")
 
 
+_INTEGER = re.compile(r"[+-]?[0-9]{1,30}")  # ASCII: int() takes any script's digits
+
+
 def integer(text: str) -> int:
-    """An argparse type: a decimal integer in ASCII digits (int() would take any
-    script's digits, '٢٠٤٨' among them)."""
+    """An argparse type: a decimal integer in ASCII digits, one sign at most (int() would
+    take any script's digits, '٢٠٤٨' among them) and at most 30 digits (int() refuses
+    over 4300, in a message that repeats them all)."""
     s = text.strip()
-    if not (s.lstrip("+-").isascii() and s.lstrip("+-").isdigit()):
-        raise argparse.ArgumentTypeError(f"invalid integer: {shown_text(text)!r} (allowed: "
-                                         "decimal digits, as in 2048)")
+    if not _INTEGER.fullmatch(s):
+        raise argparse.ArgumentTypeError(f"invalid integer: {shown_text(text, 40)!r} "
+                                         "(allowed: an integer in decimal digits)")
     return int(s)
+
+
+def decimal(text: str) -> float:
+    """An argparse type: a finite decimal number in ASCII (float() would take '٤٥',
+    '4_5', 'inf' and 'nan')."""
+    s = text.strip()
+    try:
+        value = float(s) if s.isascii() and "_" not in s else math.nan
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"invalid number: {shown_text(text, 40)!r} "
+                                         "(allowed: a finite decimal number, as in 45 or 7.5)")
+    return value
 
 
 def positive(text: str) -> int:
@@ -241,7 +263,7 @@ def positive(text: str) -> int:
     return n
 
 
-_NEGATIVE_NUMBER = re.compile(r"^-\.?\d|^-(inf|infinity|nan)$", re.IGNORECASE)
+_NEGATIVE_NUMBER = re.compile(r"^-\.?\d|^-(inf|infinity|nan)(,|$)", re.IGNORECASE)
 
 
 class _Parser(argparse.ArgumentParser):

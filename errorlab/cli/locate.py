@@ -22,6 +22,7 @@ import math
 import sys
 
 from ..errors import InputError
+from . import decimal
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -39,11 +40,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("image", metavar="IMAGE", help="PNG/JPEG/TIFF image file")
     p.add_argument("--target", required=True, metavar="X,Y",
                    help="target pixel, x (column) and y (row) separated by a comma")
-    p.add_argument("--fov-deg", type=float, default=45.0,
+    p.add_argument("--fov-deg", type=decimal, default=45.0,
                    help="angle of view of the image disc [deg] (default 45)")
     p.add_argument("--reference", choices=("fundus", "cornea"), default="fundus",
                    help="what the disc is: the fundus image disc (default) or the cornea")
-    p.add_argument("--reference-mm", type=float, default=None, metavar="D",
+    p.add_argument("--reference-mm", type=decimal, default=None, metavar="D",
                    help="true diameter of the reference [mm]; replaces --fov-deg by "
                         "2 arcsin(D / 2r)")
     p.add_argument("--channel", choices=("auto", "luminance", "red", "green"),

@@ -23,12 +23,25 @@ def cmd_new(args) -> int:
     if args.out is None:
         print(text, end="")
         return 0
-    out = Path(args.out)
     shown = shown_text(args.out)
-    if out.exists() or out.is_symlink():
+    if not args.out.strip() or args.out.endswith(("/", "\\")):
+        raise InputError(f"--out {shown!r}: not a file name (allowed: a new file name, "
+                         "as in my_study.toml)")
+    out = Path(args.out)
+    try:
+        taken = out.exists() or out.is_symlink()
+        folder = out.parent.is_dir()
+        below_a_file = not folder and any(p.is_file() for p in out.parents)
+    except OSError as exc:  # a name over the filesystem's limit, a folder not readable
+        raise InputError(f"--out {shown}: cannot be used ({exc.strerror}; allowed: a new "
+                         "file name)") from None
+    if taken:
         raise InputError(f"--out {shown}: already exists (errorlab new never overwrites a "
                          "file; allowed: a new file name)")
-    if not out.parent.is_dir():
+    if below_a_file:
+        raise InputError(f"--out {shown}: {shown_text(str(out.parent))} is not a folder "
+                         "(allowed: a new file in an existing folder)")
+    if not folder:
         raise InputError(f"--out {shown}: the folder {shown_text(str(out.parent))} does not "
                          "exist (allowed: a new file in an existing folder)")
     try:

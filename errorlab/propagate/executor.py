@@ -40,6 +40,7 @@ import numpy as np
 from ..devices import emitter_flag_in_effect
 from ..errors import InputError
 from ..outputs import FLAG_NAMES
+from ..schema import shown_text
 
 # One device and one XLA thread per worker process (workers share the node's cores), and
 # float64 from the start: the problem sent to a worker is unpickled before any task runs,
@@ -234,6 +235,14 @@ def connect(scheduler: str | None = None, workers: int | None = None,
         raise InputError("--scheduler/--workers need Dask distributed (allowed: install the "
                          "extra: pip install -e \".[cluster]\")") from None
     if scheduler is not None:
+        from distributed.comm.addressing import get_address_host_port
+
+        try:  # before a Client: one that fails on its address leaves its event loop behind
+            get_address_host_port(scheduler)
+        except ValueError as exc:  # 'garbage', 'tcp://', 'http://x' (a traceback before)
+            raise InputError(f"--scheduler {shown_text(scheduler, 80)!r}: not a scheduler "
+                             f"address ({' '.join(str(exc).split())[:120]}; allowed: an "
+                             "address such as tcp://HOST:8786)") from None
         try:
             client = Client(scheduler, timeout=timeout)
         except (OSError, TimeoutError) as exc:
