@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .schema import parse_decimal
+
 
 def _cpu_signature() -> str:
     """The CPU's model name and feature flags (Linux), hashed: compiled code for one
@@ -233,15 +235,8 @@ def parse_days(text: str) -> float | None:
     """A number of days >= 0 (finite) from ``text``, or None where it is not one: the
     one reading of an age that ``errorlab cache --prune`` and $ERRORLAB_CACHE_PRUNE_DAYS
     share."""
-    # Plain ASCII decimals only: Python's float() also reads "1_0", full-width digits
-    # and "infinity", which no one means as an age.
-    if not _DECIMAL.fullmatch(text):
-        return None
-    days = float(text)
-    return days + 0.0 if _is_days(days) else None  # + 0.0: -0 is 0
-
-
-_DECIMAL = re.compile(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*", re.ASCII)
+    days = parse_decimal(text)
+    return days + 0.0 if days is not None and _is_days(days) else None  # + 0.0: -0 is 0
 
 
 def _is_days(days: float) -> bool:

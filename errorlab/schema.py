@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -33,6 +34,19 @@ def shown_text(text: str, limit: int = 200) -> str:
     (no terminal escapes reach the screen), cut to ``limit`` characters."""
     text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
     return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+_DECIMAL = re.compile(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*", re.ASCII)
+
+
+def parse_decimal(text: str) -> float | None:
+    """The finite number ``text`` writes in plain ASCII decimals, or None where it writes
+    none: Python's float() also reads "1_0", other scripts' digits, "inf" and "nan",
+    which no one means as a flag's or a setting's number."""
+    if not _DECIMAL.fullmatch(text):
+        return None
+    value = float(text)
+    return value if math.isfinite(value) else None
 
 
 def reject(path: str, key: str, value: Any, allowed: str) -> InputError:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import os
 import re
 import signal
@@ -23,7 +22,7 @@ from pathlib import Path
 
 from .. import enable_x64
 from ..errors import GeometryError, InputError
-from ..schema import shown_text
+from ..schema import parse_decimal, shown_text
 
 
 def cmd_sources(args) -> int:
@@ -241,14 +240,9 @@ def integer(text: str) -> int:
 
 
 def decimal(text: str) -> float:
-    """An argparse type: a finite decimal number in ASCII (float() would take '٤٥',
-    '4_5', 'inf' and 'nan')."""
-    s = text.strip()
-    try:
-        value = float(s) if s.isascii() and "_" not in s else math.nan
-    except ValueError:
-        value = math.nan
-    if not math.isfinite(value):
+    """An argparse type: a finite number in ASCII decimals (``schema.parse_decimal``)."""
+    value = parse_decimal(text)
+    if value is None:
         raise argparse.ArgumentTypeError(f"invalid number: {shown_text(text, 40)!r} "
                                          "(allowed: a finite decimal number, as in 45 or 7.5)")
     return value
