@@ -20,6 +20,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .schema import shown_text
+
 #: keys that say how and where a result was made, not what it found
 PROVENANCE = frozenset({"command", "errorlab_version", "report", "files"})
 #: numbers smaller than this in size are compared absolutely (default)
@@ -87,9 +89,8 @@ def _number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _short(x, n: int = 100) -> str:
-    text = repr(x)
-    return text if len(text) <= n else text[:n] + "..."
+def _short(x) -> str:
+    return shown_text(repr(x), 100)
 
 
 def report_lines(name: str, d: Difference, others: int = 8) -> list[str]:

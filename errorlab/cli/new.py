@@ -24,7 +24,7 @@ def cmd_new(args) -> int:
         print(text, end="")
         return 0
     shown = shown_text(args.out)
-    if not args.out.strip() or args.out.endswith(("/", "\\")):
+    if not args.out.strip() or args.out.endswith("/"):
         raise InputError(f"--out {shown!r}: not a file name (allowed: a new file name, "
                          "as in my_study.toml)")
     out = Path(args.out)
