@@ -21,6 +21,18 @@ drops the finished part's programs, so the study holds one part's programs at a 
 (paper_error_sources: each option's model added 60-90 MB that stayed to the end);
 elsewhere it does nothing.
 
+``limit_arenas()`` (the command line's first step) lets glibc's allocator keep two
+arenas instead of its default of eight per core. Each thread that allocates gets an
+arena of its own, and XLA compiles on several threads (a program's parallel code
+generation, the program made ahead): what the compiler frees stays in those arenas,
+between live blocks that ``malloc_trim`` cannot return. On the 2-core machine
+(2026-12-25), three alternating pairs of cold paper_validation runs peaked at 594-618 MB
+with two arenas against 647-668 MB with glibc's default, in as much time (19.3-20.4 s
+against 18.3-20.6 s); one arena peaked lower still (564-576 MB in six runs) but took
+1-4 s longer to compile, its threads waiting on one lock; the model's throughput was the
+same with one, two or the default number (``errorlab bench``, three alternating
+rounds). A ``MALLOC_ARENA_MAX`` in the environment is glibc's own setting and wins.
+
 ``peak_rss_mb()`` is this process's peak resident memory. On Linux it reads the kernel's
 high-water mark of the process's own address space (``VmHWM``), not ``getrusage``'s
 ``ru_maxrss``, which also counts the memory of the process that started it: a child
@@ -36,26 +48,44 @@ import contextvars
 import ctypes
 import ctypes.util
 import functools
+import os
 import platform
 import resource
 from collections.abc import Iterator
 
 
 @functools.cache
-def _trim():
+def _glibc(function: str):
+    """glibc's ``function``, or None elsewhere (macOS, musl): nothing to call."""
     name = ctypes.util.find_library("c")
     try:
-        libc = ctypes.CDLL(name or "libc.so.6")
-        return libc.malloc_trim
-    except (OSError, AttributeError):  # not glibc (macOS, musl): nothing to call
+        return getattr(ctypes.CDLL(name or "libc.so.6"), function)
+    except (OSError, AttributeError):
         return None
 
 
 def release() -> None:
     """Return the allocator's free pages to the operating system (glibc only)."""
-    trim = _trim()
+    trim = _glibc("malloc_trim")
     if trim is not None:
         trim(0)
+
+
+# glibc's mallopt parameter for the number of arenas (M_ARENA_MAX in malloc.h), and the
+# number errorlab's command asks for (module docstring).
+_M_ARENA_MAX = -8
+ARENAS = 2
+
+
+def limit_arenas(arenas: int = ARENAS) -> bool:
+    """Let glibc's allocator keep at most ``arenas`` arenas in this process (module
+    docstring); False where nothing was changed: not glibc, or the user's own
+    ``MALLOC_ARENA_MAX`` in the environment, which glibc reads and which wins. Call it
+    before the threads it concerns start (the command line does, first of all)."""
+    if "MALLOC_ARENA_MAX" in os.environ:
+        return False
+    mallopt = _glibc("mallopt")
+    return mallopt is not None and mallopt(_M_ARENA_MAX, arenas) == 1
 
 
 def release_programs() -> None:

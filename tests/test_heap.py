@@ -38,3 +38,55 @@ def test_a_child_started_by_a_large_process_reports_its_own_peak():
     assert 5 < own_mb < 400  # an interpreter and numpy, not this process's 800 MB
     assert children_mb > 800  # what ru_maxrss would have said
     assert held[512] == 2.0
+
+
+# Eight threads allocate at once; glibc's malloc_info then lists the arenas (<heap nr=...>).
+ARENAS_CHILD = """
+import ctypes, re, sys, tempfile, threading
+from errorlab.heap import limit_arenas
+limited = limit_arenas(2) if sys.argv[1] == "limit" else None
+libc = ctypes.CDLL("libc.so.6")
+libc.malloc.restype = ctypes.c_void_p
+libc.fopen.restype = ctypes.c_void_p
+barrier = threading.Barrier(8)
+def work():
+    barrier.wait()
+    blocks = [libc.malloc(4096) for _ in range(2000)]
+    barrier.wait()
+    for b in blocks:
+        libc.free(ctypes.c_void_p(b))
+threads = [threading.Thread(target=work) for _ in range(8)]
+for t in threads: t.start()
+for t in threads: t.join()
+with tempfile.NamedTemporaryFile(suffix=".xml") as f:
+    fp = libc.fopen(f.name.encode(), b"w")
+    libc.malloc_info(0, ctypes.c_void_p(fp))
+    libc.fclose(ctypes.c_void_p(fp))
+    print(limited, len(re.findall(r"<heap nr=", open(f.name).read())))
+"""
+
+
+def _arenas(mode: str, **env) -> tuple[str, int]:
+    import os
+
+    environ = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"} | env
+    out = subprocess.run([sys.executable, "-c", ARENAS_CHILD, mode], capture_output=True,
+                         text=True, check=True, env=environ).stdout.split()
+    return out[0], int(out[1])
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's allocator")
+def test_the_arena_limit_bounds_the_allocator_s_arenas():
+    """``limit_arenas`` (the command line's first step): threads allocating at once share
+    at most that many arenas; without it glibc gives them one each (up to 8 per core)."""
+    _, free = _arenas("free")
+    limited, arenas = _arenas("limit")
+    assert limited == "True" and arenas == 2
+    assert free > 2
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's allocator")
+def test_the_user_s_own_arena_setting_wins():
+    # MALLOC_ARENA_MAX is glibc's own: limit_arenas leaves it, and says so
+    limited, arenas = _arenas("limit", MALLOC_ARENA_MAX="3")
+    assert limited == "False" and arenas == 3

@@ -426,6 +426,9 @@ def entry(argv=None) -> None:  # pragma: no cover - the console script
     of a study's wall time and writes nothing. After an interrupt (Ctrl-C, SIGTERM) ending
     at once also matters for safety: XLA's threads may still be busy, and a normal
     shutdown under them can crash."""
+    from ..heap import limit_arenas
+
+    limit_arenas()  # before any thread starts: a cold run's peak memory (errorlab.heap)
     code = main(argv, early_workers=True)
     for stream in (sys.stdout, sys.stderr):
         try:
