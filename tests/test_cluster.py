@@ -66,6 +66,12 @@ def test_row_maps_on_a_cluster_equal_the_local_ones(problem, client):
         remote = map_rows(evaluate_rows_task, args, x, 1024)
     for a, b in zip(local, remote, strict=True):
         np.testing.assert_array_equal(a, b)
+    # a simulated experiment's rows: each row's own target kept on the worker
+    targets = np.arange(len(x)) % len(problem.scenario.targets_deg)
+    local = problem.evaluate_own_targets(x, targets, 1024)
+    with using(DaskExecutor(client)):
+        remote = problem.evaluate_own_targets(x, targets, 1024)
+    np.testing.assert_array_equal(local, remote)
 
 
 def test_an_unreachable_scheduler_is_one_line():

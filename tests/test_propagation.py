@@ -127,6 +127,20 @@ def test_linear_jacobian_matches_finite_differences(problem):
     np.testing.assert_allclose(lin.jacobian[:, signed, i], fd[:, signed], atol=1e-7)
 
 
+def test_own_target_outputs_are_the_whole_model_s_at_each_row_s_target(problem):
+    """A simulated experiment's evaluation (``evaluate_own_targets``) keeps row i's outputs
+    at its target alone: the same numbers as the whole model's, over rows that span two
+    chunks and targets in no order."""
+    x = perturbation_samples(problem, 2500, 7)
+    targets = np.random.default_rng(3).integers(0, len(TARGETS), size=len(x))
+    got = problem.evaluate_own_targets(x, targets, BLOCK)  # the Monte Carlo's program
+    whole = problem.evaluate_rows(x, BLOCK).outputs
+    assert got.shape == (len(x), len(OUTPUTS))
+    np.testing.assert_array_equal(got, whole[np.arange(len(x)), targets])
+    with pytest.raises(ValueError, match="one target index per row"):
+        problem.evaluate_own_targets(x, targets[:-1], BLOCK)
+
+
 def test_norm_moments_match_sampling():
     rng = np.random.default_rng(0)
     a = rng.normal(size=(3, 3))

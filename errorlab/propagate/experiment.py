@@ -95,9 +95,8 @@ def experiment_statistics(problem: Problem, x: np.ndarray, replications: int, tr
     """The experiment's mean and SD per replicate from its perturbation rows x
     (R * trials * targets, F), ordered replicate, trial, target."""
     t = int(np.asarray(problem.scenario.targets_deg).shape[0])
-    outs = problem.evaluate_rows(x, chunk_size).outputs  # (R * trials * t, t, K)
-    outs = np.asarray(outs).reshape(replications, trials, t, t, -1)
-    points = outs[:, :, np.arange(t), np.arange(t), :]  # (R, trials, t, K): own target
+    own = np.tile(np.arange(t), replications * trials)  # each row's own target
+    points = problem.evaluate_own_targets(x, own, chunk_size)  # (R * trials * t, K)
     points = points.reshape(replications, trials * t, -1)
     return ExperimentDraws(trials, t, replications, points.mean(axis=1),
                            points.std(axis=1, ddof=1))

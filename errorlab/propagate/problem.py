@@ -316,6 +316,26 @@ class Problem:
         return Evaluation(*map_rows(evaluate_rows_task, (self.scenario, self.nominal_trocar),
                                     np.asarray(x), model_rows(chunk_size)))
 
+    def evaluate_own_targets(self, x, targets, chunk_size: int) -> np.ndarray:
+        """(n, K) outputs of perturbation rows x (n, F), row i's at target ``targets[i]``
+        alone: ``evaluate_rows(x, chunk_size).outputs[arange(n), targets]``, from the same
+        compiled program, each chunk's other targets dropped where it is computed (on the
+        host here, on the worker on a cluster), so that the gathered outputs are a T-th
+        of the whole (a simulated experiment keeps each trial's own target)."""
+        from .chunks import model_rows
+        from .executor import map_rows
+
+        x = np.asarray(x, dtype=np.float64)
+        targets = np.asarray(targets)
+        if targets.shape != x.shape[:1]:
+            raise ValueError(f"targets has shape {targets.shape}; allowed: one target "
+                             f"index per row, shape ({len(x)},)")
+        # The target index travels as the rows' last column (exact in float64), so
+        # that a chunk carries its own (the chunks and a cluster's tasks slice rows).
+        rows = np.concatenate([x, targets[:, None].astype(np.float64)], axis=1)
+        return map_rows(evaluate_own_targets_task, (self.scenario, self.nominal_trocar),
+                        rows, model_rows(chunk_size))
+
     def evaluate_columns(self, x, chunk_size: int, columns: tuple) -> np.ndarray:
         """(n, T, len(columns)) outputs at ``columns`` (indices into OUTPUT_NAMES) of
         many rows: ``evaluate_rows(x, chunk_size).outputs[..., columns]``, from a program
@@ -364,6 +384,16 @@ def evaluate_columns_task(scenario: Scenario, nominal_trocar: int, columns: tupl
     """The outputs at ``columns`` of perturbation rows x (``Problem.evaluate_columns``'s
     unit of work)."""
     return evaluate_columns_jit(scenario, _index(nominal_trocar), _put_rows(x), columns)
+
+
+def evaluate_own_targets_task(scenario: Scenario, nominal_trocar: int, rows) -> np.ndarray:
+    """(n, K) outputs of perturbation rows at their own targets
+    (``Problem.evaluate_own_targets``' unit of work; ``rows``: (n, F + 1), the target
+    index last)."""
+    rows = np.asarray(rows)
+    outputs, _ = evaluate_rows_task(scenario, nominal_trocar, rows[:, :-1])
+    own = rows[:, -1].astype(np.intp)
+    return np.asarray(outputs)[np.arange(len(rows)), own]
 
 
 def evaluate_rows_task(scenario: Scenario, nominal_trocar: int, x) -> tuple:
