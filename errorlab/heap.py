@@ -19,7 +19,10 @@ workflow's programs).
 ``programs_releasable()`` (``run_study(release_programs=True)``, so ``errorlab run``) it
 drops the finished part's programs, so the study holds one part's programs at a time
 (paper_error_sources: each option's model added 60-90 MB that stayed to the end);
-elsewhere it does nothing.
+elsewhere it does nothing. ``done_with(f)`` drops one function's programs in the same
+place, once an analysis has made its last call of it: the Monte Carlo kind makes every
+linearisation first and then drops the Jacobian's program (44 MB of paper_validation's
+memory while loaded) before its simulated experiments and variants.
 
 ``limit_arenas()`` (the command line's first step) lets glibc's allocator keep two
 arenas instead of its default of eight per core. Each thread that allocates gets an
@@ -119,6 +122,16 @@ def between_parts() -> None:
     finished part's programs where that is allowed (module docstring), else nothing."""
     if _RELEASABLE.get():
         release_programs()
+
+
+def done_with(*functions) -> None:
+    """``functions`` (``traced.cached`` ones) are not called again in this computation:
+    their compiled programs are dropped where that is allowed (module docstring), else
+    nothing. A later call loads its program again: the same numbers."""
+    if _RELEASABLE.get():
+        for function in functions:
+            function.programs.clear()
+        release()
 
 
 def peak_rss_mb() -> float:

@@ -301,6 +301,28 @@ def test_between_parts_releases_only_inside_a_releasable_computation(tmp_path, m
     assert calls == [True, True, True]
 
 
+def test_done_with_drops_one_function_s_programs_only_where_allowed(folder):
+    """``heap.done_with(f)`` (the Monte Carlo kind, after its last linearisation) drops f's
+    compiled programs inside ``run_study(release_programs=True)`` and leaves every other
+    function's; elsewhere it drops nothing. A later call loads f's program again from
+    its file: the same numbers."""
+    from errorlab import heap
+
+    scenario = make_scenario(TARGETS_DEG)
+    done, kept = traced.cached(_cheap, "cheap_done"), traced.cached(_cheap, "cheap_kept")
+    want = done(scenario, jnp.int32(0), _x())
+    kept(scenario, jnp.int32(0), _x())
+    heap.done_with(done)  # from Python: nothing
+    assert len(done.programs) == 1 and len(kept.programs) == 1
+    with heap.programs_releasable():
+        heap.done_with(done)
+        assert len(done.programs) == 0 and len(kept.programs) == 1
+        again = done(scenario, jnp.int32(0), _x())
+    assert len(done.programs) == 1
+    assert len(list(folder.glob("cheap_done-*.bin"))) == 1  # loaded, not traced again
+    np.testing.assert_array_equal(np.asarray(again), np.asarray(want))
+
+
 def test_a_program_made_ahead_is_the_calls_program(folder):
     """``ahead`` traces and compiles in a background thread; the later call uses that
     program (no second trace) and computes the plain jit's numbers bit for bit."""

@@ -20,6 +20,7 @@ from ..model.scene import PERTURBATION_FIELDS
 from ..outputs import OUTPUT_NAMES
 from ..propagate.chunks import BLOCK
 from ..propagate.experiment import simulate_experiment, simulate_experiment_ahead
+from ..propagate.linear import done as linear_done
 from ..propagate.linear import linearise, linearise_ahead
 from ..propagate.montecarlo import ChunkSource, MonteCarloResult, run_montecarlo
 from ..propagate.problem import shared_draw_columns
@@ -199,8 +200,16 @@ def run(study: Study, progress: bool = False) -> Result:
     programs_ahead(study)
     mc = run_sources(study, study.sources, progress)
     lin = linearise(problem_of(study)) if analysis["compare_linear"] else None
+    # Every linearisation the simulated experiments explain themselves by, made now: the
+    # Jacobian's program is then dropped before the experiments and the variants' runs,
+    # the study's peak of memory (errorlab.heap).
+    why = {name: common.explain(linearise(problem_of(study, sources)),
+                                problem_of(study, sources).distributions)
+           for name, experiment, sources in _parts(study) if experiment is not None}
+    linear_done()  # the landing study below has a Jacobian program of its own
     outputs = common.output_stats(study, mc, lin)
-    cmp = experiment_comparison(study, cfg.compare, study.sources, outputs, "base")
+    cmp = experiment_comparison(study, cfg.compare, study.sources, outputs, "base",
+                                why.get("base"))
     comparisons = [cmp] if cmp is not None else []
     variants = {}
     for vname, v in cfg.variants.items():
@@ -208,7 +217,8 @@ def run(study: Study, progress: bool = False) -> Result:
         vout = common.output_stats(study, vmc, None)
         variants[vname] = VariantResult(v.experiment, v.sources, vmc, vout,
                                         common.flag_fractions(vmc))
-        vcmp = experiment_comparison(study, v.experiment, v.sources, vout, vname)
+        vcmp = experiment_comparison(study, v.experiment, v.sources, vout, vname,
+                                     why.get(vname))
         if vcmp is not None:
             comparisons.append(vcmp)
     conv = convergence_study(study) if analysis["convergence"] else None
@@ -220,6 +230,13 @@ def run(study: Study, progress: bool = False) -> Result:
         landing = landing_at_targets(study, lin)
     return Result(mc, lin, outputs, common.flag_fractions(mc), cmp, variants, comparisons,
                   conv, landing)
+
+
+def _parts(study: Study) -> list:
+    """(name, experiment or None, sources) of the base study and each variant."""
+    cfg = study.config
+    return [("base", cfg.compare, study.sources)] + [
+        (name, v.experiment, v.sources) for name, v in cfg.variants.items()]
 
 
 def programs_ahead(study: Study) -> None:
@@ -249,9 +266,10 @@ def programs_ahead(study: Study) -> None:
 
 
 def experiment_comparison(study: Study, experiment: str | None, sources: dict, outputs: dict,
-                          variant: str) -> common.Comparison | None:
+                          variant: str, why: list | None = None) -> common.Comparison | None:
     """The seed experiment simulated as it was run with these sources (their scopes),
-    and the explanation of each joint output from the linearisation."""
+    and the explanation of each joint output from the linearisation (``why``:
+    ``common.explain`` of it, made here if not given)."""
     if experiment is None:
         return None
     design = study.config.design
@@ -261,7 +279,8 @@ def experiment_comparison(study: Study, experiment: str | None, sources: dict, o
                                 design.get("replications", 4000),
                                 study.analysis["seed"] + 7919 * (1 + len(variant)),
                                 study.analysis["chunk_size"])
-    why = common.explain(linearise(problem), problem.distributions)
+    if why is None:
+        why = common.explain(linearise(problem), problem.distributions)
     return common.comparison(experiment, outputs, variant, draws,
                              design.get("interval", 0.9), why)
 

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import heap
 from ..cache import stored_table
 from ..model import fastmath
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
@@ -134,6 +135,12 @@ def norm_moments(d0: np.ndarray, cov: np.ndarray):
     mean = np.linalg.norm(pts, axis=-1).mean(axis=-1)
     second = np.sum(d0**2, -1) + np.clip(lam, 0.0, None).sum(-1)
     return mean, np.sqrt(np.clip(second - mean**2, 0.0, None))
+
+
+def done() -> None:
+    """No more linearisations in this computation: the Jacobian's program is dropped
+    where that is allowed (``heap.done_with``)."""
+    heap.done_with(_value_and_jacobian)
 
 
 def linearise_ahead(problem: Problem) -> None:
