@@ -31,10 +31,11 @@ generation, the program made ahead): what the compiler frees stays in those aren
 between live blocks that ``malloc_trim`` cannot return. On the 2-core machine
 (2026-12-25), three alternating pairs of cold paper_validation runs peaked at 594-618 MB
 with two arenas against 647-668 MB with glibc's default, in as much time (19.3-20.4 s
-against 18.3-20.6 s); one arena peaked lower still (564-576 MB in six runs) but took
-1-4 s longer to compile, its threads waiting on one lock; the model's throughput was the
-same with one, two or the default number (``errorlab bench``, three alternating
-rounds). A ``MALLOC_ARENA_MAX`` in the environment is glibc's own setting and wins.
+against 18.3-20.6 s); one arena peaked lower still (564-576 MB in six runs), but a cold
+run took 1.1-5.3 s longer (three alternating pairs), its threads waiting on one lock.
+The model's throughput was no lower with one or two arenas than with the default
+(``errorlab bench``, three alternating rounds). A ``MALLOC_ARENA_MAX`` in the
+environment is glibc's own setting and wins.
 
 ``peak_rss_mb()`` is this process's peak resident memory. On Linux it reads the kernel's
 high-water mark of the process's own address space (``VmHWM``), not ``getrusage``'s
