@@ -33,7 +33,7 @@ between live blocks that ``malloc_trim`` cannot return. On the 2-core machine
 with two arenas against 647-668 MB with glibc's default, in as much time (19.3-20.4 s
 against 18.3-20.6 s); one arena peaked lower still (564-576 MB in six runs), but a cold
 run took 1.1-5.3 s longer (three alternating pairs), its threads waiting on one lock.
-The model's throughput was no lower with one or two arenas than with the default
+The model's throughput with one or two arenas was within the spread of the default's
 (``errorlab bench``, three alternating rounds). A ``MALLOC_ARENA_MAX`` in the
 environment is glibc's own setting and wins.
 
