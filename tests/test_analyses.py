@@ -2,6 +2,7 @@
 answer is known by hand (fundus maps: tests/test_map_page.py)."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -392,6 +393,11 @@ def test_bench_times_a_study_cold_then_warm(tmp_path):
     assert r["study_peak_rss_mb"] == max(r["study_cold_peak_rss_mb"],
                                          r["study_warm_peak_rss_mb"])
     assert 100 < r["study_warm_peak_rss_mb"] < 2000  # JAX alone is more than 100 MB
+    # its figure worker (one on two cores; none on one): matplotlib, not JAX
+    for run in ("cold", "warm"):
+        worker = r[f"study_{run}_worker_peak_rss_mb"]
+        assert (worker is None) == ((os.cpu_count() or 1) < 2)
+        assert worker is None or 30 < worker < 1000
 
 
 def test_sensitivity_table_keeps_effects_and_drops_rounding():

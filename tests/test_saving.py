@@ -48,6 +48,16 @@ def test_workers_write_the_files_this_process_writes(tmp_path, workers, report):
     assert not different
 
 
+def test_workers_report_their_own_peak_memory(tmp_path, workers):
+    """Each figure a worker writes comes back with the worker's own peak memory
+    (``errorlab run --timings`` prints them): keyed by the workers' process ids, not this
+    process's, and the size of a process that imported matplotlib, not of this one."""
+    TR.test_sobol_report(tmp_path)
+    assert workers.peaks and os.getpid() not in workers.peaks
+    assert set(workers.peaks) <= {p.pid for p in workers._pool._pool}
+    assert all(30 < mb < 1000 for mb in workers.peaks.values()), workers.peaks
+
+
 @pytest.mark.skipif(not hasattr(os, "nice"), reason="POSIX niceness")
 def test_workers_run_below_the_command_s_cpu_priority(workers):
     # The workers warm up while the study computes; at the command's own priority they

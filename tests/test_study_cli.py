@@ -13,6 +13,7 @@ import pytest
 
 from errorlab.cli import main
 from errorlab.errors import InputError
+from errorlab.report import saving
 from errorlab.study import SCHEMA, load_study, parse_study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,6 +120,13 @@ def test_timings_say_where_the_wall_time_went(ran):
     # and the process's peak memory (heap.peak_rss_mb): JAX and a compiled model, at least
     peak, = re.findall(r"; peak memory (\d+) MB \(this process's", line)
     assert 100 < int(peak) < 100_000
+    # and its figure workers' own (one on two cores, none on one), each from its figures
+    workers = re.findall(r"figure workers' ([\d, ]+) MB\)$", line)
+    if saving.processes() > 0:
+        assert len(workers) == 1 and 1 <= len(workers[0].split(", ")) <= saving.processes()
+        assert all(30 < int(mb) < 1000 for mb in workers[0].split(", ")), line
+    else:
+        assert "no figure workers: every figure written here" in line
 
 
 def test_run_writes_summary_tables_and_study(ran):

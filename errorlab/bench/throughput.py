@@ -216,11 +216,17 @@ def format_bench(r: dict) -> str:
         lines.append(f"  errorlab run {r['study']}: {r['study_cold_s']:.1f} s with an empty "
                      f"compilation cache, {r['study_warm_s']:.1f} s with a filled one "
                      f"(peak RSS {r['study_cold_peak_rss_mb']:.0f} and "
-                     f"{r['study_warm_peak_rss_mb']:.0f} MB)")
+                     f"{r['study_warm_peak_rss_mb']:.0f} MB; its figure worker's "
+                     f"{_mb(r['study_cold_worker_peak_rss_mb'])} and "
+                     f"{_mb(r['study_warm_worker_peak_rss_mb'])})")
     return "\n".join(lines)
 
 
 STUDY = Path(__file__).resolve().parents[2] / "studies" / "paper_validation.toml"
+
+
+def _mb(value) -> str:
+    return "none" if value is None else f"{value:.0f} MB"
 
 
 def study_times(study: Path = STUDY) -> dict:
@@ -230,7 +236,8 @@ def study_times(study: Path = STUDY) -> dict:
     (``python -m errorlab.cli``: its figure-writing workers, its exit); and each run's
     peak resident memory, the command's own process's, as its ``--timings`` line gives
     it (``heap.peak_rss_mb``; not ``getrusage``'s children's maximum, which would count
-    this process's own memory at each start)."""
+    this process's own memory at each start), and its figure workers' (the largest
+    worker's, None where no worker wrote a figure)."""
     import re
     import subprocess
     import sys
@@ -241,7 +248,7 @@ def study_times(study: Path = STUDY) -> dict:
     with tempfile.TemporaryDirectory(prefix="errorlab-bench-") as tmp:
         env = {**os.environ, "ERRORLAB_CACHE_DIR": str(Path(tmp) / "cache")}
         env.pop("ERRORLAB_NO_CACHE", None)
-        times, peaks = [], []
+        times, peaks, worker_peaks = [], [], []
         for i in range(2):
             out = Path(tmp) / f"run{i}"
             t0 = time.perf_counter()
@@ -257,6 +264,11 @@ def study_times(study: Path = STUDY) -> dict:
                                    f"{done.stderr[-500:]}")
             times.append(wall)
             peaks.append(float(peak.group(1)))
+            workers = re.search(r"figure workers' ([\d, ]+) MB", done.stderr)
+            worker_peaks.append(max(float(v) for v in workers.group(1).split(", "))
+                                if workers else None)
     return {"study": f"studies/{study.name}", "study_cold_s": times[0],
             "study_warm_s": times[1], "study_cold_peak_rss_mb": peaks[0],
-            "study_warm_peak_rss_mb": peaks[1], "study_peak_rss_mb": max(peaks)}
+            "study_warm_peak_rss_mb": peaks[1], "study_peak_rss_mb": max(peaks),
+            "study_cold_worker_peak_rss_mb": worker_peaks[0],
+            "study_warm_worker_peak_rss_mb": worker_peaks[1]}

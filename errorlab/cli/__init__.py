@@ -82,7 +82,7 @@ def cmd_run(args) -> int:
 
     # The figure-writing workers start now and import matplotlib while the study runs.
     timings = {"start-up and checks": time.perf_counter() - _STARTED[0]}
-    with _cluster(args, study, progress), saving.parallel():
+    with _cluster(args, study, progress), saving.parallel() as workers:
         done = run_study(study, out, progress=progress, command=cmd, timings=timings,
                          release_programs=True)
     print(f"wrote {out}/ (summary.json, tables, report) for study '{study.name}' "
@@ -95,8 +95,8 @@ def cmd_run(args) -> int:
 
         print("errorlab: timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
               + " (wall time from the start of the command; Python's own start-up is "
-              f"not included); peak memory {peak_rss_mb():.0f} MB (this process's, not "
-              "the figure workers')", file=sys.stderr)
+              f"not included); peak memory {peak_rss_mb():.0f} MB (this process's; "
+              f"{_workers_peaks(workers)})", file=sys.stderr)
     _housekeeping(prune_days)
     return 0
 
@@ -298,7 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--timings", action="store_true",
                    help="print where the run's wall time went (start-up, computation, "
-                        "report) and the command's peak memory to stderr")
+                        "report), the command's peak memory and its figure workers' to "
+                        "stderr")
     s.add_argument("--allow-long", action="store_true",
                    help="run a study estimated to take more than 30 minutes")
     s.add_argument("--scheduler", metavar="ADDRESS",
@@ -415,6 +416,17 @@ def main(argv=None, *, early_workers: bool = False) -> int:
             end_early()  # unused: the command ended before its report
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+def _workers_peaks(workers) -> str:
+    """The figure workers' own peak memory, as ``--timings`` prints it: each worker's,
+    from its latest figure (``report.saving.Workers.peaks``)."""
+    if workers is None:
+        return "no figure workers: every figure written here"
+    if not workers.peaks:
+        return "the figure workers wrote no figure"
+    peaks = ", ".join(f"{mb:.0f}" for _, mb in sorted(workers.peaks.items()))
+    return f"figure workers' {peaks} MB"
 
 
 def entry(argv=None) -> None:  # pragma: no cover - the console script

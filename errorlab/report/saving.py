@@ -88,6 +88,9 @@ class Workers:
         self._busy = 0  # figures sent and not yet written
         self._lock = threading.Lock()
         self._closing = False  # set before the pool is ended: nothing more is sent
+        # each worker's peak resident memory in MB (heap.peak_rss_mb), by process id, as
+        # it reported it with its latest figure: ``errorlab run --timings`` prints them
+        self.peaks: dict[int, float] = {}
 
     def submit(self, fig, stem: Path, pad_inches: float) -> Callable[[], None]:
         try:
@@ -118,13 +121,16 @@ class Workers:
             job.fig = job.data = None  # the worker has its own copy
             self._jobs.append(result)
 
-    def _done(self, _result) -> None:
+    def _done(self, result) -> None:
         # In the pool's result thread, as each figure is done (before its AsyncResult
         # reads as ready): the next one goes at once, so no worker idles while one waits.
         # It must never raise (that ends the pool's result thread, and the pool can then
         # not be ended) nor block once the pool is being ended: a signal handler ending
         # it may have interrupted this process's thread inside the lock.
         try:
+            if isinstance(result, tuple):  # (pid, peak MB); else what the figure raised
+                pid, peak = result
+                self.peaks[pid] = max(peak, self.peaks.get(pid, 0.0))
             while not self._closing:
                 if self._lock.acquire(timeout=0.05):
                     try:
@@ -329,7 +335,11 @@ def warm_up() -> None:
         write_figure_files(fig, Path(folder) / "warm", 0.03)
 
 
-def _write_pickled(data: bytes, stem: str, pad_inches: float) -> None:
+def _write_pickled(data: bytes, stem: str, pad_inches: float) -> tuple[int, float]:
+    """Write the pickled figure's files; (this worker's process id, its peak resident
+    memory in MB so far)."""
+    from ..heap import peak_rss_mb
     from .figures.style import write_figure_files
 
     write_figure_files(pickle.loads(data), Path(stem), pad_inches)
+    return os.getpid(), peak_rss_mb()
