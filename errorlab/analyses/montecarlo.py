@@ -203,9 +203,11 @@ def run(study: Study, progress: bool = False) -> Result:
     # Every linearisation the simulated experiments explain themselves by, made now: the
     # Jacobian's program is then dropped before the experiments and the variants' runs,
     # the study's peak of memory (errorlab.heap).
-    why = {name: common.explain(linearise(problem_of(study, sources)),
-                                problem_of(study, sources).distributions)
-           for name, experiment, sources in _parts(study) if experiment is not None}
+    why = {}
+    for name, experiment, sources in _parts(study):
+        if experiment is not None:
+            problem = problem_of(study, sources)
+            why[name] = common.explain(linearise(problem), problem.distributions)
     linear_done()  # the landing study below has a Jacobian program of its own
     outputs = common.output_stats(study, mc, lin)
     cmp = experiment_comparison(study, cfg.compare, study.sources, outputs, "base",
