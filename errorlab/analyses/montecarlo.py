@@ -249,10 +249,8 @@ def programs_ahead(study: Study) -> None:
     analysis, cfg = study.analysis, study.config
     if analysis["compare_linear"]:
         linearise_ahead(problem_of(study))
-    parts = [(cfg.compare, study.sources)]
-    parts += [(v.experiment, v.sources) for v in cfg.variants.values()]
     base = problem_of(study).draws.layout
-    for i, (experiment, sources) in enumerate(parts):
+    for i, (_, experiment, sources) in enumerate(_parts(study)):
         problem = problem_of(study, sources)
         # the variant's own run, unless it shares the base run's draws (``problem_of``),
         # which the base run makes first: queued here, behind the linearisation, that
