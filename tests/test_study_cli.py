@@ -99,11 +99,32 @@ def ran(tmp_path_factory):
     path = _write(tmp, GOOD)
     out = tmp / "out"
     err = io.StringIO()
-    with contextlib.redirect_stderr(err):
+    with contextlib.redirect_stderr(err), pytest.MonkeyPatch.context() as mp:
+        _record_linearisations(mp)
         assert main(["run", str(path), "--out", str(out), "--seed", "7", "--quiet",
                      "--timings"]) == 0
     (tmp / "stderr.txt").write_text(err.getvalue())
     return out
+
+
+EVENTS: list = []  # what the Monte Carlo kind did, in order, during ``ran``
+
+
+def _record_linearisations(mp):
+    from errorlab.analyses import montecarlo as mc
+    from errorlab.propagate import linear
+
+    def recorded(name, fun, after=lambda: None):
+        def call(*args, **kwargs):
+            out = fun(*args, **kwargs)
+            EVENTS.append((name, after()))
+            return out
+        return call
+
+    mp.setattr(mc, "linearise", recorded("linearise", mc.linearise))
+    mp.setattr(mc, "simulate_experiment", recorded("experiment", mc.simulate_experiment))
+    mp.setattr(mc, "linear_done", recorded(
+        "done", mc.linear_done, lambda: len(linear._value_and_jacobian.programs)))
 
 
 def test_timings_say_where_the_wall_time_went(ran):
@@ -127,6 +148,18 @@ def test_timings_say_where_the_wall_time_went(ran):
         assert all(30 < int(mb) < 1000 for mb in workers[0].split(", ")), line
     else:
         assert "no figure workers: every figure written here" in line
+
+
+def test_every_linearisation_comes_before_the_jacobian_is_dropped_and_the_experiments(ran):
+    """The Monte Carlo kind linearises for the run and for each experiment's explanation,
+    then drops the Jacobian's program (inside ``errorlab run``: none left loaded), and
+    only then simulates the experiments (the study's peak of memory)."""
+    names = [name for name, _ in EVENTS]
+    assert names.count("done") == 1 and names.count("experiment") >= 1
+    done = names.index("done")
+    assert names[:done] == ["linearise"] * done and done >= 2  # the run's and the base's
+    assert EVENTS[done][1] == 0  # the Jacobian's programs: dropped
+    assert "linearise" not in names[done:] and "experiment" in names[done:]
 
 
 def test_run_writes_summary_tables_and_study(ran):
