@@ -1,4 +1,4 @@
-"""Freed memory handed back to the operating system.
+"""Freed memory handed back to the operating system, and the collector kept off what stays.
 
 Loading a compiled program from the compilation cache parses its optimised module (tens
 of thousands of small allocations, 60-150 MB for the workflow's programs) and frees most
@@ -37,6 +37,22 @@ The model's throughput with one or two arenas was within the spread of the defau
 (``errorlab bench``, three alternating rounds). A ``MALLOC_ARENA_MAX`` in the
 environment is glibc's own setting and wins.
 
+``objects_settled()`` keeps Python's garbage collector off the objects a study starts
+with. Every full pass of the collector walks all the objects it tracks: after the
+imports, paper_validation's computation starts with about 105 000 (126 000 in a cold
+run) that live as long as the process. Inside the block, the objects made before it, and
+those made before each ``settle()``, are frozen (``gc.freeze``): the collector skips
+them, and those that become garbage without a reference cycle are still freed at once.
+At the block's end they are handed back (``gc.unfreeze``), so that a cycle of them that
+became garbage meanwhile is collected then. ``runner.run_study`` opens the block around a
+study and settles once more before the report (matplotlib and pandas imported, the
+computation's programs dropped); a figure worker freezes its objects once warmed up
+(``report.saving``). paper_validation's full passes, timed through ``gc.callbacks`` in
+two runs of each (2026-12-25): warm 0.28-0.29 s without the block and 0.04 s with it
+(all passes 0.38-0.42 s against 0.16-0.17 s); cold 0.73-0.82 s against 0.26-0.31 s.
+Where the caller has frozen objects of its own, the block changes nothing:
+``gc.unfreeze`` would thaw the caller's too.
+
 ``peak_rss_mb()`` is this process's peak resident memory. On Linux it reads the kernel's
 high-water mark of the process's own address space (``VmHWM``), not ``getrusage``'s
 ``ru_maxrss``, which also counts the memory of the process that started it: a child
@@ -52,6 +68,7 @@ import contextvars
 import ctypes
 import ctypes.util
 import functools
+import gc
 import os
 import platform
 import resource
@@ -133,6 +150,34 @@ def done_with(*functions) -> None:
         for function in functions:
             function.programs.clear()
         release()
+
+
+_SETTLED: contextvars.ContextVar = contextvars.ContextVar("errorlab_settled", default=False)
+
+
+@contextlib.contextmanager
+def objects_settled(enabled: bool = True) -> Iterator[None]:
+    """Inside (with ``enabled``), the objects made so far are left out of the garbage
+    collector's passes, and ``settle()`` adds those made since; at the end they are
+    handed back (module docstring). Where objects are frozen already (by the caller:
+    ``gc.get_freeze_count()``), or inside another such block, it does nothing."""
+    own = enabled and not _SETTLED.get() and gc.get_freeze_count() == 0
+    token = _SETTLED.set(own)
+    if own:
+        gc.freeze()
+    try:
+        yield
+    finally:
+        _SETTLED.reset(token)
+        if own:
+            gc.unfreeze()
+
+
+def settle() -> None:
+    """Inside ``objects_settled()``: the objects made since it began (or since the last
+    ``settle()``) are left out of the collector's passes too; elsewhere nothing."""
+    if _SETTLED.get():
+        gc.freeze()
 
 
 def peak_rss_mb() -> float:

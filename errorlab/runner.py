@@ -83,14 +83,18 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     warming = threading.Thread(target=_import_tables_and_plotting, daemon=True)
     warming.start()
     started = time.perf_counter()
-    with heap.programs_releasable(release_programs):  # parts' programs (errorlab.heap)
-        done = compute(study, progress=progress)
-    if release_programs:  # the report needs none of the compiled model (errorlab.heap)
-        heap.release_programs()
-    computed = time.perf_counter()
-    warming.join()
-    done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
-    write_result(out, lambda tmp: _write(tmp, study, done))
+    # the imports' objects, and before the report matplotlib's, out of the garbage
+    # collector's full passes (errorlab.heap)
+    with heap.objects_settled():
+        with heap.programs_releasable(release_programs):  # parts' programs (errorlab.heap)
+            done = compute(study, progress=progress)
+        if release_programs:  # the report needs none of the compiled model (errorlab.heap)
+            heap.release_programs()
+        computed = time.perf_counter()
+        warming.join()
+        heap.settle()
+        done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
+        write_result(out, lambda tmp: _write(tmp, study, done))
     if timings is not None:  # wall seconds of each stage (``errorlab run --timings``)
         timings["computation"] = computed - started
         timings["report and files"] = time.perf_counter() - computed

@@ -90,3 +90,75 @@ def test_the_user_s_own_arena_setting_wins():
     # MALLOC_ARENA_MAX is glibc's own: limit_arenas leaves it, and says so
     limited, arenas = _arenas("limit", MALLOC_ARENA_MAX="3")
     assert limited == "False" and arenas == 3
+
+
+class _Cycle:
+    """An object in a reference cycle: only the garbage collector frees it."""
+
+    def __init__(self):
+        self.me = self
+
+
+def test_settled_objects_are_skipped_by_the_collector_and_handed_back_after():
+    """Inside ``objects_settled``, what existed before it (and before each ``settle()``)
+    is frozen: a cycle of it that becomes garbage is not collected until the block ends,
+    while objects made since are collected as usual; afterwards nothing stays frozen."""
+    import gc
+    import weakref
+
+    from errorlab import heap
+
+    assert gc.get_freeze_count() == 0
+    old = _Cycle()
+    old_ref = weakref.ref(old)
+    with heap.objects_settled():
+        frozen = gc.get_freeze_count()
+        assert frozen > 0
+        new = _Cycle()
+        new_ref = weakref.ref(new)
+        del old, new
+        gc.collect()
+        assert old_ref() is not None  # frozen: the collector skips it
+        assert new_ref() is None  # made inside the block: collected
+        kept = [_Cycle() for _ in range(100)]
+        kept_ref = weakref.ref(kept[0])
+        heap.settle()
+        assert gc.get_freeze_count() > frozen + 50  # (some frozen ones freed meanwhile)
+        del kept
+        gc.collect()
+        assert kept_ref() is not None  # settled: skipped too
+    assert gc.get_freeze_count() == 0
+    gc.collect()
+    assert old_ref() is None and kept_ref() is None  # handed back, and collected
+    heap.settle()  # outside a block: nothing
+    assert gc.get_freeze_count() == 0
+
+
+def test_a_caller_s_own_frozen_objects_are_left_as_they_are():
+    """A block opened where objects are frozen already (the caller's ``gc.freeze``),
+    or inside another block, or not enabled, changes nothing: at its end ``gc.unfreeze``
+    would thaw the caller's objects too."""
+    import gc
+
+    from errorlab import heap
+
+    with heap.objects_settled(enabled=False):
+        heap.settle()
+        assert gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        theirs = gc.get_freeze_count()
+        extra = [[] for _ in range(100)]
+        with heap.objects_settled():
+            heap.settle()
+            assert gc.get_freeze_count() < theirs + 50  # extra not frozen by errorlab
+        assert gc.get_freeze_count() > theirs // 2  # the caller's still frozen
+        del extra
+    finally:
+        gc.unfreeze()
+    with heap.objects_settled():
+        outer = gc.get_freeze_count()
+        with heap.objects_settled():
+            pass
+        assert gc.get_freeze_count() > outer // 2  # the inner block thawed nothing
+    assert gc.get_freeze_count() == 0

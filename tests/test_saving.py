@@ -67,6 +67,14 @@ def test_workers_run_below_the_command_s_cpu_priority(workers):
     assert there == min(19, here + saving.WORKER_NICENESS) > here or here == 19
 
 
+def test_a_worker_keeps_the_collector_off_what_it_made_before_its_figures(workers):
+    # Python's, matplotlib's and the warm-up's objects live as long as the worker: frozen
+    # (errorlab.heap), so the collector's passes over each figure's objects skip them.
+    import gc
+
+    assert workers._pool.apply(gc.get_freeze_count) > 10_000
+
+
 class _MarksItsTeardown:
     """Writes to a file when the interpreter tears it down (a module global at exit);
     it holds what it needs, as the interpreter's own names may be gone by then."""

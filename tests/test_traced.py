@@ -275,6 +275,32 @@ def test_run_study_releases_programs_only_when_asked(tmp_path, monkeypatch):
     assert calls == [True]
 
 
+def test_run_study_keeps_the_collector_off_its_start_up_and_hands_it_back(tmp_path,
+                                                                          monkeypatch):
+    """The computation runs with the objects made before it frozen (``heap.objects_settled``),
+    the report with those made by the computation and the figure warm-up frozen too, and
+    nothing stays frozen once ``run_study`` returns (from Python, too)."""
+    import gc
+
+    from errorlab import runner
+
+    seen = {}
+
+    def compute(study, progress=False):
+        seen["compute"] = gc.get_freeze_count()
+        seen["made"] = [[] for _ in range(1000)]  # lives into the report
+        return runner.Computed(None, None, {}, {})
+
+    monkeypatch.setattr(runner, "compute", compute)
+    monkeypatch.setattr(runner, "write_result",
+                        lambda out, write: seen.setdefault("report", gc.get_freeze_count()))
+    before = gc.get_freeze_count()
+    runner.run_study(None, tmp_path / "a")
+    assert before == 0 and seen["compute"] > 0
+    assert seen["report"] > seen["compute"] + 900
+    assert gc.get_freeze_count() == 0
+
+
 def test_between_parts_releases_only_inside_a_releasable_computation(tmp_path, monkeypatch):
     """An analysis's ``heap.between_parts()`` (the sweep kind, between belief options)
     drops the programs only where ``run_study(release_programs=True)`` allows it, as

@@ -26,6 +26,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import contextvars
+import gc
 import multiprocessing
 import os
 import pickle
@@ -312,6 +313,10 @@ def _start_worker() -> None:
     # command waited for at the end of every report (closing the pool), 0.01 s this way.
     atexit.register(os._exit, 0)
     warm_up()
+    # What the worker has made so far (Python, matplotlib, the warm-up) lives as long as
+    # it does: out of the garbage collector's passes over each figure's objects
+    # (errorlab.heap); the figures' own are collected as before.
+    gc.freeze()
 
 
 def warm_up() -> None:
