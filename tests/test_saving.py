@@ -373,6 +373,64 @@ def test_the_report_starts_once_the_figure_warm_up_has_ended(tmp_path, monkeypat
     assert seen == [[True]]
 
 
+def _figure_with_texts(n: int) -> Figure:
+    fig = _good_figure()
+    for i in range(n):
+        fig.axes[0].text(0.5, 0.1 * i, f"label {i}")
+    return fig
+
+
+def test_a_figure_s_cost_counts_the_texts_it_draws_and_its_other_artists():
+    bare = _good_figure()
+    labelled = _figure_with_texts(2)
+    labelled.axes[0].set_title("a title")  # an empty text so far: one text more
+    hidden = _figure_with_texts(0)
+    hidden.axes[0].text(0, 0, "hidden").set_visible(False)
+    hidden.axes[0].text(0, 0, "")
+    lines = _figure_with_texts(0)
+    lines.axes[0].plot([0, 1], [0, 1])
+    assert len(labelled.findobj()) == len(bare.findobj()) + 2
+    assert saving._cost(labelled) - saving._cost(bare) == pytest.approx(
+        3 * saving.MS_PER_TEXT - saving.MS_PER_ARTIST)
+    assert saving._cost(hidden) - saving._cost(bare) == pytest.approx(2 * saving.MS_PER_ARTIST)
+    assert saving._cost(lines) - saving._cost(bare) == pytest.approx(saving.MS_PER_ARTIST)
+
+
+def test_the_costliest_waiting_figure_is_written_first(tmp_path, monkeypatch):
+    """The figure written last keeps one process busy while the other has nothing left,
+    so the costliest waiting figure goes first: here, the worker busy with the first
+    figure, the report writes the four waiting ones in the order of their texts (the
+    first saved of equals first), not as they were saved nor the latest first."""
+    import threading
+    import time
+
+    written = []
+    original = saving._write_here
+    monkeypatch.setattr(saving, "_write_here", lambda fig, stem, pad: (
+        written.append(stem.name), original(fig, stem, pad))[1])
+    assert saving._costliest([saving._Job(None, tmp_path, 0, b"", cost)
+                              for cost in (1, 5, 5, 3)]).cost == 5
+    release = tmp_path / "release"
+    slow = _good_figure()
+    slow.add_artist(_DrawnOnceReleased(release))
+    with saving.parallel(0), saving.parallel(1) as one:
+        def release_when_helped():
+            for _ in range(200):
+                if one.helped == 4:
+                    break
+                time.sleep(0.05)
+            release.touch()
+
+        page = Page(tmp_path, "t")
+        page.figure("slow", lambda: slow, "Slow.")
+        for stem, texts in (("one", 1), ("five", 5), ("three", 3), ("five_later", 5)):
+            page.figure(stem, lambda texts=texts: _figure_with_texts(texts), "Texts.")
+        threading.Thread(target=release_when_helped, daemon=True).start()
+        page.finish_figures()
+        assert one.helped == 4 and not page.warnings
+    assert written == ["five", "five_later", "three", "one"]
+
+
 def test_a_figure_done_while_the_pool_is_ended_neither_raises_nor_blocks(monkeypatch):
     """A worker's figure finishing while the pool is being ended (Ctrl-C, SIGTERM): the
     callback in the pool's result thread sends nothing, raises nothing (an error there

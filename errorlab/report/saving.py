@@ -75,9 +75,10 @@ class Workers:
     A figure is pickled when it is saved and sent to a worker as soon as one is free;
     the others wait in this process. While the report waits for a figure
     (``Page.finish_figures``), this process writes the waiting ones itself rather than
-    sitting idle: on two cores one worker and this process write as fast as two workers,
-    without the second worker's start-up (about 0.7 s of CPU: importing matplotlib and
-    warming its caches, taken from the study's computation)."""
+    sitting idle, the costliest first (by its texts and artists), as a freed worker
+    takes it (``_costliest``): on two cores one worker and this process write as fast as
+    two workers, without the second worker's start-up (about 0.7 s of CPU: importing
+    matplotlib and warming its caches, taken from the study's computation)."""
 
     def __init__(self, n: int):
         self.n = n
@@ -99,7 +100,7 @@ class Workers:
         except (pickle.PicklingError, AttributeError, TypeError):
             self.written_here += 1
             return _write_here(fig, stem, pad_inches)
-        job = _Job(fig, stem, pad_inches, data)
+        job = _Job(fig, stem, pad_inches, data, _cost(fig))
         with self._lock:
             self._waiting.append(job)
         self._send()
@@ -112,11 +113,11 @@ class Workers:
 
     def _send_locked(self) -> None:
         while self._waiting and self._busy < self.n and not self._closing:
-            job = self._waiting[0]
+            job = _costliest(self._waiting)
             result = self._pool.apply_async(  # if it raises, the figure stays waiting
                 _write_pickled, (job.data, str(job.stem), job.pad_inches),
                 callback=self._done, error_callback=self._done)
-            self._waiting.pop(0)
+            self._waiting.remove(job)
             self._busy += 1
             job.result = result
             job.fig = job.data = None  # the worker has its own copy
@@ -146,7 +147,11 @@ class Workers:
     def _take(self):
         """A waiting figure for this process to write, or None."""
         with self._lock:
-            return self._waiting.pop() if self._waiting else None
+            if not self._waiting:
+                return None
+            job = _costliest(self._waiting)
+            self._waiting.remove(job)
+            return job
 
     def _finish(self, job: _Job) -> None:
         """Return once ``job``'s files are written (raising what writing them raised),
@@ -194,8 +199,9 @@ class _Job:
 
     HERE = object()
 
-    def __init__(self, fig, stem: Path, pad_inches: float, data: bytes):
+    def __init__(self, fig, stem: Path, pad_inches: float, data: bytes, cost: float = 0.0):
         self.fig, self.stem, self.pad_inches, self.data = fig, stem, pad_inches, data
+        self.cost = cost  # estimated ms (``_cost``): the costliest waiting one goes first
         self.result = None
         self.error: BaseException | None = None
 
@@ -212,6 +218,38 @@ class _Job:
         finally:
             self.result = _Job.HERE
             self.fig = self.data = None
+
+
+def _costliest(jobs: list) -> _Job:
+    """The waiting figure to write next: the one that should take longest (``_cost``),
+    the first saved of equals. A report's last figure is written by one process while
+    the other has nothing left: that one had better be a short one."""
+    return max(jobs, key=lambda job: job.cost)  # max keeps the first of equals
+
+
+# A figure's writing time (PNG and PDF, one process of the 2-core machine) is mostly its
+# text: laid out, rasterised, its glyphs subset into the PDF. A least-squares fit over the
+# 35 figures of the nine shipped studies (2026-12-25) gave 4.2 ms per text drawn and
+# 0.1 ms per other artist (and 0.16 s a figure, which orders nothing). It names the
+# costliest figure of each study to within 0.02 s; the texts alone missed it in one
+# study (paper_calibration's posteriors: fewer texts than its predictive figures, more
+# lines), a figure's pickled size in others (docs/performance.md).
+MS_PER_TEXT, MS_PER_ARTIST = 4.2, 0.1
+
+
+def _cost(fig) -> float:
+    """The figure's estimated writing time in ms (above), from its artists as saved:
+    tick labels count only where set already (matplotlib makes the others as it
+    draws)."""
+    from matplotlib.text import Text
+
+    texts = others = 0
+    for artist in fig.findobj():
+        if isinstance(artist, Text) and artist.get_visible() and artist.get_text():
+            texts += 1
+        else:
+            others += 1
+    return MS_PER_TEXT * texts + MS_PER_ARTIST * others
 
 
 def _write_here(fig, stem: Path, pad_inches: float) -> Callable[[], None]:
