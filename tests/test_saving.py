@@ -189,31 +189,38 @@ class _DrawnOnceReleased(Artist):
             time.sleep(0.05)
 
 
-def test_while_the_report_waits_this_process_writes_the_waiting_figures(tmp_path):
-    """One worker, busy with the first figure: the report, waiting for it, writes the
-    three figures no worker has taken itself, the same bytes as written here alone."""
+def _while_one_worker_is_busy(folder, figures: list) -> None:
+    """A page of its own pool's one worker, kept busy with a first, slow figure until
+    this process has written the waiting ``figures`` ([(stem, build)]) itself."""
     import threading
     import time
 
-    release = tmp_path / "release"
+    release = folder / "release"
     slow = _good_figure()
     slow.add_artist(_DrawnOnceReleased(release))
     # a pool of its own, not the module's two workers (parallel(0) leaves their block)
     with saving.parallel(0), saving.parallel(1) as one:
         def release_when_helped():
             for _ in range(200):
-                if one.helped == 3:
+                if one.helped == len(figures):
                     break
                 time.sleep(0.05)
             release.touch()
 
-        page = Page(tmp_path / "shared", "t")
+        page = Page(folder, "t")
         page.figure("slow", lambda: slow, "Slow.")
-        for i in range(3):
-            page.figure(f"fig{i}", _good_figure, "Good.")
+        for stem, build in figures:
+            page.figure(stem, build, "A figure.")
         threading.Thread(target=release_when_helped, daemon=True).start()
         page.finish_figures()
-        assert one.helped == 3 and not page.warnings
+        assert one.helped == len(figures) and not page.warnings
+
+
+def test_while_the_report_waits_this_process_writes_the_waiting_figures(tmp_path):
+    """One worker, busy with the first figure: the report, waiting for it, writes the
+    three figures no worker has taken itself, the same bytes as written here alone."""
+    _while_one_worker_is_busy(tmp_path / "shared", [(f"fig{i}", _good_figure)
+                                                    for i in range(3)])
     with saving.parallel(0):
         alone = Page(tmp_path / "alone", "t")
         for i in range(3):
@@ -401,33 +408,15 @@ def test_the_costliest_waiting_figure_is_written_first(tmp_path, monkeypatch):
     so the costliest waiting figure goes first: here, the worker busy with the first
     figure, the report writes the four waiting ones in the order of their texts (the
     first saved of equals first), not as they were saved nor the latest first."""
-    import threading
-    import time
-
     written = []
     original = saving._write_here
     monkeypatch.setattr(saving, "_write_here", lambda fig, stem, pad: (
         written.append(stem.name), original(fig, stem, pad))[1])
     assert saving._costliest([saving._Job(None, tmp_path, 0, b"", cost)
                               for cost in (1, 5, 5, 3)]).cost == 5
-    release = tmp_path / "release"
-    slow = _good_figure()
-    slow.add_artist(_DrawnOnceReleased(release))
-    with saving.parallel(0), saving.parallel(1) as one:
-        def release_when_helped():
-            for _ in range(200):
-                if one.helped == 4:
-                    break
-                time.sleep(0.05)
-            release.touch()
-
-        page = Page(tmp_path, "t")
-        page.figure("slow", lambda: slow, "Slow.")
-        for stem, texts in (("one", 1), ("five", 5), ("three", 3), ("five_later", 5)):
-            page.figure(stem, lambda texts=texts: _figure_with_texts(texts), "Texts.")
-        threading.Thread(target=release_when_helped, daemon=True).start()
-        page.finish_figures()
-        assert one.helped == 4 and not page.warnings
+    _while_one_worker_is_busy(tmp_path, [
+        (stem, lambda texts=texts: _figure_with_texts(texts))
+        for stem, texts in (("one", 1), ("five", 5), ("three", 3), ("five_later", 5))])
     assert written == ["five", "five_later", "three", "one"]
 
 
