@@ -80,7 +80,7 @@ def _model_geometry(kappa_deg: float, nodal_mm: float, radius_mm: float, layout)
     if _GEOMETRY is None:
         from .traced import cached
 
-        _GEOMETRY = cached(_geometry, "landmark_geometry")
+        _GEOMETRY = cached(_geometry, "landmark_geometry", keep_results=True)
     return _GEOMETRY(*(np.float64(v) for v in (kappa_deg, nodal_mm, radius_mm)), layout)
 
 

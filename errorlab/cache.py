@@ -150,11 +150,12 @@ def stored_table(name: str, compute: Callable[[], np.ndarray], shape: tuple) -> 
 
 # What JAX and errorlab write into a cache folder (named as ``cache_dir`` names it): JAX's
 # compiled programs (KEY-cache; KEY-atime where JAX's own size limit is on) in the folder
-# itself, errorlab's traced programs and their compiled code in traced/ (``errorlab.traced``;
-# NAME.PID[.THREAD].tmp while one is written) and its tables in tables/ (``stored_table``;
-# .NAME.PID.tmp.npy while one is written). Housekeeping removes these and nothing else:
-# not a file reached through a link, not a file in a linked traced/ or tables/.
-OWN_FILES = {"": ("*-cache", "*-atime"), "traced": ("*.bin", "*.xla", "*.tmp"),
+# itself, errorlab's traced programs, their compiled code and the results it keeps in
+# traced/ (``errorlab.traced``; NAME.PID[.THREAD].tmp while one is written) and its
+# tables in tables/ (``stored_table``; .NAME.PID.tmp.npy while one is written).
+# Housekeeping removes these and nothing else: not a file reached through a link, not a
+# file in a linked traced/ or tables/.
+OWN_FILES = {"": ("*-cache", "*-atime"), "traced": ("*.bin", "*.xla", "*.out", "*.tmp"),
              "tables": ("*.npy",)}
 PRUNE_ENV = "ERRORLAB_CACHE_PRUNE_DAYS"
 PRUNE_DAYS = 30  # default: what no run used for a month

@@ -18,6 +18,16 @@ a user's ``grad``, ``vmap`` or ``jit``) it is traced as usual, so it composes. T
 exported program is the same lowered computation the jit would compile, so the numbers
 are the same (tests/test_traced.py checks it).
 
+A function run at a few fixed points (``keep_results=True``: the nominal plan, the
+clicks' targets, the Jacobian at the nominal point) keeps its results too
+(``*.out``, ``_read_result``), named by the key, the bytes of the arguments and what
+compiles the program: a later run with the same arguments reads its outputs, the same
+bits, and neither loads nor runs its program. Any other argument, down to one bit, is
+another file. A warm paper_validation run then loads neither the Jacobian's program
+(0.2-0.35 s to load, 44 MB held) nor the nominal plan's nor the clicks': in six
+alternating warm pairs (2026-12-25) its computation took 1.66-1.75 s (once 2.04 s)
+against 1.82-1.95 s, and its peak memory was 412-452 MB against 453-466 MB.
+
 The compiled code is named by the traced program itself, not by the key
 (``program_digest``: its StableHLO without source locations and the rest of what the
 program's call is lowered from, such as which arguments it reads), and by what compiles
@@ -90,12 +100,15 @@ def _describe(leaf) -> str:
     return f"{getattr(leaf, 'shape', ())}:{getattr(leaf, 'dtype', type(leaf).__name__)}:{spec}"
 
 
-def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Callable:
+def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = (),
+           keep_results: bool = False) -> Callable:
     """``fun`` compiled, with its traced program kept on disk (module docstring).
 
     fun: a function of pytrees of arrays (hashable static arguments at ``static_argnums``
     whose ``repr`` shows their value) returning a pytree of arrays whose nodes are
-    tuples, NamedTuples or errorlab's pytree dataclasses."""
+    tuples, NamedTuples or errorlab's pytree dataclasses. keep_results: keep each call's
+    outputs too, for a later call with the same arguments (module docstring); for a
+    function run at a few fixed points with small outputs on one device."""
     jitted = jax.jit(fun, static_argnums=static_argnums)
     programs: dict = {}  # key: jax.stages.Compiled
 
@@ -157,7 +170,16 @@ def cached(fun: Callable, name: str, static_argnums: tuple[int, ...] = ()) -> Ca
         found = key_of(args) if folder is not None else None
         if found is None:
             return jitted(*args)  # no cache, or inside another transformation: as usual
-        key, leaves, treedef, static = found
+        if not keep_results:
+            return run(folder, *found)
+        kept = folder / f"{name}-{found[0]}-{_arguments_digest(found[1])}-{_xla_digest()}.out"
+        out = _read_result(kept)
+        if out is None:
+            out = run(folder, *found)
+            _write_result(kept, out)
+        return out
+
+    def run(folder, key, leaves, treedef, static):
         program = programs.get(key)
         if program is None or _PENDING:
             _wait(key)  # made ready ahead (``ahead``), or being made: wait for it
@@ -325,6 +347,68 @@ def _store_executable(path: Path, compiled) -> None:
         # the file only saves a later run's lowering: the call goes on without it
         _discard(tmp, f"{path}: compiled program not kept ({type(error).__name__}: "
                  f"{error}); a later run loads it through JAX's cache", stacklevel=5)
+
+
+def _arguments_digest(leaves) -> str:
+    """A hash of the arguments' values (dtype, shape and bytes of each array)."""
+    import numpy as np
+
+    digest = hashlib.sha256()
+    for leaf in leaves:
+        value = np.asarray(leaf)
+        digest.update(f"{value.dtype.str}{value.shape}".encode())
+        digest.update(np.ascontiguousarray(value).tobytes())
+    return digest.hexdigest()[:32]
+
+
+def _read_result(path: Path):
+    """The outputs kept at ``path`` (on the devices they were on), or None: none kept, or
+    an unreadable file, which is removed (the call then computes them again)."""
+    import pickle
+
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as error:
+        warnings.warn(f"{path}: kept result not readable ({error.strerror}); computing it "
+                      "again", stacklevel=4)
+        return None
+    try:
+        out_tree, arrays, device_ids = pickle.loads(data)
+        by_id = {d.id: d for d in jax.devices()}
+        leaves = [jax.device_put(a, by_id[i]) for a, i in zip(arrays, device_ids,
+                                                               strict=True)]
+        out = jax.tree_util.tree_unflatten(out_tree, leaves)
+    except Exception as error:  # a truncated or foreign file: errorlab's own, removed
+        _discard(path, f"{path}: unreadable kept result ({type(error).__name__}); removed, "
+                 "computing it again", stacklevel=5)
+        return None
+    _mark_used(path)
+    return out
+
+
+def _write_result(path: Path, out) -> None:
+    """Keep ``out`` at ``path`` for a later call with the same arguments; nothing where an
+    output is not an array on one device, and a warning where the folder refuses it."""
+    import pickle
+
+    import numpy as np
+
+    leaves, out_tree = jax.tree_util.tree_flatten(out)
+    if not all(isinstance(leaf, jax.Array) and len(leaf.sharding.device_set) == 1
+               for leaf in leaves):
+        return
+    arrays = [np.asarray(leaf) for leaf in leaves]
+    device_ids = [next(iter(leaf.sharding.device_set)).id for leaf in leaves]
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        tmp.write_bytes(pickle.dumps((out_tree, arrays, device_ids),
+                                     protocol=pickle.HIGHEST_PROTOCOL))
+        tmp.replace(path)
+    except (pickle.PicklingError, TypeError, AttributeError, OSError) as error:
+        _discard(tmp, f"{path}: result not kept ({type(error).__name__}: {error}); a later "
+                 "run computes it again", stacklevel=5)
 
 
 def _mark_used(*paths: Path) -> None:

@@ -594,3 +594,114 @@ def test_output_classes_of_the_same_name_are_other_programs():
         exported = export.export(jax.jit(lambda x, r=result: r(x * 2.0)))(jnp.ones(3))
         digests.append(traced.program_digest(exported))
     assert digests[0] != digests[1]
+
+
+def _nothing_made(monkeypatch):
+    """Loading, tracing or compiling a program from here on fails the test."""
+    def fail(*args, **kwargs):
+        raise AssertionError("a program was loaded or made")
+
+    for name in ("_load_executable", "_load_or_export", "_compile"):
+        monkeypatch.setattr(traced, name, fail)
+
+
+def test_a_kept_result_is_read_back_without_its_program(folder, unseen, monkeypatch):
+    """A function run at fixed points (``keep_results``): a later call with the same
+    arguments reads the outputs kept by the first, the same bits on the same device,
+    and neither loads nor makes its program; one bit of another argument is another
+    result, computed."""
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    first = traced.cached(_cheap, unseen, keep_results=True)(scenario, jnp.int32(1), x)
+    assert len(list(folder.glob(f"{unseen}-*.out"))) == 1
+    other = np.asarray(x).copy()
+    other[3, 4] = np.nextafter(other[3, 4], np.inf)
+    want_other = np.asarray(jax.jit(_cheap)(scenario, jnp.int32(1), jnp.asarray(other)))
+    with monkeypatch.context() as patched:
+        _nothing_made(patched)
+        again = traced.cached(_cheap, unseen, keep_results=True)  # a later process's view
+        second = again(scenario, jnp.int32(1), x)
+    assert not again.programs
+    assert type(second) is type(first) and second.dtype == first.dtype
+    assert second.sharding == first.sharding and second.committed
+    np.testing.assert_array_equal(np.asarray(second), np.asarray(first))
+    got_other = again(scenario, jnp.int32(1), jnp.asarray(other))
+    np.testing.assert_array_equal(np.asarray(got_other), want_other)
+    assert not np.array_equal(want_other, np.asarray(first))
+    assert len(list(folder.glob(f"{unseen}-*.out"))) == 2
+
+
+def _cheap_tree(scenario, nominal_index, x):
+    """A tree of results: a NamedTuple of float and bool arrays, and the scenario itself
+    (a dataclass with static fields)."""
+    from errorlab.propagate.problem import Evaluation
+
+    return Evaluation(x * scenario.layout.ring_radius_mm + nominal_index, x > 0), scenario
+
+
+def test_a_tree_of_results_is_kept_whole(folder, unseen, monkeypatch):
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    want = jax.jit(_cheap_tree)(scenario, jnp.int32(2), x)
+    traced.cached(_cheap_tree, unseen, keep_results=True)(scenario, jnp.int32(2), x)
+    with monkeypatch.context() as patched:
+        _nothing_made(patched)
+        got = traced.cached(_cheap_tree, unseen, keep_results=True)(scenario, jnp.int32(2), x)
+    assert jax.tree.structure(got) == jax.tree.structure(want)
+    assert type(got[0]) is type(want[0]) and type(got[1]) is type(want[1])
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_a_damaged_kept_result_is_computed_again_with_a_warning(folder, unseen):
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    want = np.asarray(traced.cached(_cheap, unseen, keep_results=True)(scenario, jnp.int32(0),
+                                                                        x))
+    (path,) = folder.glob(f"{unseen}-*.out")
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.warns(UserWarning, match="unreadable kept result"):
+        got = traced.cached(_cheap, unseen, keep_results=True)(scenario, jnp.int32(0), x)
+    np.testing.assert_array_equal(np.asarray(got), want)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # written again whole: read without a warning
+        got = traced.cached(_cheap, unseen, keep_results=True)(scenario, jnp.int32(0), x)
+    np.testing.assert_array_equal(np.asarray(got), want)
+
+
+def test_results_are_kept_only_where_asked(folder, unseen):
+    scenario, x = make_scenario(TARGETS_DEG), _x()
+    traced.cached(_cheap, unseen)(scenario, jnp.int32(0), x)
+    assert not list(folder.glob("*.out"))
+
+
+_SPLIT_OUTPUT = """
+import sys, pathlib
+from errorlab.devices import configure_xla
+configure_xla(n_devices=2)
+import errorlab; errorlab.enable_x64()
+import jax, numpy as np
+from errorlab import traced
+from errorlab.devices import sharding_for
+traced._folder = lambda: pathlib.Path(sys.argv[1])
+twice = traced.cached(lambda x: 2.0 * x, "twice_split", keep_results=True)
+split = jax.device_put(np.arange(8.0), sharding_for(8))
+out = twice(split)
+twice(jax.device_put(np.arange(8.0), jax.devices()[1]))
+again = traced.cached(lambda x: 2.0 * x, "twice_split", keep_results=True)
+traced._load_executable = traced._load_or_export = None  # read back, or it fails
+whole = again(jax.device_put(np.arange(8.0), jax.devices()[1]))
+print(len(out.sharding.device_set), sorted(p.name.split("-")[0] for p in
+      pathlib.Path(sys.argv[1]).glob("*.out")), [d.id for d in whole.sharding.device_set],
+      whole.tolist() == (2.0 * np.arange(8.0)).tolist())
+"""
+
+
+@pytest.mark.slow
+def test_an_output_split_over_devices_is_not_kept(tmp_path):
+    """A kept result is read back onto the one device it was on; an output split over
+    several devices is computed by each call (two host devices, in a process of its own)."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", _SPLIT_OUTPUT, str(tmp_path)],
+                          capture_output=True, text=True, check=True)
+    assert done.stdout.split("\n")[0] == "2 ['twice_split'] [1] True", done.stdout

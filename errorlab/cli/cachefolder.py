@@ -18,6 +18,7 @@ _PARTS = (  # (label, which files): the parts of a cache folder, as the listing 
     ("JAX's compiled programs", lambda p: p.parent.name not in ("traced", "tables")),
     ("traced programs (errorlab.traced)", lambda p: p.suffix in (".bin", ".tmp")),
     ("their compiled code", lambda p: p.suffix == ".xla"),
+    ("results kept (errorlab.traced)", lambda p: p.suffix == ".out"),
     ("tables", lambda p: p.parent.name == "tables"),
 )
 

@@ -154,7 +154,7 @@ def _clicks(scenario: Scenario) -> Points:
 
 # One compiled program for the check at construction, instead of dispatching each of the
 # imaging steps' operations one by one (a second of a study's start-up).
-_clicks_jit = cached(_clicks, "clicks")
+_clicks_jit = cached(_clicks, "clicks", keep_results=True)
 
 
 class Trial(NamedTuple):
@@ -370,7 +370,7 @@ def _planned_native(scenario: Scenario, perturbation: Perturbation) -> Plan:
 # point and so with XLA's own trigonometry: a run needs the plan with no error, not its
 # execution, and a program loaded from the compilation cache costs time and resident
 # memory in proportion to its size.
-_planned_jit = cached(_planned_native, "planned")
+_planned_jit = cached(_planned_native, "planned", keep_results=True)
 
 
 def nominal_plan(scenario: Scenario) -> Plan:

@@ -99,9 +99,9 @@ def _jacobian(scenario, x0):
 # Kept traced on disk (errorlab.traced): tracing the model again cost about a second of
 # every run with analysis.landing.
 _samples_jit = cached(_samples, "landing_samples")
-_jacobian_jit = cached(_jacobian, "landing_jacobian")
+_jacobian_jit = cached(_jacobian, "landing_jacobian", keep_results=True)
 # on the host too (linear_covariance): one program, not 16 small ones op by op
-_tangent_basis_jit = cached(tangent_basis, "tangent_basis")
+_tangent_basis_jit = cached(tangent_basis, "tangent_basis", keep_results=True)
 
 
 def landing_samples(scenario: Scenario, x, chunk: int = 16384) -> np.ndarray:

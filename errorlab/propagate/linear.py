@@ -99,7 +99,7 @@ def _pushforward_columns(scenario, nominal_index, x):
     return value, columns
 
 
-_value_and_jacobian = cached(_value_and_jacobian, "value_and_jacobian")
+_value_and_jacobian = cached(_value_and_jacobian, "value_and_jacobian", keep_results=True)
 
 
 def _gauss3(n_log2: int = 16) -> np.ndarray:
