@@ -50,8 +50,13 @@ computation's programs dropped); a figure worker freezes its objects once warmed
 (``report.saving``). paper_validation's full passes, timed through ``gc.callbacks`` in
 two runs of each (2026-12-25): warm 0.28-0.29 s without the block and 0.04 s with it
 (all passes 0.38-0.42 s against 0.16-0.17 s); cold 0.73-0.82 s against 0.26-0.31 s.
-Where the caller has frozen objects of its own, the block changes nothing:
-``gc.unfreeze`` would thaw the caller's too.
+Inside the block the collector also waits for 10 000 new objects (``YOUNG_OBJECTS``)
+before it looks at the youngest, not Python's 700: tracing a program makes and drops
+objects by the hundred thousand. A cold paper_validation's collector then made 325
+passes instead of 1096 (2 full ones instead of 7) and took 0.31-0.37 s instead of
+0.49-0.51 s (two runs each), with the same peak memory (589-590 MB against 590-592 MB);
+a warm one's took 0.16-0.17 s either way. Where the caller has frozen objects of its own,
+the block changes nothing: ``gc.unfreeze`` would thaw the caller's too.
 
 ``peak_rss_mb()`` is this process's peak resident memory. On Linux it reads the kernel's
 high-water mark of the process's own address space (``VmHWM``), not ``getrusage``'s
@@ -153,23 +158,29 @@ def done_with(*functions) -> None:
 
 
 _SETTLED: contextvars.ContextVar = contextvars.ContextVar("errorlab_settled", default=False)
+YOUNG_OBJECTS = 10_000  # the collector's first threshold inside ``objects_settled``
 
 
 @contextlib.contextmanager
 def objects_settled(enabled: bool = True) -> Iterator[None]:
     """Inside (with ``enabled``), the objects made so far are left out of the garbage
-    collector's passes, and ``settle()`` adds those made since; at the end they are
-    handed back (module docstring). Where objects are frozen already (by the caller:
-    ``gc.get_freeze_count()``), or inside another such block, it does nothing."""
+    collector's passes, ``settle()`` adds those made since, and the collector waits for
+    ``YOUNG_OBJECTS`` new objects between passes; at the end the objects are handed back
+    and the collector's thresholds restored (module docstring). Where objects are frozen
+    already (by the caller: ``gc.get_freeze_count()``), or inside another such block, it
+    does nothing."""
     own = enabled and not _SETTLED.get() and gc.get_freeze_count() == 0
     token = _SETTLED.set(own)
+    thresholds = gc.get_threshold()
     if own:
         gc.freeze()
+        gc.set_threshold(max(thresholds[0], YOUNG_OBJECTS), *thresholds[1:])
     try:
         yield
     finally:
         _SETTLED.reset(token)
         if own:
+            gc.set_threshold(*thresholds)
             gc.unfreeze()
 
 

@@ -130,6 +130,22 @@ def test_settled_objects_are_skipped_by_the_collector_and_handed_back_after():
     assert gc.get_freeze_count() == 0
     gc.collect()
     assert old_ref() is None and kept_ref() is None  # handed back, and collected
+
+
+def test_inside_a_settled_block_the_collector_waits_for_more_new_objects():
+    import gc
+
+    from errorlab import heap
+
+    before = gc.get_threshold()
+    with heap.objects_settled():
+        assert gc.get_threshold() == (max(before[0], heap.YOUNG_OBJECTS), *before[1:])
+        with heap.objects_settled():  # an inner block: nothing more
+            pass
+        assert gc.get_threshold()[0] == max(before[0], heap.YOUNG_OBJECTS)
+    assert gc.get_threshold() == before
+    with heap.objects_settled(enabled=False):
+        assert gc.get_threshold() == before
     heap.settle()  # outside a block: nothing
     assert gc.get_freeze_count() == 0
 
