@@ -391,16 +391,18 @@ def test_a_failure_ahead_is_raised_by_the_call(folder):
 @pytest.mark.slow
 @pytest.mark.parametrize("variant, targets, programs", [
     # the variant shares the base run's draws layout: its run and both experiments use
-    # the base run's programs; ahead: the linearisation and the experiments' draws
-    ({"trocar_roll_deg": {"sd": 2.4}}, 5, 2),
+    # the base run's programs; ahead: the linearisation, the experiments' draws and the
+    # chunk reduction
+    ({"trocar_roll_deg": {"sd": 2.4}}, 5, 3),
     # a source of another kind in the variant: no shared layout; ahead: the
-    # linearisation, the two experiments' draws and the variant's draws
+    # linearisation, the two experiments' draws, the variant's draws and the reduction
     ({"robot_alignment_z_deg": {"distribution": "uniform", "low": -1.5, "high": 1.5,
-                                "scope": "session"}}, 6, 4),
+                                "scope": "session"}}, 6, 5),
 ], ids=["shared-draws", "own-draws"])
 def test_a_studys_programs_made_ahead_are_all_used(folder, variant, targets, programs):
     """programs_ahead (analyses/montecarlo.py) guesses the shapes of the linearisation,
-    the simulated experiments and the variants' draws: every program it makes is one the
+    the simulated experiments, the variants' draws and the chunk reduction (its pilot
+    stood in for): every program it makes is one the
     study then calls (a wrong guess would compile a program for nothing), and none that
     the base run makes itself is queued."""
     from errorlab.runner import compute

@@ -22,7 +22,7 @@ from ..propagate.chunks import BLOCK
 from ..propagate.experiment import simulate_experiment, simulate_experiment_ahead
 from ..propagate.linear import done as linear_done
 from ..propagate.linear import linearise, linearise_ahead
-from ..propagate.montecarlo import ChunkSource, MonteCarloResult, run_montecarlo
+from ..propagate.montecarlo import ChunkSource, MonteCarloResult, reduction_ahead, run_montecarlo
 from ..propagate.problem import shared_draw_columns
 from ..propagate.qmc import unit_samples
 from ..report import sections
@@ -263,6 +263,8 @@ def programs_ahead(study: Study) -> None:
             simulate_experiment_ahead(problem, design.get("trials")
                                       or MEASURED[experiment].trials,
                                       design.get("replications", 4000))
+    # made only after the model's program otherwise (the run reduces its outputs)
+    reduction_ahead(problem_of(study), analysis["chunk_size"], analysis["thresholds"])
 
 
 def experiment_comparison(study: Study, experiment: str | None, sources: dict, outputs: dict,

@@ -269,6 +269,25 @@ def run_montecarlo(problem: Problem, n_samples: int, seed: int = 0, *,
                             np.asarray(pooled.hist))
 
 
+def reduction_ahead(problem: Problem, chunk_size: int,
+                    thresholds: Mapping[str, Sequence[float]] | None = None) -> None:
+    """Make the chunk reduction's program of a run (``run_montecarlo`` with this chunk
+    size and these thresholds) ready in the background (``traced``). The run reduces the
+    model's outputs, so it would otherwise trace and compile the reduction only once the
+    model's program is done; its shapes do not depend on the outputs' values, which a
+    pilot of the right shape stands in for here."""
+    chunk = model_rows(chunk_size)
+    n_targets = int(problem.scenario.targets_deg.shape[0])
+    thr, _ = threshold_array(thresholds or {}, n_targets)
+    shape = (chunk, n_targets, len(OUTPUT_NAMES))
+    pilot = np.broadcast_to(np.linspace(-1.0, 1.0, BLOCK)[:, None, None], (BLOCK,) + shape[1:])
+    sharding = sharding_for(chunk)
+    where = sharding if sharding is not None else jax.devices()[0]
+    outs = jax.device_put(np.zeros(shape), where)  # placed as the model's chunks are
+    flags = jax.device_put(np.zeros((chunk, n_targets, len(FLAG_NAMES)), dtype=bool), where)
+    reducer_from_pilot(pilot, thr).reduce_ahead(outs, flags)
+
+
 def reducer_from_pilot(pilot: np.ndarray, thr: np.ndarray) -> ChunkReducer:
     """The chunk reducer, with histogram edges from the first block (a fixed pilot, so
     the quantiles do not depend on the chunk size)."""

@@ -113,6 +113,13 @@ class ChunkReducer:
         return _reduce_chunk_cached(outs, flags, jax.device_put(np.int32(take)), *self._args,
                                     mesh)
 
+    def reduce_ahead(self, outs, flags) -> None:
+        """Make ``reduce``'s program for chunks like these ready in the background
+        (``traced``; ``montecarlo.reduction_ahead``)."""
+        mesh = getattr(outs.sharding, "mesh", None)
+        _reduce_chunk_cached.ahead(outs, flags, jax.device_put(np.int32(outs.shape[0])),
+                                   *self._args, mesh)
+
     def absorb(self, reduced, take: int, first_sample: int, outs) -> np.ndarray:
         """Merge a dispatched reduction into the accumulators; returns the flag counts.
         ``outs`` (the chunk's outputs, on the device) is read only to report
