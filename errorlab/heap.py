@@ -52,8 +52,8 @@ two runs of each (2026-12-25): warm 0.28-0.29 s without the block and 0.04 s wit
 (all passes 0.38-0.42 s against 0.16-0.17 s); cold 0.73-0.82 s against 0.26-0.31 s.
 Inside the block the collector also waits for 10 000 new objects (``YOUNG_OBJECTS``)
 before it looks at the youngest, not Python's 700: tracing a program makes and drops
-objects by the hundred thousand. A cold paper_validation's collector then made 325
-passes instead of 1096 (2 full ones instead of 7) and took 0.31-0.37 s instead of
+objects by the hundred thousand. A cold paper_validation's collector then made 355-357
+passes instead of 1202 (2 full ones instead of 7) and took 0.31-0.37 s instead of
 0.49-0.51 s (two runs each), with the same peak memory (589-590 MB against 590-592 MB);
 a warm one's took 0.16-0.17 s either way. Where the caller has frozen objects of its own,
 the block changes nothing: ``gc.unfreeze`` would thaw the caller's too.

@@ -19,7 +19,8 @@ exported program is the same lowered computation the jit would compile, so the n
 are the same (tests/test_traced.py checks it).
 
 A function run at a few fixed points (``keep_results=True``: the nominal plan, the
-clicks' targets, the Jacobian at the nominal point) keeps its results too
+clicks' targets, the Jacobian at the nominal point, the landing study's Jacobian and
+tangent basis, the landmarks' geometry) keeps its results too
 (``*.out``, ``_read_result``), named by the key, the bytes of the arguments and what
 compiles the program: a later run with the same arguments reads its outputs, the same
 bits, and neither loads nor runs its program. Any other argument, down to one bit, is

@@ -233,7 +233,7 @@ def _costliest(jobs: list) -> _Job:
 # 0.1 ms per other artist (and 0.16 s a figure, which orders nothing). It names the
 # costliest figure of each study to within 0.02 s; the texts alone missed it in one
 # study (paper_calibration's posteriors: fewer texts than its predictive figures, more
-# lines), a figure's pickled size in others (docs/performance.md).
+# lines); a figure's pickled size did not name paper_validation's (docs/performance.md).
 MS_PER_TEXT, MS_PER_ARTIST = 4.2, 0.1
 
 
