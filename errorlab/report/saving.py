@@ -227,14 +227,15 @@ def _costliest(jobs: list) -> _Job:
     return max(jobs, key=lambda job: job.cost)  # max keeps the first of equals
 
 
-# A figure's writing time (PNG and PDF, one process of the 2-core machine) is mostly its
-# text: laid out, rasterised, its glyphs subset into the PDF. A least-squares fit over the
-# 35 figures of the nine shipped studies (2026-12-25) gave 4.2 ms per text drawn and
-# 0.1 ms per other artist (and 0.16 s a figure, which orders nothing). It names the
-# costliest figure of each study to within 0.02 s; the texts alone missed it in one
-# study (paper_calibration's posteriors: fewer texts than its predictive figures, more
-# lines); a figure's pickled size did not name paper_validation's (docs/performance.md).
-MS_PER_TEXT, MS_PER_ARTIST = 4.2, 0.1
+# A figure's writing time (PNG and PDF, one process of the 2-core machine: its layout, its
+# text laid out and rasterised, its glyphs subset into the PDF) grows with its texts and
+# its other artists. A least-squares fit over the 35 figures of the nine shipped studies,
+# each written from a pickle taken as it was saved (2026-12-25), gave 6.8 ms per text
+# drawn and 0.93 ms per other artist (and 14 ms a figure, which orders nothing). It names
+# the costliest figure of 8 of the 9 studies; in fundus_map it picks one 0.05 s cheaper
+# of three within 0.05 s. A figure's pickled size did not name paper_validation's
+# (docs/performance.md).
+MS_PER_TEXT, MS_PER_ARTIST = 6.8, 0.93
 
 
 def _cost(fig) -> float:
