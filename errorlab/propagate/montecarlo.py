@@ -31,7 +31,7 @@ from ..traced import cached
 from . import stats
 from .chunks import BLOCK, model_rows
 from .philox import block_normals, seed_key
-from .problem import DrawLayout, DrawParams, Draws, Problem, layout_from_normal
+from .problem import DrawLayout, DrawParams, Draws, Problem, _put_rows, layout_from_normal
 from .qmc import unit_samples
 from .reduce import ChunkReducer
 
@@ -281,10 +281,8 @@ def reduction_ahead(problem: Problem, chunk_size: int,
     thr, _ = threshold_array(thresholds or {}, n_targets)
     shape = (chunk, n_targets, len(OUTPUT_NAMES))
     pilot = np.broadcast_to(np.linspace(-1.0, 1.0, BLOCK)[:, None, None], (BLOCK,) + shape[1:])
-    sharding = sharding_for(chunk)
-    where = sharding if sharding is not None else jax.devices()[0]
-    outs = jax.device_put(np.zeros(shape), where)  # placed as the model's chunks are
-    flags = jax.device_put(np.zeros((chunk, n_targets, len(FLAG_NAMES)), dtype=bool), where)
+    outs = _put_rows(np.zeros(shape))  # placed as the model's chunks are
+    flags = _put_rows(np.zeros((chunk, n_targets, len(FLAG_NAMES)), dtype=bool))
     reducer_from_pilot(pilot, thr).reduce_ahead(outs, flags)
 
 

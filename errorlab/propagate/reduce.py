@@ -109,16 +109,17 @@ class ChunkReducer:
 
     def reduce(self, outs, flags, take: int):
         """Dispatch the reduction of one chunk (asynchronous; see ``absorb``)."""
-        mesh = getattr(outs.sharding, "mesh", None)
-        return _reduce_chunk_cached(outs, flags, jax.device_put(np.int32(take)), *self._args,
-                                    mesh)
+        return _reduce_chunk_cached(*self._arguments(outs, flags, take))
 
     def reduce_ahead(self, outs, flags) -> None:
         """Make ``reduce``'s program for chunks like these ready in the background
         (``traced``; ``montecarlo.reduction_ahead``)."""
-        mesh = getattr(outs.sharding, "mesh", None)
-        _reduce_chunk_cached.ahead(outs, flags, jax.device_put(np.int32(outs.shape[0])),
-                                   *self._args, mesh)
+        _reduce_chunk_cached.ahead(*self._arguments(outs, flags, outs.shape[0]))
+
+    def _arguments(self, outs, flags, take: int) -> tuple:
+        # one place for both calls: the program made ahead is the one ``reduce`` calls
+        return (outs, flags, jax.device_put(np.int32(take)), *self._args,
+                getattr(outs.sharding, "mesh", None))
 
     def absorb(self, reduced, take: int, first_sample: int, outs) -> np.ndarray:
         """Merge a dispatched reduction into the accumulators; returns the flag counts.
