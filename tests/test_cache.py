@@ -391,3 +391,34 @@ def test_a_run_s_housekeeping_says_what_it_removed_once(tmp_path, monkeypatch, c
     assert not stale.exists() and used.exists()
     _housekeeping(None)  # off
     assert capsys.readouterr().err == ""
+
+
+def test_a_kept_result_is_marked_used_listed_and_pruned_when_unused(tmp_path, monkeypatch,
+                                                                    capsys):
+    """Results kept by ``traced.cached(keep_results=True)`` (``traced/*.out``) are the
+    cache's own files: reading one back marks it used, ``errorlab cache`` lists them as a
+    part of their own, and housekeeping removes one that no run used for the days."""
+    from errorlab import traced
+    from errorlab.cache import prune
+    from errorlab.cli import main
+
+    folder = tmp_path / "jax-0.10.2-x86_64-bbbbbbbbbbbb"
+    before = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    try:
+        x = np.arange(3.0)
+        traced.cached(lambda v: 3.0 * v, "kept_triple", keep_results=True)(x)
+        (kept,) = (folder / "traced").glob("kept_triple-*.out")
+        os.utime(kept, (1_000_000.0, 1_000_000.0))
+        again = traced.cached(lambda v: 3.0 * v, "kept_triple", keep_results=True)(x)
+        np.testing.assert_array_equal(np.asarray(again), 3.0 * x)
+        assert kept.stat().st_mtime > 1_700_000_000  # read back: marked used
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+    monkeypatch.setenv("ERRORLAB_CACHE_DIR", str(tmp_path))
+    assert main(["cache"]) == 0
+    assert "results kept (errorlab.traced)" in capsys.readouterr().out
+    for path in (folder / "traced").iterdir():
+        os.utime(path, (1_000_000.0, 1_000_000.0))
+    prune(30, tmp_path)
+    assert not kept.exists()
