@@ -87,3 +87,29 @@ def test_native_ends_with_its_block_even_on_an_error():
     except KeyError:
         pass
     assert "sin" not in _primitives(fastmath.sin, 0.5)
+
+
+def test_every_call_of_one_shape_refers_to_one_traced_polynomial_even_under_vmap():
+    # The model calls sincos and atan2 dozens of times; tracing each call anew (a
+    # custom_jvp under vmap is traced at every call) was half of its tracing time.
+    def f(a, b, c):
+        return (fastmath.sincos(a)[0] + fastmath.sincos(b)[1]
+                + fastmath.atan2(a, c) + fastmath.atan2(b, c))
+
+    x = jnp.asarray(RNG.normal(size=(6, 3)))
+    for fn in (f, jax.vmap(f)):
+        calls = [e for e in jax.make_jaxpr(fn)(x, x + 1.0, x - 2.0).jaxpr.eqns
+                 if "jaxpr" in e.params]
+        assert len(calls) == 4
+        bodies = [e.params["jaxpr"] for e in calls]
+        assert bodies[0] is bodies[1] and bodies[2] is bodies[3]
+        assert bodies[0] is not bodies[2]
+    # compiled, the same values as the polynomials traced inline (XLA inlines the
+    # calls), and the analytic derivative
+    np.testing.assert_array_equal(jax.jit(f)(x, x + 1.0, x - 2.0),
+                                  jax.jit(jax.vmap(f))(x, x + 1.0, x - 2.0))
+    for got, inline in zip(jax.jit(fastmath.sincos)(x), jax.jit(fastmath._sincos64)(x),
+                           strict=True):
+        np.testing.assert_array_equal(got, inline)
+    assert float(jax.grad(lambda t: fastmath.cos(t) * fastmath.atan(t))(0.3)) == \
+        pytest.approx(-np.sin(0.3) * np.arctan(0.3) + np.cos(0.3) / 1.09, rel=1e-15)

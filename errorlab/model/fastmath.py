@@ -16,6 +16,13 @@ traced inside ``native()``, these functions are XLA's own (``jnp.sin``, ``jnp.co
 Jacobian's by a third), so it compiles and loads from the compilation cache faster and
 in less memory. The two agree to within
 the polynomials' accuracy above (tests/test_fastmath.py).
+
+The polynomial versions are compiled functions (``jax.jit`` around the custom_jvp), so
+JAX traces each once per input shape and a program holds one copy of its jaxpr that
+every call refers to: the vectorised model calls sincos 51 times and atan2 19 times,
+and under ``vmap`` a custom_jvp is traced again at every call. Exporting (tracing and
+lowering) paper_validation's model chunk took 2.2-2.3 s before, 0.9-1.0 s after; XLA
+inlines the calls, and its summary.json came out the same bit for bit.
 """
 
 from __future__ import annotations
@@ -97,7 +104,7 @@ def sincos(x: ArrayLike) -> SinCos:
     x = jnp.asarray(x)
     if x.dtype != jnp.float64 or _NATIVE.get():
         return SinCos(jnp.sin(x), jnp.cos(x))
-    return _sincos_poly(x)
+    return _sincos_poly_traced_once(x)
 
 
 @jax.custom_jvp
@@ -110,6 +117,10 @@ def _sincos_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
     s, c = _sincos_poly(x)
     return SinCos(s, c), SinCos(c * dx, -s * dx)
+
+
+# traced once per input shape (module docstring)
+_sincos_poly_traced_once = jax.jit(_sincos_poly)
 
 
 def sin(x: ArrayLike) -> jax.Array:
@@ -155,7 +166,7 @@ def atan2(y: ArrayLike, x: ArrayLike) -> jax.Array:
     y, x = jnp.asarray(y), jnp.asarray(x)
     if jnp.result_type(y, x) != jnp.float64 or _NATIVE.get():
         return jnp.arctan2(y, x)
-    return _atan2_poly(y, x)
+    return _atan2_poly_traced_once(y, x)
 
 
 @jax.custom_jvp
@@ -176,6 +187,9 @@ def _atan2_jvp(primals, tangents):
     (y, x), (dy, dx) = primals, tangents
     r2 = x * x + y * y
     return _atan2_poly(y, x), (x * dy - y * dx) / r2
+
+
+_atan2_poly_traced_once = jax.jit(_atan2_poly)
 
 
 def atan(x: ArrayLike) -> jax.Array:
