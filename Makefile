@@ -14,7 +14,7 @@ BIN := $(VENV)/bin
 comma := ,
 STAMP := $(VENV)/.installed-$(subst $(comma),-,$(EXTRAS))
 
-.PHONY: run test test-slow setup
+.PHONY: run test test-slow setup bench-gpu
 
 setup: $(STAMP)
 
@@ -44,3 +44,15 @@ test: setup
 
 test-slow: setup
 	$(BIN)/python -m pytest -m slow
+
+# The bench on a machine with a CUDA GPU whose Python already holds JAX with CUDA
+# (jax[cuda12], or jax with jax-cuda13-plugin) and errorlab's dependencies, which may
+# reach no package index: no .venv, errorlab from this folder. The card's name, then the
+# bench's JSON (samples/s with 2^22 rows per call; BENCH_ARGS adds or overrides options,
+# e.g. --chunk-size 8388608). No compilation cache, study or image timing: a GPU is lent
+# for minutes.
+BENCH_ARGS ?=
+bench-gpu:
+	nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+	PYTHONPATH=$(CURDIR) $(PYTHON) -m errorlab.cli bench --json --no-cache --no-study \
+	  --no-image --loop-samples 200 $(BENCH_ARGS)

@@ -154,8 +154,29 @@ def test_two_host_devices_bench_and_sharded_reduction():
         errorlab.enable_x64()
         enable_compilation_cache()  # the test run's cache (ERRORLAB_CACHE_DIR, conftest)
         assert len(jax.devices()) == 2
+        from errorlab import traced
         from errorlab.bench.throughput import run_bench
-        r = run_bench(samples=65536, loop_samples=20, image=False, study=False)
+        from errorlab.propagate import montecarlo
+        # the timed run_montecarlo call (the second) makes no program: its chunk and
+        # thresholds are those of the call before it
+        made, calls = [], []
+        for name in ("_load_or_export", "_load_executable", "_compile"):
+            def counted(*a, _f=getattr(traced, name), _n=name, **k):
+                if len(calls) == 2:
+                    made.append(_n)
+                return _f(*a, **k)
+            setattr(traced, name, counted)
+        run_mc = montecarlo.run_montecarlo
+        def run_counted(*a, **k):
+            calls.append(1)
+            return run_mc(*a, **k)
+        montecarlo.run_montecarlo = run_counted
+        r = run_bench(samples=65536, loop_samples=20, chunk=20000, image=False, study=False)
+        montecarlo.run_montecarlo = run_mc
+        assert len(calls) == 2 and made == [], (calls, made)
+        # 20000 rows: 20 blocks, rounded up to whole blocks on each of the two devices
+        assert r["chunk_rows"] == 20480 and r["samples"] == 3 * 20480, r
+        assert r["backend"] == "cpu" and r["devices"] == 2
         for k in ("samples_per_s", "montecarlo_samples_per_s", "draws_us_per_sample",
                   "model_us_per_sample",
                   "reference_loop_samples_per_s", "reference_vectorised_samples_per_s",
@@ -164,8 +185,8 @@ def test_two_host_devices_bench_and_sharded_reduction():
         sys.path.insert(0, sys.argv[1])
         import test_propagation as tp
         from errorlab.bench.throughput import bench_problem
-        # The bench's problem and chunk (compiled already): 20000 samples leave a
-        # partial second chunk whose rows on the second device are all padding.
+        # The bench's problem and its default chunk: 20000 samples leave a partial
+        # second chunk whose rows on the second device are all padding.
         tp.check_device_reduction(bench_problem(), 20000, 16384)
         print("ok")
     """)

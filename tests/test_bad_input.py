@@ -885,6 +885,10 @@ CLI_CASES = {
     "reports_studies_too_long": (["reports", "--studies", "q" * 300], ("--studies", "qqq")),
     "locate_path_too_long": (["locate", "p" * 300 + ".png", "--target", "1,1"], ("pppp",)),
     "bench_samples_huge": (["bench", "--samples", "10000000000"], ("--samples",)),
+    "bench_chunk_below_a_block": (["bench", "--chunk-size", "100"],
+                                  ("--chunk-size = 100", "[1024, 5e+07]")),
+    "bench_chunk_huge": (["bench", "--chunk-size", "100000000"], ("--chunk-size",)),
+    "bench_chunk_not_integer": (["bench", "--chunk-size", "2e5"], ("--chunk-size", "2e5")),
 }
 
 

@@ -6,7 +6,8 @@ in all three implementations). Timed after compilation, in one process, so the
 ratios compare like with like on the same (noisy) machine:
 
 * errorlab: Philox normals -> perturbations -> vmapped workflow -> on-device
-  sums, in chunks of 16384 samples (a Python loop over chunks); and, separately, a
+  sums, in chunks of 16384 samples on CPUs and 2^22 on an accelerator
+  (``default_chunk_rows``; a Python loop over chunks); and, separately, a
   whole ``run_montecarlo`` call with its streamed statistics (moments, histograms,
   threshold counts, flags), as studies run it (``montecarlo_samples_per_s``);
 * the per-sample NumPy loop of ``errorlab.reference`` (what a researcher writes first),
@@ -37,6 +38,28 @@ from ..propagate.problem import Problem
 from ..seed.findings import SEED_CENTRE_DEG, SEED_TARGETS_DEG, seed_scenario
 from ..sources import REGISTRY
 
+# An accelerator (a CUDA GPU) launches each of the model's fused kernels (about 230) at
+# every call, some microseconds each: a chunk of millions of rows keeps that a small
+# part of a call there, where 16384 rows per call would leave the GPU mostly waiting. On
+# CPUs 16384 rows is the studies' own default chunk (``model_rows``).
+CPU_CHUNK_ROWS = 16384
+ACCELERATOR_CHUNK_ROWS = 2**22
+# samples timed by default: about 2 s at the 2-core machine's 10^6 samples/s, and
+# 2^28 = 268 million, a quarter of a second at the 10^9 samples/s aimed at on a GPU
+CPU_SAMPLES = 2_000_000
+ACCELERATOR_SAMPLES = 2**28
+
+
+def default_chunk_rows(platform: str) -> int:
+    """Rows per compiled call of the bench's pipeline on this JAX platform ("cpu",
+    "gpu", ...)."""
+    return CPU_CHUNK_ROWS if platform == "cpu" else ACCELERATOR_CHUNK_ROWS
+
+
+def default_samples(platform: str) -> int:
+    """Samples the bench times by default on this JAX platform."""
+    return CPU_SAMPLES if platform == "cpu" else ACCELERATOR_SAMPLES
+
 
 def bench_problem() -> Problem:
     sc = seed_scenario(robot=RobotModel(initial_position="exact"))
@@ -52,11 +75,19 @@ def reference_params() -> dict:
     return p
 
 
-def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 16384,
+def run_bench(samples: int | None = None, loop_samples: int = 2000, chunk: int | None = None,
               image: bool = True, study: bool = True) -> dict:
+    """The bench's figures (module docstring). samples, chunk: samples timed and rows per
+    compiled call (None: this platform's defaults, ``default_samples`` and
+    ``default_chunk_rows``); the chunk is rounded up to whole blocks per device
+    (``chunks.model_rows``), and at least one chunk is timed."""
+    from ..propagate.chunks import model_rows
     from ..propagate.montecarlo import run_montecarlo
     from ..reference import simulate_loop, simulate_vectorised
 
+    platform = jax.default_backend()
+    samples = default_samples(platform) if samples is None else int(samples)
+    chunk = model_rows(default_chunk_rows(platform) if chunk is None else chunk)
     problem = bench_problem()
     blocks = chunk // BLOCK
 
@@ -100,11 +131,13 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
     loop_rate = loop_samples / (time.perf_counter() - t0)
 
     # The whole run_montecarlo call as a study makes it: draws, model, the streamed
-    # statistics (device reduction, host merge), 4 targets and 2 thresholds.
-    run_montecarlo(problem, chunk, seed=0)  # compile
+    # statistics (device reduction, host merge), 4 targets and 2 thresholds. Compiled
+    # first with the same chunk and thresholds (the thresholds' count is a shape of the
+    # reduction's program), so that no compilation is timed.
+    thresholds = {"tip_error_mm": [0.5, 1.0]}
+    run_montecarlo(problem, chunk, seed=0, chunk_size=chunk, thresholds=thresholds)
     t0 = time.perf_counter()
-    run_montecarlo(problem, n_done, seed=1, chunk_size=chunk,
-                   thresholds={"tip_error_mm": [0.5, 1.0]})
+    run_montecarlo(problem, n_done, seed=1, chunk_size=chunk, thresholds=thresholds)
     mc_rate = n_done / (time.perf_counter() - t0)
     stages = _stage_times(problem, chunk, shard, blocks)
 
@@ -112,7 +145,9 @@ def run_bench(samples: int = 2_000_000, loop_samples: int = 2000, chunk: int = 1
         **_rng_rates(problem),
         "samples": n_done, "targets_per_sample": len(SEED_TARGETS_DEG),
         "sources_active": problem.dimension, "dtype": "float64",
-        "device": str(jax.devices()[0]), "devices": len(jax.devices()), "cpu_count": _cpus(),
+        "device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_kind,
+        "backend": platform, "devices": len(jax.devices()), "cpu_count": _cpus(),
+        "chunk_rows": chunk,
         "samples_per_s": jax_rate,
         "montecarlo_samples_per_s": mc_rate,
         **stages,
@@ -194,8 +229,8 @@ def _cpus() -> int:
 def format_bench(r: dict) -> str:
     lines = [
         f"errorlab bench: {r['samples']:,} samples x {r['targets_per_sample']} targets, "
-        f"{r['sources_active']} sources, {r['dtype']}, {r['devices']} x {r['device']}, "
-        f"{r['cpu_count']} CPUs",
+        f"{r['sources_active']} sources, {r['dtype']}, {r['devices']} x {r['device']} "
+        f"({r['device_kind']}), {r['cpu_count']} CPUs, {r['chunk_rows']:,} rows per call",
         f"  errorlab (JAX)          {r['samples_per_s']:>14,.0f} samples/s",
         f"  run_montecarlo          {r['montecarlo_samples_per_s']:>14,.0f} samples/s"
         "   (with the streamed statistics)",

@@ -209,10 +209,16 @@ def cmd_bench(args) -> int:
 
     from ..bench.throughput import format_bench, run_bench
 
-    check_count("--samples", args.samples, 16384, 10**8)
-    check_count("--loop-samples", args.loop_samples, 1, 10**6)
-    res = run_bench(samples=args.samples, loop_samples=args.loop_samples,
-                    image=not args.no_image, study=not args.no_study)
+    # the options given, each within its range; run_bench's own defaults for the others
+    given = {}
+    for flag, name, value, low, high in (
+            ("--samples", "samples", args.samples, 16384, 4 * 10**9),
+            ("--chunk-size", "chunk", args.chunk_size, 1024, 5 * 10**7),
+            ("--loop-samples", "loop_samples", args.loop_samples, 1, 10**6)):
+        if value is not None:
+            check_count(flag, value, low, high)
+            given[name] = value
+    res = run_bench(**given, image=not args.no_image, study=not args.no_study)
     print(json.dumps(res, indent=2) if args.json else format_bench(res))
     return 0
 
@@ -324,11 +330,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_paper)
 
-    s = sub.add_parser("bench", help="throughput of the full workflow (CPU, float64)",
+    s = sub.add_parser("bench", help="throughput of the full workflow (float64; CPU, or "
+                                     "a GPU where jax[cuda] is installed)",
                        parents=[compiles])
-    s.add_argument("--samples", type=integer, default=2_000_000)
-    s.add_argument("--loop-samples", type=integer, default=2000,
-                   help="samples for the per-sample NumPy loop reference")
+    s.add_argument("--samples", type=integer, default=None,
+                   help="samples timed (default 2 000 000 on CPUs, 2^28 on an accelerator)")
+    s.add_argument("--chunk-size", type=integer, default=None,
+                   help="rows per compiled call, rounded up to whole 1024-sample blocks per "
+                        "device (default 16384 on CPUs, 2^22 on an accelerator)")
+    s.add_argument("--loop-samples", type=integer, default=None,
+                   help="samples for the per-sample NumPy loop reference (default 2000)")
     s.add_argument("--no-image", action="store_true", help="skip the image benchmark")
     s.add_argument("--no-study", action="store_true",
                    help="skip timing errorlab run studies/paper_validation.toml (cold and "
