@@ -79,9 +79,17 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
     # most of its time in XLA with the GIL released. The report waits for the thread:
     # the warm-up sets matplotlib's global style while it writes. Inside
     # ``report.saving.parallel()`` (the command line's runs) worker processes write
-    # figures too.
-    warming = threading.Thread(target=_import_tables_and_plotting, daemon=True)
-    warming.start()
+    # figures too. Not in a run that compiles (its checks compiled a program): there
+    # the computation uses both cores for XLA's compiler, and the warm-up's 77 MB
+    # (pandas 30, the plotting stack 47) would be held through its peak, with every
+    # program loaded; it then starts once the programs are dropped. paper_validation
+    # from an empty cache: peak 509-541 MB against 577-598 MB (docs/performance.md).
+    from . import traced
+
+    warming = None
+    if traced.programs_compiled() == 0:
+        warming = threading.Thread(target=_import_tables_and_plotting, daemon=True)
+        warming.start()
     started = time.perf_counter()
     # the imports' objects, and before the report matplotlib's, out of the garbage
     # collector's full passes (errorlab.heap)
@@ -91,7 +99,10 @@ def run_study(study: Study, out: str | Path, *, progress: bool = False,
         if release_programs:  # the report needs none of the compiled model (errorlab.heap)
             heap.release_programs()
         computed = time.perf_counter()
-        warming.join()
+        if warming is None:
+            _import_tables_and_plotting()
+        else:
+            warming.join()
         heap.settle()
         done.summary["command"] = command or " ".join(["errorlab"] + sys.argv[1:])
         write_result(out, lambda tmp: _write(tmp, study, done))

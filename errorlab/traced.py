@@ -274,6 +274,14 @@ def drop_programs() -> None:
 # compilation cache, as before.
 
 _COMPILED_HERE = threading.local()
+_COMPILES = [0]  # programs compiled in this process (``programs_compiled``)
+
+
+def programs_compiled() -> int:
+    """How many programs this process has compiled (or taken from JAX's compilation
+    cache) rather than loaded from their kept compiled code: none in a warm run. The
+    study runner reads it to tell a run that compiles (``runner.run_study``)."""
+    return _COMPILES[0]
 
 
 def _on_event(event: str, *args, **kwargs) -> None:
@@ -297,6 +305,7 @@ def _compile(exported, module: str, leaves):
     program whose ``.xla`` file was removed while JAX's cache entry stayed is found
     there."""
     _listening()
+    _COMPILES[0] += 1
     named = functools.wraps(exported.call)(lambda *a: exported.call(*a))
     named.__name__ = named.__qualname__ = re.sub(r"\W", "_", module)
     _COMPILED_HERE.hit = False

@@ -380,6 +380,43 @@ def test_the_report_starts_once_the_figure_warm_up_has_ended(tmp_path, monkeypat
     assert seen == [[True]]
 
 
+@pytest.mark.parametrize("compiled", [0, 1])
+def test_the_figure_warm_up_overlaps_the_computation_unless_the_run_compiles(
+        tmp_path, monkeypatch, compiled):
+    """Where nothing was compiled before the computation (a warm cache) the warm-up runs
+    in a thread during it; where the study's checks compiled a program (a cold cache),
+    after it, on the calling thread, so that its imports are not held through the
+    computation's peak memory."""
+    import threading
+
+    from errorlab import runner, traced
+
+    events = []
+    warmed = threading.Event()
+
+    def warm_up():
+        events.append(("warm", threading.current_thread() is threading.main_thread()))
+        warmed.set()
+
+    def compute(study, progress=False):
+        events.append(("compute", warmed.wait(10.0 if not compiled else 0.3)))
+        events.append(("computed", None))
+        return runner.Computed(None, None, {}, {})
+
+    monkeypatch.setattr(saving, "warm_up", warm_up)
+    monkeypatch.setattr(traced, "_COMPILES", [compiled])
+    monkeypatch.setattr(runner, "compute", compute)
+    monkeypatch.setattr(runner, "write_result", lambda out, write: events.append(("report",
+                                                                                   None)))
+    runner.run_study(None, tmp_path / "a")
+    if compiled:
+        assert events == [("compute", False), ("computed", None), ("warm", True),
+                          ("report", None)]
+    else:
+        assert events == [("warm", False), ("compute", True), ("computed", None),
+                          ("report", None)]
+
+
 def _figure_with_texts(n: int) -> Figure:
     fig = _good_figure()
     for i in range(n):
