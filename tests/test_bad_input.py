@@ -889,6 +889,11 @@ CLI_CASES = {
                                   ("--chunk-size = 100", "[1024, 5e+07]")),
     "bench_chunk_huge": (["bench", "--chunk-size", "100000000"], ("--chunk-size",)),
     "bench_chunk_not_integer": (["bench", "--chunk-size", "2e5"], ("--chunk-size", "2e5")),
+    "bench_sobol_with_chunk": (["bench", "--sobol", "--chunk-size", "4096"],
+                               ("bench --sobol: --chunk-size", "not used")),
+    "bench_sobol_with_no_study": (["bench", "--sobol", "--no-study"], ("--no-study",)),
+    "bench_sobol_n_without_sobol": (["bench", "--sobol-n", "1024"],
+                                    ("--sobol-n", "add --sobol")),
 }
 
 

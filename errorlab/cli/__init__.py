@@ -195,15 +195,39 @@ def cmd_reports(args) -> int:
     return 0
 
 
+# the bench's options that one of its two modes does not use: refused there rather
+# than ignored (the throughput bench, or --sobol)
+_THROUGHPUT_ONLY = (("samples", "--samples"), ("chunk_size", "--chunk-size"),
+                    ("loop_samples", "--loop-samples"), ("no_image", "--no-image"),
+                    ("no_study", "--no-study"))
+_SOBOL_ONLY = (("sobol_n", "--sobol-n"), ("sobol_bootstrap", "--sobol-bootstrap"),
+               ("sobol_baseline", "--sobol-baseline"))
+
+
+def _check_bench_options(args) -> None:
+    given = [flag for name, flag in (_THROUGHPUT_ONLY if args.sobol else _SOBOL_ONLY)
+             if getattr(args, name) not in (None, False)]
+    if given and args.sobol:
+        raise InputError(f"bench --sobol: {given[0]} is not used by the Sobol' bench "
+                         "(allowed with --sobol: --sobol-n, --sobol-bootstrap, "
+                         "--sobol-baseline, --no-cache, --json)")
+    if given:
+        raise InputError(f"bench: {given[0]} is used by the Sobol' bench only (allowed: "
+                         f"add --sobol, or leave {given[0]} out)")
+
+
 def cmd_bench(args) -> int:
     from ..cache import enable_compilation_cache
 
+    _check_bench_options(args)
     enable_compilation_cache(not args.no_cache)
     if args.sobol:
         from ..bench.sobol import format_sobol_bench, run_sobol_bench
 
-        res = run_sobol_bench(n=args.sobol_n, n_bootstrap=args.sobol_bootstrap,
-                              baseline=args.sobol_baseline)
+        # the options given; run_sobol_bench's own defaults for the others
+        given = {"n": args.sobol_n, "n_bootstrap": args.sobol_bootstrap,
+                 "baseline": args.sobol_baseline}
+        res = run_sobol_bench(**{k: v for k, v in given.items() if v is not None})
         print(json.dumps(res, indent=2) if args.json else format_sobol_bench(res))
         return 0 if res["ok"] else 1
 
@@ -349,13 +373,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "bootstrap) beside SALib, or beside the previous NumPy estimator "
                         "without SALib; each in a fresh process; exit 1 if an estimate "
                         "misses the analytic indices")
-    s.add_argument("--sobol-n", type=integer, default=1 << 20,
+    s.add_argument("--sobol-n", type=integer, default=None,
                    help="base points N, a power of two (default 2^20)")
-    s.add_argument("--sobol-bootstrap", type=integer, default=100,
+    s.add_argument("--sobol-bootstrap", type=integer, default=None,
                    help="bootstrap resamples (default 100)")
-    s.add_argument("--sobol-baseline", default="auto",
+    s.add_argument("--sobol-baseline", default=None,
                    choices=("auto", "salib", "reference", "all"),
-                   help="what errorlab is timed beside (auto: SALib if installed, else "
+                   help="what errorlab is timed beside (default auto: SALib if installed, else "
                         "the previous estimator; all: both)")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
