@@ -33,11 +33,7 @@ import platform
 import re
 import stat
 import time
-from collections.abc import Callable
-from importlib.metadata import version
 from pathlib import Path
-
-import numpy as np
 
 from .schema import parse_decimal
 
@@ -120,39 +116,14 @@ def enable_compilation_cache(enabled: bool = True) -> Path | None:
     return path
 
 
-def stored_table(name: str, compute: Callable[[], np.ndarray], shape: tuple) -> np.ndarray:
-    """``compute()``, a fixed float64 table of ``shape``, kept in the compilation cache's
-    folder (``tables/NAME-scipy<version>.npy``) while the cache is on, so that later runs
-    read it instead of computing it: the same numbers, bit for bit. A file that does not
-    hold such a table is computed and written again."""
-    import jax
-
-    folder = jax.config.jax_compilation_cache_dir
-    if not folder:
-        return compute()
-    # scipy makes errorlab's tables (its QMC scrambling): a new scipy, a new table
-    path = Path(folder) / "tables" / f"{name}-scipy{version('scipy')}.npy"
-    try:
-        table = np.load(path, allow_pickle=False)
-        if table.shape == shape and table.dtype == np.float64:
-            return table
-    except (OSError, ValueError, EOFError):
-        pass
-    table = np.asarray(compute(), dtype=np.float64)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npy")
-    np.save(tmp, table)
-    os.replace(tmp, path)  # whole, or not at all, for a concurrent reader
-    return table
-
-
 # --- housekeeping: what no run has used for a while is removed -------------------------
 
 # What JAX and errorlab write into a cache folder (named as ``cache_dir`` names it): JAX's
 # compiled programs (KEY-cache; KEY-atime where JAX's own size limit is on) in the folder
 # itself, errorlab's traced programs, their compiled code and the results it keeps in
-# traced/ (``errorlab.traced``; NAME.PID[.THREAD].tmp while one is written) and its
-# tables in tables/ (``stored_table``; .NAME.PID.tmp.npy while one is written).
+# traced/ (``errorlab.traced``; NAME.PID[.THREAD].tmp while one is written), and the
+# tables in tables/ that errorlab wrote until 2026-12-25 (the linearisation's normal
+# points, shipped as data since: ``propagate.linear.GAUSS3_FILE``), removed in turn.
 # Housekeeping removes these and nothing else: not a file reached through a link, not a
 # file in a linked traced/ or tables/.
 OWN_FILES = {"": ("*-cache", "*-atime"), "traced": ("*.bin", "*.xla", "*.out", "*.tmp"),

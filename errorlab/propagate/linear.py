@@ -21,6 +21,7 @@ first-order error is the norm of a Gaussian vector N(d0, Sigma_d) (``norm_moment
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import NamedTuple
 
 import jax
@@ -28,7 +29,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import heap
-from ..cache import stored_table
 from ..model import fastmath
 from ..model.scene import PERTURBATION_FIELDS, perturbation_from_vector
 from ..model.workflow import simulate
@@ -102,16 +102,29 @@ def _pushforward_columns(scenario, nominal_index, x):
 _value_and_jacobian = cached(_value_and_jacobian, "value_and_jacobian", keep_results=True)
 
 
-def _gauss3(n_log2: int = 16) -> np.ndarray:
-    """2^n_log2 standard normal points in 3D (a scrambled Sobol' set, seed 0), kept in the
-    cache folder: making them imports scipy.stats, 0.7 s of a warm run."""
-    def compute():
-        from scipy.stats import norm, qmc
+# norm_moments' points: 2^16 standard normals in 3D, a scrambled Sobol' set (seed 0) made
+# by ``make_gauss3`` with scipy 1.17.1 and shipped as data, so that every run uses the
+# same points whatever scipy is installed (its scrambling may change between versions),
+# and none imports scipy.stats for them (0.6 s and 57 MB of a cold run on the 2-core
+# machine; tests/test_linear_points.py checks the file against make_gauss3 bit for bit).
+GAUSS3_FILE = Path(__file__).with_name("gauss3_sobol_2e16.npy")
 
-        u = qmc.Sobol(3, scramble=True, rng=np.random.default_rng(0)).random_base2(n_log2)
-        return norm.ppf(np.clip(u, 1e-15, 1 - 1e-15))
 
-    return stored_table(f"gauss3-{n_log2}", compute, (2**n_log2, 3))
+def make_gauss3(n_log2: int = 16) -> np.ndarray:
+    """2^n_log2 standard normal points in 3D: the scrambled Sobol' set of seed 0
+    (``sobol._sobol_engine``, scipy.stats.qmc) through the normal ppf, its points
+    clipped to [1e-15, 1 - 1e-15]. ``GAUSS3_FILE`` holds n_log2 = 16."""
+    from scipy.stats import norm
+
+    from .sobol import _sobol_engine
+
+    u = _sobol_engine(3, True, 0).random_base2(n_log2)
+    return norm.ppf(np.clip(u, 1e-15, 1 - 1e-15))
+
+
+def _gauss3() -> np.ndarray:
+    """The shipped points (``GAUSS3_FILE``), (2^16, 3) float64."""
+    return np.load(GAUSS3_FILE, allow_pickle=False)
 
 
 _G3 = None
