@@ -105,8 +105,9 @@ _value_and_jacobian = cached(_value_and_jacobian, "value_and_jacobian", keep_res
 # norm_moments' points: 2^16 standard normals in 3D, a scrambled Sobol' set (seed 0) made
 # by ``make_gauss3`` with scipy 1.17.1 and shipped as data, so that every run uses the
 # same points whatever scipy is installed (its scrambling may change between versions),
-# and none imports scipy.stats for them (0.6 s and 57 MB of a cold run on the 2-core
-# machine; tests/test_linear_points.py checks the file against make_gauss3 bit for bit).
+# and none imports scipy.stats for them (0.57-0.62 s and 57 MB of RSS, imported alone
+# after numpy and JAX on the 2-core machine; tests/test_linear_points.py checks the file
+# against make_gauss3 bit for bit).
 GAUSS3_FILE = Path(__file__).with_name("gauss3_sobol_2e16.npy")
 
 
