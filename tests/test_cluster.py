@@ -74,6 +74,29 @@ def test_row_maps_on_a_cluster_equal_the_local_ones(problem, client):
     np.testing.assert_array_equal(local, remote)
 
 
+def test_a_local_cluster_warns_of_no_port_taken(client):
+    """With port 8787 taken (here by the module's own cluster, or by anything else), a
+    second LocalCluster starts without distributed's "Port 8787 is already in use"
+    warning, and its scheduler serves HTTP on the loopback only."""
+    import socket
+    import warnings
+
+    with socket.socket() as held, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            held.bind(("127.0.0.1", 8787))
+        except OSError:  # taken already: the case under test all the same
+            pass
+        second = connect(workers=1)
+        try:
+            host = second.cluster.scheduler.http_server.address  # set by distributed
+        finally:
+            second.close()
+            second.cluster.close()
+    assert not [w for w in caught if "already in use" in str(w.message)]
+    assert host == "127.0.0.1"
+
+
 def test_an_unreachable_scheduler_is_one_line():
     with pytest.raises(InputError, match="cannot reach the scheduler"):
         connect("tcp://127.0.0.1:9", timeout="1s")

@@ -251,8 +251,14 @@ def connect(scheduler: str | None = None, workers: int | None = None,
                              "start it with 'dask scheduler' and workers with 'dask worker "
                              "ADDRESS'") from None
     else:
+        # No dashboard, but the scheduler's HTTP server (health and metrics routes)
+        # starts anyway, on port 8787 unless told otherwise: a second cluster (another
+        # run, the user's own Dask) made distributed warn on stderr and move it. A free
+        # port on this machine's loopback instead: nothing to warn about, nothing served
+        # beyond this machine.
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               env=worker_env(), dashboard_address=None)
+                               env=worker_env(), dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         client = Client(cluster)
     problems = sorted({p for p in client.run(_check_worker, emitter_flag_in_effect()).values()
                        if p})
