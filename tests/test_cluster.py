@@ -74,6 +74,33 @@ def test_row_maps_on_a_cluster_equal_the_local_ones(problem, client):
     np.testing.assert_array_equal(local, remote)
 
 
+def test_large_row_maps_send_no_large_graph(client):
+    """A simulated experiment's 64 000 rows of 34 sources (17 MB) went to the cluster as
+    one task, and distributed warned of a large graph on stderr; in tasks within
+    ROW_TASK_BYTES the rows come back the same, with no warning."""
+    import warnings
+
+    rows = np.random.default_rng(3).normal(size=(64_000, 34))
+    local = map_rows(np.negative, (), rows, 16_384)
+    with warnings.catch_warnings(record=True) as caught, using(DaskExecutor(client)):
+        warnings.simplefilter("always")
+        remote = map_rows(np.negative, (), rows, 16_384)
+    assert not [w for w in caught if "large graph" in str(w.message)]
+    np.testing.assert_array_equal(remote, local)
+
+
+def test_row_maps_of_the_same_arguments_one_after_another(client):
+    """Each map scatters its arguments to the workers and lets them go when done. Under
+    content-hashed keys the next map's scatter of the same arguments got the same key,
+    which the scheduler then released: "lost dependencies", and the Sobol' and tolerance
+    studies on --workers failed with a traceback or hung. Keys are now random."""
+    rows = np.random.default_rng(4).normal(size=(4000, 34))
+    args = (np.arange(34.0),)
+    with using(DaskExecutor(client)):
+        for _ in range(60):
+            np.testing.assert_array_equal(map_rows(np.add, args, rows, 512), rows + args[0])
+
+
 def test_a_local_cluster_warns_of_no_port_taken(client):
     """With port 8787 taken (here by the module's own cluster, or by anything else), a
     second LocalCluster starts without distributed's "Port 8787 is already in use"

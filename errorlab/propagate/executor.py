@@ -9,8 +9,10 @@ the client merges what the tasks return in block order:
   reduced statistics (count, mean, M2, extrema, threshold counts, histogram bins, flag
   counts: ``propagate.reduce``), which the client merges chunk by chunk, as the local
   loop does. The histogram edges come from the first block, computed by a first task.
-* Row maps (the Sobol' design, the tolerance verification runs): a task evaluates a
-  range of rows; the client concatenates the results in row order.
+* Row maps (the Sobol' design, the tolerance verification runs, the simulated
+  experiments): a task evaluates a range of rows, whole compiled chunks within
+  ``ROW_TASK_BYTES`` (``rows_per_task``); the client concatenates the results in row
+  order.
 
 So a cluster run equals the local run with the same seed to the last bit when each worker
 has the device count of the local process (tests/test_cluster.py: the same compiled
@@ -22,7 +24,8 @@ not at all.
 
 Pitfalls handled here (README, "Beyond one machine"): workers are started with spawn (the
 Dask default), with one XLA device and one XLA thread each (``WORKER_ENV``); tasks are
-submitted with distinct keys; every worker switches float64 and the persistent
+submitted with distinct keys, and the data scattered to the workers has random keys too
+(``hash=False``); every worker switches float64 and the persistent
 compilation cache on once (``_prepare_worker``), so it compiles each function once and a
 second worker loads it from the cache; a task of a lost worker is run again by the
 scheduler (``retries``), and the merge, keyed by chunk, is unchanged.
@@ -57,6 +60,12 @@ def worker_env() -> dict:
     return env
 CHUNKS_PER_TASK = 4
 ROW_CHUNKS_PER_TASK = 4
+# A row map's rows travel inside its tasks, through the scheduler, which keeps them until
+# the task is done, so that a lost worker's task can be run again (``retries``; data
+# scattered to a worker would be lost with it). Tasks stay below this many bytes of rows:
+# below distributed's large-graph warning (10 MB by default), which a simulated
+# experiment's 64 000 rows in one task set off, and spread over the workers.
+ROW_TASK_BYTES = 8_000_000
 RETRIES = 3
 
 _CURRENT: contextvars.ContextVar = contextvars.ContextVar("errorlab_executor", default=None)
@@ -135,6 +144,15 @@ def _chunks_task(problem, n_samples, seed, sampler, chunk_size, thr, starts, acc
     return out
 
 
+def rows_per_task(chunk: int, row_bytes: int) -> int:
+    """Rows of a row map's task: whole compiled chunks (so the chunks start where a
+    local run's do: the same bits), up to ROW_CHUNKS_PER_TASK of them and within
+    ROW_TASK_BYTES, one chunk at least."""
+    chunk = max(1, int(chunk))
+    fit = ROW_TASK_BYTES // max(1, chunk * int(row_bytes))
+    return chunk * max(1, min(ROW_CHUNKS_PER_TASK, fit))
+
+
 def _rows_task(func, args, rows, chunk):
     _prepare_worker()
     from .chunks import map_chunks
@@ -163,7 +181,10 @@ class DaskExecutor:
 
         n_targets = int(problem.scenario.targets_deg.shape[0])
         thr, thr_report = threshold_array(thresholds or {}, n_targets)
-        problem_f = self.client.scatter(problem, broadcast=True)
+        # hash=False: random keys. Under content-hashed ones a later run's scatter of the
+        # same problem got this one's key, and the scheduler released it when this run's
+        # futures went: its tasks failed with "lost dependencies" (tests/test_cluster.py).
+        problem_f = self.client.scatter(problem, broadcast=True, hash=False)
         pilot, chunk = self.client.submit(
             _pilot_task, problem_f, n_samples, seed, sampler, chunk_size,
             key=self._key("pilot", 0), retries=RETRIES).result()
@@ -215,8 +236,9 @@ class DaskExecutor:
         import jax
 
         rows = np.asarray(rows)
-        per_task = max(1, chunk) * ROW_CHUNKS_PER_TASK
-        args_f = self.client.scatter(args, broadcast=True) if args else args
+        per_task = rows_per_task(chunk, rows[:1].nbytes)
+        # random keys, as in ``montecarlo``: the same arguments are mapped again and again
+        args_f = self.client.scatter(args, broadcast=True, hash=False) if args else args
         futures = [self.client.submit(_rows_task, func, args_f, rows[i:i + per_task], chunk,
                                       key=self._key("rows", i), retries=RETRIES)
                    for i in range(0, len(rows), per_task)]
