@@ -8,6 +8,7 @@ left behind (issue 10).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import signal
@@ -1056,6 +1057,37 @@ def _processes_marked(mark: str) -> list[int]:
         except OSError:
             pass
     return found
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/environ").exists() or not Path("/usr/bin/timeout")
+                    .exists(), reason="needs Linux's /proc and coreutils' timeout")
+def test_sigterm_to_the_process_group_ends_the_run(sandbox):
+    """`timeout` (and SLURM's scancel, systemd's stop) sends SIGTERM to the command and to
+    its whole process group, figure worker included. The worker, idle and waiting for a
+    figure, died holding the pool's task-queue lock, and the command's clean-up then
+    waited for that lock forever; it now ends in a few seconds, writes nothing and leaves
+    no process behind."""
+    study = sandbox / "long.toml"
+    study.write_text(MC.replace("samples = 2048", "samples = 3000000"))
+    before = _tree(sandbox.parent)
+    mark = f"errorlab-test-{os.getpid()}-{time.monotonic_ns()}"
+    proc = subprocess.Popen(["/usr/bin/timeout", "6", sys.executable, "-m", "errorlab.cli",
+                             "run", str(study), "--out", "new/out", "--quiet"],
+                            stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONWARNINGS": "ignore", "TEST_MARK": mark,
+                                 "MPLCONFIGDIR": str(sandbox.parent.parent / "mpl")})
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        for pid in _processes_marked(mark):  # what a hung run left (the code before)
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+    assert proc.returncode == 124, err  # timeout's own status: it had to signal
+    assert "terminated; nothing written" in err and "Traceback" not in err
+    time.sleep(1.0)
+    assert _processes_marked(mark) == []
+    assert _tree(sandbox.parent) == before
 
 
 @pytest.mark.slow

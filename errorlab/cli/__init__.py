@@ -399,6 +399,10 @@ def _on_signal(signum, frame):
     """SIGTERM or SIGINT: put back whatever is being written, say so, and exit at once
     (128 + the signal's number). Raising an exception from here instead would not always
     reach the clean-up: it can land in a callback of XLA's, which swallows it."""
+    # Once: `timeout` sends its SIGTERM to the command and then to its process group, so
+    # a second one arrives while this one runs (and re-entered it, inside an import).
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     from ..report.saving import terminate_all
     from ..results import abort_writes
 

@@ -84,7 +84,10 @@ class Workers:
         self.n = n
         self.written_here = 0  # figures that did not pickle (written in this process)
         self.helped = 0  # figures written here while the report waited (``_finish``)
+        before = set(multiprocessing.active_children())
         self._pool = multiprocessing.get_context("spawn").Pool(n, initializer=_start_worker)
+        # the pool's worker processes (it starts them in its constructor), for ``kill``
+        self._processes = [p for p in multiprocessing.active_children() if p not in before]
         self._jobs: list = []  # sent to the pool: (AsyncResult)
         self._waiting: list = []  # not sent yet: [_Job]
         self._busy = 0  # figures sent and not yet written
@@ -184,6 +187,20 @@ class Workers:
     def terminate(self) -> None:
         self._closing = True
         self._pool.terminate()
+        self._forget()
+
+    def kill(self) -> None:
+        """End the workers at once, for a command about to exit (``terminate_all``):
+        SIGKILL each and wait for it to end. Not ``Pool.terminate``: a worker ended by the
+        signal the command got too (a SIGTERM to the whole process group, as `timeout`,
+        SLURM's scancel and systemd send) may have died holding the pool's task-queue
+        lock, which an idle worker holds while it waits for a figure, and terminate()
+        then waits for that lock forever."""
+        self._closing = True
+        for process in self._processes:
+            process.kill()
+        for process in self._processes:
+            process.join(timeout=2.0)
         self._forget()
 
     def _forget(self) -> None:
@@ -331,9 +348,10 @@ def end_early() -> None:
 
 
 def terminate_all() -> None:
-    """End every worker at once (from a signal handler: nothing more may be written)."""
+    """End every worker at once (from a signal handler, the process exiting right after:
+    nothing more may be written; ``Workers.kill``)."""
     for workers in list(_LIVE):
-        workers.terminate()
+        workers.kill()
 
 
 # --- in the workers -----------------------------------------------------------------------
