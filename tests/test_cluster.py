@@ -124,6 +124,30 @@ def test_a_local_cluster_warns_of_no_port_taken(client):
     assert host == "127.0.0.1"
 
 
+def test_a_port_that_speaks_no_dask_is_one_line():
+    """A server that accepts the connection and never answers (a dashboard's port, any
+    HTTP server) left the Client waiting forever; now one line after the timeout + 5 s."""
+    import socket
+    import threading
+
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+        raised: list = []
+
+        def attempt():
+            try:
+                connect(address, timeout="1s")
+            except InputError as exc:
+                raised.append(str(exc))
+
+        thread = threading.Thread(target=attempt, daemon=True)  # so the code before fails
+        thread.start()                                           # here rather than hang
+        thread.join(30)
+    assert raised and "no Dask scheduler answered" in raised[0] and "\n" not in raised[0]
+
+
 def test_an_unreachable_scheduler_is_one_line():
     with pytest.raises(InputError, match="cannot reach the scheduler"):
         connect("tcp://127.0.0.1:9", timeout="1s")

@@ -246,6 +246,37 @@ class DaskExecutor:
         return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
 
 
+def _client_within(client_class, scheduler: str, timeout: str):
+    """``Client(scheduler, timeout=timeout)``, or TimeoutError when it has not returned
+    within that timeout and 5 s more. A port that accepts the connection but speaks
+    another protocol (a Dask dashboard's, any HTTP server's) left the Client waiting for
+    the scheduler's first message forever, with nothing said; its thread is left behind
+    (the command exits at once after the error)."""
+    import threading
+
+    from dask.utils import parse_timedelta
+
+    done: list = []
+
+    def make():
+        try:
+            done.append((client_class(scheduler, timeout=timeout), None))
+        except BaseException as exc:  # handed to the caller's thread
+            done.append((None, exc))
+
+    thread = threading.Thread(target=make, name="errorlab-connect", daemon=True)
+    thread.start()
+    wait_s = parse_timedelta(timeout, default="s") + 5.0
+    thread.join(wait_s)
+    if not done:
+        raise TimeoutError(f"no Dask scheduler answered at {scheduler} within {wait_s:g} s "
+                           "(a port of another service, such as the dashboard's?)")
+    client, error = done[0]
+    if error is not None:
+        raise error
+    return client
+
+
 def connect(scheduler: str | None = None, workers: int | None = None,
             timeout: str = "5s"):
     """A ``distributed.Client``: to the scheduler at ``scheduler``, or to a LocalCluster of
@@ -266,7 +297,7 @@ def connect(scheduler: str | None = None, workers: int | None = None,
                              f"address ({' '.join(str(exc).split())[:120]}; allowed: an "
                              "address such as tcp://HOST:8786)") from None
         try:
-            client = Client(scheduler, timeout=timeout)
+            client = _client_within(Client, scheduler, timeout)
         except (OSError, TimeoutError) as exc:
             raise InputError(f"--scheduler {scheduler}: cannot reach the scheduler "
                              f"({type(exc).__name__}: {' '.join(str(exc).split())[:120]}); "
