@@ -1068,8 +1068,8 @@ def test_sigterm_to_the_process_group_ends_the_run(sandbox):
     figure, died holding the pool's task-queue lock, and the command's clean-up then
     waited for that lock forever; it now ends in a few seconds, writes nothing and leaves
     no process behind."""
-    study = sandbox / "long.toml"
-    study.write_text(MC.replace("samples = 2048", "samples = 3000000"))
+    study = sandbox / "long.toml"  # about a minute: still computing when timeout signals
+    study.write_text(MC.replace("samples = 2048", "samples = 50000000"))
     before = _tree(sandbox.parent)
     mark = f"errorlab-test-{os.getpid()}-{time.monotonic_ns()}"
     proc = subprocess.Popen(["/usr/bin/timeout", "6", sys.executable, "-m", "errorlab.cli",

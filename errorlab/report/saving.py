@@ -84,10 +84,7 @@ class Workers:
         self.n = n
         self.written_here = 0  # figures that did not pickle (written in this process)
         self.helped = 0  # figures written here while the report waited (``_finish``)
-        before = set(multiprocessing.active_children())
         self._pool = multiprocessing.get_context("spawn").Pool(n, initializer=_start_worker)
-        # the pool's worker processes (it starts them in its constructor), for ``kill``
-        self._processes = [p for p in multiprocessing.active_children() if p not in before]
         self._jobs: list = []  # sent to the pool: (AsyncResult)
         self._waiting: list = []  # not sent yet: [_Job]
         self._busy = 0  # figures sent and not yet written
@@ -187,20 +184,6 @@ class Workers:
     def terminate(self) -> None:
         self._closing = True
         self._pool.terminate()
-        self._forget()
-
-    def kill(self) -> None:
-        """End the workers at once, for a command about to exit (``terminate_all``):
-        SIGKILL each and wait for it to end. Not ``Pool.terminate``: a worker ended by the
-        signal the command got too (a SIGTERM to the whole process group, as `timeout`,
-        SLURM's scancel and systemd send) may have died holding the pool's task-queue
-        lock, which an idle worker holds while it waits for a figure, and terminate()
-        then waits for that lock forever."""
-        self._closing = True
-        for process in self._processes:
-            process.kill()
-        for process in self._processes:
-            process.join(timeout=2.0)
         self._forget()
 
     def _forget(self) -> None:
@@ -348,17 +331,28 @@ def end_early() -> None:
 
 
 def terminate_all() -> None:
-    """End every worker at once (from a signal handler, the process exiting right after:
-    nothing more may be written; ``Workers.kill``)."""
+    """End every worker at once (from a signal handler: nothing more may be written)."""
     for workers in list(_LIVE):
-        workers.kill()
+        workers.terminate()
 
 
 # --- in the workers -----------------------------------------------------------------------
 
+def _exit_on_sigterm(signum, frame):
+    # once: the group's SIGTERM and then the command's own (Pool.terminate) both come,
+    # and a second one raised inside the interpreter's exit printed a traceback
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise SystemExit(128 + signum)
+
+
 def _start_worker() -> None:
     # Ctrl-C reaches the whole process group; the parent decides and ends the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A SIGTERM ends the worker through Python, not at once: `timeout`, SLURM's scancel
+    # and systemd send it to the whole process group, and an idle worker waits for a
+    # figure holding the pool's task-queue lock. Killed there, it kept the lock, and the
+    # command's Pool.terminate() waited for it forever; the exit releases it.
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     # Below the study's own priority: while it computes, a worker's warm-up only takes
     # what its XLA threads leave idle. On two cores, at the same priority, the workers'
     # imports slowed paper_validation's computation by 0.6-1.7 s (six alternating runs).
