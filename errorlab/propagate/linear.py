@@ -113,13 +113,13 @@ GAUSS3_FILE = Path(__file__).with_name("gauss3_sobol_2e16.npy")
 
 def make_gauss3(n_log2: int = 16) -> np.ndarray:
     """2^n_log2 standard normal points in 3D: the scrambled Sobol' set of seed 0
-    (``sobol._sobol_engine``, scipy.stats.qmc) through the normal ppf, its points
+    (``sobol.sobol_engine``, scipy.stats.qmc) through the normal ppf, its points
     clipped to [1e-15, 1 - 1e-15]. ``GAUSS3_FILE`` holds n_log2 = 16."""
     from scipy.stats import norm
 
-    from .sobol import _sobol_engine
+    from .sobol import sobol_engine
 
-    u = _sobol_engine(3, True, 0).random_base2(n_log2)
+    u = sobol_engine(3, True, 0).random_base2(n_log2)
     return norm.ppf(np.clip(u, 1e-15, 1 - 1e-15))
 
 

@@ -80,7 +80,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["SobolResult", "saltelli_design", "sobol_indices"]
+__all__ = ["SobolResult", "saltelli_design", "sobol_engine", "sobol_indices"]
 
 
 class SobolResult(NamedTuple):
@@ -110,7 +110,10 @@ class SobolResult(NamedTuple):
     variance: np.ndarray
 
 
-def _sobol_engine(d: int, scramble: bool, seed: int | np.random.Generator):
+def sobol_engine(d: int, scramble: bool, seed: int | np.random.Generator):
+    """scipy's ``qmc.Sobol`` engine in ``d`` dimensions, seeded the same way under every
+    supported scipy (the Saltelli design here, the linearisation's normal points in
+    ``linear.make_gauss3``)."""
     from scipy.stats import qmc  # scipy.stats costs 0.7 s to import; most runs never need it
 
     # An explicit Generator behaves identically under scipy's legacy ``seed=`` and the SPEC-7
@@ -168,7 +171,7 @@ def saltelli_design(
     if int(n) != n or n < 1 or (int(n) & (int(n) - 1)) != 0:
         raise ValueError(f"n must be a power of two, got {n}")
     n = int(n)
-    x = _sobol_engine(2 * d, scramble, seed).random_base2(n.bit_length() - 1)
+    x = sobol_engine(2 * d, scramble, seed).random_base2(n.bit_length() - 1)
     x = np.asarray(x, dtype=np.float64)
     a, b = x[:, :d].copy(), x[:, d:].copy()
     ab = np.repeat(a[None], d, axis=0)
