@@ -568,3 +568,88 @@ def test_the_command_s_refusal_ends_its_early_workers(tmp_path, monkeypatch, cap
     for p in started[0]._pool._pool:
         p.join(timeout=10)
         assert not p.is_alive()
+
+
+# A SIGTERM in a worker (the process group's, or Pool.terminate's). Each in a process of
+# its own: the handler is the worker's, not pytest's.
+_HANDLED_IN = """
+import multiprocessing, os, signal, sys, threading, time
+from errorlab.report import saving
+signal.signal(signal.SIGTERM, saving._exit_on_sigterm)
+threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
+"""
+
+
+def _run_handled(body: str):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", _HANDLED_IN + body], capture_output=True,
+                          text=True, timeout=60)
+
+
+def test_a_sigterm_while_a_worker_waits_for_a_figure_releases_the_queue_s_lock():
+    """Waiting for a job, a worker holds the task queue's lock: the SIGTERM unwinds the
+    wait (SystemExit), which releases it, or the command's Pool.terminate() waits for it
+    forever."""
+    done = _run_handled("""
+queue = multiprocessing.get_context("spawn").SimpleQueue()
+try:
+    queue.get()
+except SystemExit as e:
+    print(e.code, queue._rlock.acquire(block=False))
+""")
+    assert (done.returncode, done.stdout, done.stderr) == (0, "143 True\n", "")
+
+
+def test_a_sigterm_anywhere_else_ends_the_worker_at_once():
+    """Warming up or drawing, a worker holds none of the pool's locks and leaves at once:
+    no Python code runs after the signal, so nothing can turn the exit into another
+    error (a SystemExit raised inside matplotlib's C extension import became "ImportError:
+    initialization failed" and a traceback in CI)."""
+    done = _run_handled("""
+try:
+    time.sleep(30)
+except BaseException as e:
+    print("caught", repr(e))
+print("went on")
+""")
+    assert (done.returncode, done.stdout, done.stderr) == (143, "", "")
+
+
+_TERMINATED_WHILE_WARMING_UP = """
+import multiprocessing, os, sys, time
+from errorlab.report import saving
+if __name__ == "__main__":
+    spawn = multiprocessing.get_context("spawn")
+    pool = spawn.Pool(1, initializer=saving._start_worker)
+    pool.apply(os.getpid)  # the first builds matplotlib's font cache in MPLCONFIGDIR
+    pool.terminate()
+    pool = spawn.Pool(1, initializer=saving._start_worker)
+    start = time.perf_counter()
+    pool.apply(os.getpid)  # after the worker's whole start and warm-up
+    took = time.perf_counter() - start
+    pool.terminate()
+    for fraction in [0.4 + 0.06 * k for k in range(11)]:
+        pool = spawn.Pool(1, initializer=saving._start_worker)
+        time.sleep(fraction * took)
+        pool.terminate()
+    print("ended")
+"""
+
+
+@pytest.mark.slow
+def test_a_pool_ended_while_its_worker_warms_up_prints_nothing(tmp_path):
+    """Pool.terminate() at eleven moments of a worker's start and warm-up (40-100 % of how
+    long one took here): no traceback, nothing at all on stderr. Before the fix, fixed
+    moments of 1.15-1.5 s gave tracebacks (ImportError, RuntimeError, AssertionError) in
+    7 of 12 runs."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "terminate.py"
+    script.write_text(_TERMINATED_WHILE_WARMING_UP)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300, env={**os.environ,
+                                            "MPLCONFIGDIR": str(tmp_path / "mpl")})
+    assert (done.returncode, done.stdout, done.stderr) == (0, "ended\n", "")

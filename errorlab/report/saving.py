@@ -28,6 +28,7 @@ import contextlib
 import contextvars
 import gc
 import multiprocessing
+import multiprocessing.queues
 import os
 import pickle
 import signal
@@ -338,9 +339,29 @@ def terminate_all() -> None:
 
 # --- in the workers -----------------------------------------------------------------------
 
+def _waits_for_a_figure(frame) -> bool:
+    """Whether ``frame`` (where a signal came) lies in the pool's wait for the next job,
+    ``multiprocessing.queues.SimpleQueue.get``: the one place a worker holds the task
+    queue's lock."""
+    while frame is not None:
+        code = frame.f_code
+        if code.co_name == "get" and code.co_filename == multiprocessing.queues.__file__:
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _exit_on_sigterm(signum, frame):
-    # once: the group's SIGTERM and then the command's own (Pool.terminate) both come,
-    # and a second one raised inside the interpreter's exit printed a traceback
+    if not _waits_for_a_figure(frame):
+        # Warming up or drawing, the worker holds no lock of the pool's, and it leaves at
+        # once. A SystemExit raised here could land inside a C extension's import (the
+        # warm-up imports matplotlib's Agg backend), which turns it into "ImportError:
+        # initialization failed" and a traceback from the pool's initializer (CI, on a
+        # SIGTERM 4 s into a run on a slow machine).
+        os._exit(128 + signum)
+    # Waiting for a job, it holds the lock: the exit unwinds the wait and releases it.
+    # Once: the group's SIGTERM and then the command's own (Pool.terminate) both come,
+    # and a second one raised inside the interpreter's exit printed a traceback.
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise SystemExit(128 + signum)
 
@@ -348,10 +369,11 @@ def _exit_on_sigterm(signum, frame):
 def _start_worker() -> None:
     # Ctrl-C reaches the whole process group; the parent decides and ends the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # A SIGTERM ends the worker through Python, not at once: `timeout`, SLURM's scancel
-    # and systemd send it to the whole process group, and an idle worker waits for a
-    # figure holding the pool's task-queue lock. Killed there, it kept the lock, and the
-    # command's Pool.terminate() waited for it forever; the exit releases it.
+    # A SIGTERM that comes while the worker waits for a figure ends it through Python,
+    # not at once: `timeout`, SLURM's scancel and systemd send it to the whole process
+    # group, and an idle worker waits holding the pool's task-queue lock. Killed there,
+    # it kept the lock, and the command's Pool.terminate() waited for it forever; the
+    # exit releases it. Anywhere else it ends the worker at once (_exit_on_sigterm).
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
     # Below the study's own priority: while it computes, a worker's warm-up only takes
     # what its XLA threads leave idle. On two cores, at the same priority, the workers'
