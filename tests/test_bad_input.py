@@ -1030,20 +1030,30 @@ def test_a_result_with_a_foreign_file_is_refused(sandbox, extra):
         check_out("res")
 
 
+def _only_errorlab_s_lines(err: str, last: str) -> None:
+    """stderr of an interrupted run: errorlab's own lines (notes on the study, then
+    ``last``), no traceback and no warning of multiprocessing's resource tracker ("There
+    appear to be 6 leaked semaphore objects", printed after errorlab's line until
+    2026-12-25: the command's os._exit skipped the semaphores' finalizers)."""
+    lines = err.splitlines()
+    assert lines and lines[-1] == last, err
+    assert all(line.startswith("errorlab: ") for line in lines), err
+
+
 def test_sigterm_during_a_run_leaves_nothing(sandbox):
     study = sandbox / "long.toml"
     study.write_text(MC.replace("samples = 2048", "samples = 3000000"))
     before = _tree(sandbox.parent)
     proc = subprocess.Popen([sys.executable, "-m", "errorlab.cli", "run", str(study), "--out",
                              "new/deep/out", "--quiet"], stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONWARNINGS": "ignore",
+                            env={**os.environ, "PYTHONWARNINGS": "",  # every warning shown
                                  # matplotlib's own font cache, outside the user's tree
                                  "MPLCONFIGDIR": str(sandbox.parent.parent / "mpl")})
     time.sleep(4.0)  # into the computation (import and validation take about 2 s)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
-    assert "terminated; nothing written" in err and "Traceback" not in err
+    _only_errorlab_s_lines(err, "errorlab: terminated; nothing written")
     assert _tree(sandbox.parent) == before
 
 
@@ -1075,7 +1085,7 @@ def test_sigterm_to_the_process_group_ends_the_run(sandbox):
     proc = subprocess.Popen(["/usr/bin/timeout", "6", sys.executable, "-m", "errorlab.cli",
                              "run", str(study), "--out", "new/out", "--quiet"],
                             stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONWARNINGS": "ignore", "TEST_MARK": mark,
+                            env={**os.environ, "PYTHONWARNINGS": "", "TEST_MARK": mark,
                                  "MPLCONFIGDIR": str(sandbox.parent.parent / "mpl")})
     try:
         _, err = proc.communicate(timeout=60)
@@ -1084,7 +1094,7 @@ def test_sigterm_to_the_process_group_ends_the_run(sandbox):
             with contextlib.suppress(OSError):
                 os.kill(pid, signal.SIGKILL)
     assert proc.returncode == 124, err  # timeout's own status: it had to signal
-    assert "terminated; nothing written" in err and "Traceback" not in err
+    _only_errorlab_s_lines(err, "errorlab: terminated; nothing written")
     time.sleep(1.0)
     assert _processes_marked(mark) == []
     assert _tree(sandbox.parent) == before
@@ -1101,7 +1111,7 @@ def test_sigterm_while_figures_are_written_leaves_nothing_and_no_worker(sandbox)
     mark = f"errorlab-test-{os.getpid()}-{time.monotonic_ns()}"
     proc = subprocess.Popen([sys.executable, "-m", "errorlab.cli", "run", str(study), "--out",
                              "new/out", "--quiet"], stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONWARNINGS": "ignore", "TEST_MARK": mark,
+                            env={**os.environ, "PYTHONWARNINGS": "", "TEST_MARK": mark,
                                  "ERRORLAB_FIGURE_PROCESSES": "2",
                                  "MPLCONFIGDIR": str(sandbox.parent.parent / "mpl")})
     deadline = time.monotonic() + 120
@@ -1113,7 +1123,7 @@ def test_sigterm_while_figures_are_written_leaves_nothing_and_no_worker(sandbox)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
-    assert "terminated; nothing written" in err and "Traceback" not in err
+    _only_errorlab_s_lines(err, "errorlab: terminated; nothing written")
     time.sleep(1.0)
     assert _processes_marked(mark) == []
     assert _tree(sandbox.parent) == before

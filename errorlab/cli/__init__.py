@@ -408,10 +408,29 @@ def _on_signal(signum, frame):
 
     terminate_all()  # first: no figure-writing worker may write into what is removed
     abort_writes()
+    _release_semaphores()
     what = "terminated" if signum == signal.SIGTERM else "interrupted"
     print(f"errorlab: {what}; nothing written", file=sys.stderr)
     sys.stderr.flush()
     os._exit(128 + signum)
+
+
+def _release_semaphores() -> None:
+    """Run what an interpreter's exit runs first (``multiprocessing.util._exit_function``):
+    multiprocessing's finalizers of priority 0 and more, among them each of the figure
+    pool's semaphores', which unlinks it and tells the resource tracker. ``os._exit``
+    skips them, and the tracker then printed "There appear to be 6 leaked semaphore
+    objects to clean up at shutdown" after errorlab's one line (it unlinked them itself).
+    Not while other child processes live (a ``--workers`` LocalCluster's): one still
+    starting opens its semaphores by name, and unlinked they failed its start with a
+    traceback; the tracker's warning is then left. The function is private to
+    multiprocessing (there since Python 2.6); without it the warning would come back,
+    nothing worse."""
+    import multiprocessing.util
+
+    run_finalizers = getattr(multiprocessing.util, "_run_finalizers", None)
+    if run_finalizers is not None and not multiprocessing.active_children():
+        run_finalizers(0)
 
 
 _STARTED = [time.perf_counter()]  # when the command began (set again by main)
