@@ -4,6 +4,8 @@ written here, failures on the page instead of lost runs, no folder made by a wor
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import pytest
 import test_report as TR
@@ -581,9 +583,6 @@ threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
 
 
 def _run_handled(body: str):
-    import subprocess
-    import sys
-
     return subprocess.run([sys.executable, "-c", _HANDLED_IN + body], capture_output=True,
                           text=True, timeout=60)
 
@@ -644,9 +643,6 @@ def test_a_pool_ended_while_its_worker_warms_up_prints_nothing(tmp_path):
     long one took here): no traceback, nothing at all on stderr. Before the fix, fixed
     moments of 1.15-1.5 s gave tracebacks (ImportError, RuntimeError, AssertionError) in
     7 of 12 runs."""
-    import subprocess
-    import sys
-
     script = tmp_path / "terminate.py"
     script.write_text(_TERMINATED_WHILE_WARMING_UP)
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
